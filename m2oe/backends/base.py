@@ -1,0 +1,261 @@
+"""The seam between learning and simulation.
+
+Everything in ``m2oe.core`` talks to a simulator only through the types in this file.  A backend
+builds a :class:`Scene` from a :class:`SceneSpec`; the scene holds ``num_envs`` copies of every
+requested morphology and exposes each morphology as a :class:`RobotGroup` of batched torch tensors
+on the scene's device, refreshed after every control step.
+
+Conventions (every backend follows them, so a policy moves between simulators unchanged):
+
+* Quaternions are ``(x, y, z, w)`` (Newton's and Warp's order).
+* ``*_w`` tensors are in the world frame, ``*_b`` tensors in the root body's frame.  Positions in the
+  world frame are relative to the env's origin on its terrain layer (``env_origins``), so every env
+  of every layer starts near ``(0, 0, standing height)``.
+* Per-module tensors are ``[E, M, ...]`` with modules in the morphology's order and each module's
+  nine joints in the order of :data:`m2oe.morph.JOINTS_PER_MODULE` (7 arm joints, then the left and
+  right wheel).
+* Actions: one ``[E, M, 9]`` tensor of targets; the first 7 entries of a module are arm joint
+  *position* targets in radians, the last 2 are wheel *velocity* targets in rad/s.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, Literal, Sequence
+
+import torch
+
+from m2oe.morph import Morphology
+
+TerrainKind = Literal["flat", "wave"]
+
+
+@dataclass
+class TerrainSpec:
+    """One terrain layer per morphology, stacked along z.
+
+    ``wave`` is the paper's zero-shot test terrain: ``h(x, y) = amplitude * sin(2πx/λ) * cos(2πy/λ)``.
+    """
+
+    kind: TerrainKind = "flat"
+    amplitude: float = 0.08
+    wavelength: float = 3.0
+    env_spacing: float = 6.0
+    layer_spacing: float = 10.0
+    friction: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("flat", "wave"):
+            raise ValueError(f"terrain kind {self.kind!r} is unknown; expected 'flat' or 'wave'")
+        for name in ("wavelength", "env_spacing", "layer_spacing"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"terrain {name} must be > 0, got {getattr(self, name)!r}")
+        if self.amplitude < 0:
+            raise ValueError(f"terrain amplitude must be >= 0, got {self.amplitude!r}")
+        if self.friction < 0:
+            raise ValueError(f"terrain friction must be >= 0, got {self.friction!r}")
+
+
+@dataclass
+class SceneSpec:
+    """What to simulate.  Defaults are the paper's: 200 Hz physics, control at 50 Hz."""
+
+    morphologies: Sequence[Morphology]
+    num_envs: int = 1
+    terrain: TerrainSpec = field(default_factory=TerrainSpec)
+    device: str = "cpu"
+    dt: float = 0.005
+    decimation: int = 4
+    solver: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    differentiable: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.morphologies) == 0:
+            raise ValueError("SceneSpec needs at least one morphology, got none")
+        names = [m.name for m in self.morphologies]
+        if len(set(names)) != len(names):
+            raise ValueError(f"morphology names must be unique within a scene, got {names}")
+        if not isinstance(self.num_envs, int) or self.num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {self.num_envs!r}")
+        if not self.dt > 0:
+            raise ValueError(f"dt must be > 0 seconds, got {self.dt!r}")
+        if not isinstance(self.decimation, int) or self.decimation < 1:
+            raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
+
+    @property
+    def control_dt(self) -> float:
+        """Seconds between two policy actions."""
+        return self.dt * self.decimation
+
+
+class RobotGroup(abc.ABC):
+    """All ``num_envs`` copies of one morphology in a scene, as batched tensors.
+
+    Tensors are read-only views or batched copies refreshed by :meth:`Scene.step` and
+    :meth:`Scene.reset`; callers must not write into them.
+    """
+
+    morphology: Morphology
+    num_envs: int
+    device: torch.device
+
+    @property
+    def num_modules(self) -> int:
+        return self.morphology.num_modules
+
+    # --- joints, [E, M, 9] -------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def joint_pos(self) -> torch.Tensor:
+        """Joint positions (rad), ``[E, M, 9]``."""
+
+    @property
+    @abc.abstractmethod
+    def joint_vel(self) -> torch.Tensor:
+        """Joint velocities (rad/s), ``[E, M, 9]``; entries 7 and 8 are the wheel spin rates."""
+
+    @property
+    @abc.abstractmethod
+    def joint_torque(self) -> torch.Tensor:
+        """Actuator torque applied at each joint over the last control step (N·m), ``[E, M, 9]``."""
+
+    # --- module bodies, root frame, [E, M, 3] ------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def module_base_pos_b(self) -> torch.Tensor:
+        """Each module's wheel-module body position in the root frame (m), ``[E, M, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def ee_pos_b(self) -> torch.Tensor:
+        """Each module's limb-end (end-effector) position in the root frame (m), ``[E, M, 3]``."""
+
+    # --- root ---------------------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def root_pos_w(self) -> torch.Tensor:
+        """Root body position relative to the env origin (m), ``[E, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def root_quat_w(self) -> torch.Tensor:
+        """Root body orientation, ``(x, y, z, w)``, ``[E, 4]``."""
+
+    @property
+    @abc.abstractmethod
+    def root_lin_vel_w(self) -> torch.Tensor:
+        """Root body linear velocity in the world frame (m/s), ``[E, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def root_ang_vel_w(self) -> torch.Tensor:
+        """Root body angular velocity in the world frame (rad/s), ``[E, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def root_lin_vel_b(self) -> torch.Tensor:
+        """Root body linear velocity in the root frame (m/s), ``[E, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def root_ang_vel_b(self) -> torch.Tensor:
+        """Root body angular velocity in the root frame (rad/s), ``[E, 3]``."""
+
+    @property
+    @abc.abstractmethod
+    def projected_gravity_b(self) -> torch.Tensor:
+        """Unit gravity direction in the root frame, ``[E, 3]`` (``(0, 0, -1)`` when level)."""
+
+    @property
+    def wheel_vel(self) -> torch.Tensor:
+        """Wheel spin rates (rad/s), ``[E, M, 2]`` (left, right)."""
+        return self.joint_vel[..., 7:9]
+
+    # --- contacts and health ------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def undesired_contact_force(self) -> torch.Tensor:
+        """Contact force magnitude (N) on each body of ``morphology.undesired_contact_bodies``,
+        ``[E, B_u]``: every body that is not meant to touch the ground."""
+
+    @property
+    @abc.abstractmethod
+    def nonfinite(self) -> torch.Tensor:
+        """``[E]`` bool: the env's state went non-finite during the last step.  Such an env's
+        tensors hold zeros, not NaN, until it is reset, so a batch is never poisoned."""
+
+    # --- control ------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def set_targets(self, targets: torch.Tensor) -> None:
+        """Set drive targets, ``[E, M, 9]``: arm position targets (rad), then wheel velocity
+        targets (rad/s).  They hold until set again."""
+
+    @abc.abstractmethod
+    def reset(
+        self,
+        env_ids: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+    ) -> None:
+        """Put the envs ``env_ids`` into the given state, at rest otherwise.
+
+        ``root_pos`` ``[n, 3]`` is relative to the env origin; ``root_quat`` ``[n, 4]`` is
+        ``(x, y, z, w)``; ``joint_pos``/``joint_vel`` are ``[n, M, 9]``.  Anything left ``None`` takes
+        the morphology's default standing state.  Drive targets of these envs are set to hold the
+        new joint positions with wheels still.  Other envs are not touched.
+        """
+
+
+class Scene(abc.ABC):
+    """A built simulation: ``num_envs`` worlds, each holding one robot of every morphology."""
+
+    spec: SceneSpec
+    groups: list[RobotGroup]
+
+    @property
+    def num_envs(self) -> int:
+        return self.spec.num_envs
+
+    @property
+    def device(self) -> torch.device:
+        return torch.device(self.spec.device)
+
+    @property
+    def control_dt(self) -> float:
+        return self.spec.control_dt
+
+    def group(self, name: str) -> RobotGroup:
+        """The group of the morphology called ``name``."""
+        for g in self.groups:
+            if g.morphology.name == name:
+                return g
+        raise KeyError(f"no morphology {name!r} in this scene; it has {[g.morphology.name for g in self.groups]}")
+
+    @abc.abstractmethod
+    def step(self) -> None:
+        """Advance one control step (``decimation`` physics steps) and refresh every group."""
+
+    def close(self) -> None:
+        """Release simulator resources.  The scene is unusable afterwards."""
+
+
+class Backend(abc.ABC):
+    """A simulator that can build scenes.  Registered under the entry-point group ``m2oe.backends``."""
+
+    name: str = "?"
+
+    @abc.abstractmethod
+    def build(self, spec: SceneSpec) -> Scene:
+        """Build the scene ``spec`` describes."""
+
+    @abc.abstractmethod
+    def devices(self) -> list[str]:
+        """Devices this backend can run on here, e.g. ``["cpu", "cuda:0"]``."""
+
+    @property
+    def version(self) -> str:
+        return "unknown"
