@@ -1,0 +1,207 @@
+"""Learning configuration: the policy, PPO and the runner, as validated dataclasses.
+
+Defaults are the paper's where it gives them (K = 6 experts, ~100k parameters per actor) and
+rsl_rl's locomotion defaults otherwise (5 epochs, 4 minibatches, clip 0.2, γ 0.99, λ 0.95, lr 1e-3,
+adaptive schedule at a desired KL of 0.01, 24 steps per env).  A bad value raises ``ValueError``
+at construction, naming the field, the value and what was expected, so a typo on the command line
+fails before a scene is built.
+
+Task configuration (commands, rewards, terminations) lives in :mod:`m2oe.core.task_config`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+PolicyKind = Literal["m2oe", "jointmlp", "transformer"]
+POLICY_KINDS: tuple[str, ...] = ("m2oe", "jointmlp", "transformer")
+
+
+def _check(owner: str, name: str, value: Any, ok: bool, expected: str) -> None:
+    if not ok:
+        raise ValueError(f"{owner}.{name} = {value!r} is invalid; expected {expected}")
+
+
+def _positive_int(owner: str, name: str, value: Any) -> None:
+    ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
+    _check(owner, name, value, ok, "a positive integer")
+
+
+def _positive(owner: str, name: str, value: Any) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+    _check(owner, name, value, ok, "a number > 0")
+
+
+def _non_negative(owner: str, name: str, value: Any) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0
+    _check(owner, name, value, ok, "a number >= 0")
+
+
+def _unit_interval(owner: str, name: str, value: Any) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value <= 1
+    _check(owner, name, value, ok, "a number in [0, 1]")
+
+
+def _layer_sizes(owner: str, name: str, value: Any) -> None:
+    ok = (
+        isinstance(value, tuple)
+        and len(value) >= 1
+        and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
+    )
+    _check(owner, name, value, ok, "a non-empty tuple of positive integers")
+
+
+def _divides(owner: str, dim_name: str, dim: int, heads_name: str, heads: int) -> None:
+    _check(owner, dim_name, dim, dim % heads == 0, f"a multiple of {heads_name} = {heads}")
+
+
+@dataclass
+class PolicyConfig:
+    """Actor and critic architecture.
+
+    The three actors are sized to about 100k parameters each for three modules (the paper matches
+    them "by adjusting the number of layers and hidden dimensions"); ``m2oe train`` prints them.
+
+    * ``m2oe``: a ``gate_layers``-layer Transformer gate of width ``gate_dim`` and ``num_experts``
+      shared expert MLPs of ``expert_hidden`` (Sec. III-B).  The gate's softmax temperature is
+      *learned*, starting at ``gate_init_temperature``: Eq. 6 divides cosine similarities in
+      [-1, 1] by nothing, which for K = 6 keeps every gate within a factor e² of uniform and makes
+      specialization impossible; a learned scale (as in CLIP) lets the gate sharpen when it helps.
+    * ``transformer``: a Body-Transformer-like encoder of ``transformer_layers`` layers over module
+      tokens with a per-token action head.
+    * ``jointmlp``: an MLP of ``mlp_hidden`` over the padded joint observation.
+
+    Critics: ``m2oe`` and ``transformer`` use an attention critic (an encoder of ``critic_layers``
+    layers of width ``critic_dim``, a masked mean over modules, an MLP head of ``critic_hidden``),
+    so they handle any module count as their actors do; ``jointmlp`` uses an MLP of
+    ``critic_hidden`` over the padded joint observation.
+    """
+
+    kind: str = "m2oe"
+    init_noise_std: float = 1.0
+    # M2oE
+    num_experts: int = 6
+    expert_hidden: tuple[int, ...] = (64, 64)
+    gate_dim: int = 64
+    gate_layers: int = 1
+    gate_heads: int = 4
+    gate_ff_dim: int = 256
+    gate_init_temperature: float = 0.2
+    # Transformer baseline
+    transformer_dim: int = 64
+    transformer_layers: int = 3
+    transformer_heads: int = 4
+    transformer_ff_dim: int = 128
+    # JointMLP baseline
+    mlp_hidden: tuple[int, ...] = (256, 256)
+    # critics
+    critic_dim: int = 64
+    critic_layers: int = 1
+    critic_heads: int = 4
+    critic_ff_dim: int = 128
+    critic_hidden: tuple[int, ...] = (256, 128)
+
+    def __post_init__(self) -> None:
+        o = "PolicyConfig"
+        for name in ("expert_hidden", "mlp_hidden", "critic_hidden"):
+            value = getattr(self, name)
+            if isinstance(value, list):  # from JSON
+                value = tuple(value)
+                setattr(self, name, value)
+            _layer_sizes(o, name, value)
+        _check(o, "kind", self.kind, self.kind in POLICY_KINDS, f"one of {POLICY_KINDS}")
+        _positive(o, "init_noise_std", self.init_noise_std)
+        _positive(o, "gate_init_temperature", self.gate_init_temperature)
+        for name in (
+            "num_experts", "gate_dim", "gate_layers", "gate_heads", "gate_ff_dim",
+            "transformer_dim", "transformer_layers", "transformer_heads", "transformer_ff_dim",
+            "critic_dim", "critic_layers", "critic_heads", "critic_ff_dim",
+        ):  # fmt: skip
+            _positive_int(o, name, getattr(self, name))
+        _divides(o, "gate_dim", self.gate_dim, "gate_heads", self.gate_heads)
+        _divides(o, "transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads)
+        _divides(o, "critic_dim", self.critic_dim, "critic_heads", self.critic_heads)
+
+
+@dataclass
+class PPOConfig:
+    """PPO with the M2oE load-balancing term (Eq. 8–10); rsl_rl's locomotion defaults.
+
+    ``load_balance_coef`` is λ_lb of Eq. 9; the paper gives no value, 0.01 is the usual weight of
+    a mixture-of-experts auxiliary loss.  It only acts on policies that have gates (M2oE).
+    """
+
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.005
+    load_balance_coef: float = 0.01
+    learning_rate: float = 1e-3
+    max_grad_norm: float = 1.0
+    use_clipped_value_loss: bool = True
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    min_learning_rate: float = 1e-5
+    max_learning_rate: float = 1e-2
+
+    def __post_init__(self) -> None:
+        o = "PPOConfig"
+        _positive_int(o, "num_learning_epochs", self.num_learning_epochs)
+        _positive_int(o, "num_mini_batches", self.num_mini_batches)
+        _positive(o, "clip_param", self.clip_param)
+        _unit_interval(o, "gamma", self.gamma)
+        _unit_interval(o, "lam", self.lam)
+        _non_negative(o, "value_loss_coef", self.value_loss_coef)
+        _non_negative(o, "entropy_coef", self.entropy_coef)
+        _non_negative(o, "load_balance_coef", self.load_balance_coef)
+        _positive(o, "learning_rate", self.learning_rate)
+        _positive(o, "max_grad_norm", self.max_grad_norm)
+        _check(o, "use_clipped_value_loss", self.use_clipped_value_loss,
+               isinstance(self.use_clipped_value_loss, bool), "True or False")  # fmt: skip
+        _check(o, "schedule", self.schedule, self.schedule in ("adaptive", "fixed"), "'adaptive' or 'fixed'")
+        _positive(o, "desired_kl", self.desired_kl)
+        _positive(o, "min_learning_rate", self.min_learning_rate)
+        _check(o, "max_learning_rate", self.max_learning_rate,
+               isinstance(self.max_learning_rate, (int, float)) and self.max_learning_rate >= self.min_learning_rate,
+               f"a number >= min_learning_rate = {self.min_learning_rate}")  # fmt: skip
+
+
+@dataclass
+class RunnerConfig:
+    """The training loop: how long, how often to save, how episode statistics are smoothed."""
+
+    num_steps_per_env: int = 24
+    max_iterations: int = 1500
+    save_interval: int = 50
+    seed: int = 0
+    empirical_normalization: bool = True
+    episode_window: int = 100
+
+    def __post_init__(self) -> None:
+        o = "RunnerConfig"
+        _positive_int(o, "num_steps_per_env", self.num_steps_per_env)
+        _positive_int(o, "max_iterations", self.max_iterations)
+        _positive_int(o, "save_interval", self.save_interval)
+        _check(o, "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")
+        _check(o, "empirical_normalization", self.empirical_normalization,
+               isinstance(self.empirical_normalization, bool), "True or False")  # fmt: skip
+        _positive_int(o, "episode_window", self.episode_window)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a config dataclass (tuples become lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
+
+
+def from_dict(cls: type, data: dict[str, Any]) -> Any:
+    """Rebuild a config dataclass from :func:`to_dict`'s output, refusing unknown fields."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field(s) {unknown}; known fields are {sorted(known)}")
+    return cls(**data)

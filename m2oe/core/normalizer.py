@@ -1,0 +1,79 @@
+"""Empirical observation normalization: running per-feature mean and variance.
+
+Module tokens are normalized per feature over *real* modules only (padding would drag every
+statistic towards zero and make them depend on the morphology mix); padded tokens come out as
+zeros.  The statistics are buffers, so they travel in checkpoints with the policy.  Under
+torch.distributed the batch statistics are summed over ranks before they are merged, so every
+rank normalizes identically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import torch
+from torch import nn
+
+Reduce = Callable[[torch.Tensor], torch.Tensor]
+
+
+class RunningMeanStd(nn.Module):
+    """Mean and variance of every feature over all rows ever seen, merged batch by batch."""
+
+    def __init__(self, dim: int, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.eps = eps
+        # float64: the count reaches 1e9 in a long run; float32 would stop moving the mean.
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor, reduce_sum: Reduce | None = None) -> None:
+        """Merge the rows of ``x`` ``[N, dim]``; ``reduce_sum`` sums a tensor over ranks."""
+        x = x.to(torch.float64)
+        stats = torch.cat([x.new_tensor([x.shape[0]]), x.sum(0), (x * x).sum(0)])
+        if reduce_sum is not None:
+            stats = reduce_sum(stats)
+        n, total, total_sq = stats[0], stats[1 : 1 + x.shape[1]], stats[1 + x.shape[1] :]
+        if n == 0:
+            return
+        batch_mean = total / n
+        batch_var = (total_sq / n - batch_mean**2).clamp_min(0.0)
+        new_count = self.count + n
+        delta = batch_mean - self.mean
+        # Chan et al.: combine two (count, mean, M2) summaries.
+        m2 = self.var * self.count + batch_var * n + delta**2 * self.count * n / new_count
+        self.mean += delta * n / new_count
+        self.var.copy_(m2 / new_count)
+        self.count.copy_(new_count)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        mean = self.mean.to(x.dtype)
+        std = torch.sqrt(self.var + self.eps).to(x.dtype)
+        return (x - mean) / std
+
+
+class ObservationNormalizer(nn.Module):
+    """Normalizes an env's observations: module tokens, general obs and the optional critic obs."""
+
+    def __init__(self, module_obs_dim: int, general_obs_dim: int, critic_obs_dim: int = 0) -> None:
+        super().__init__()
+        self.tokens = RunningMeanStd(module_obs_dim)
+        self.general = RunningMeanStd(general_obs_dim)
+        self.critic = RunningMeanStd(critic_obs_dim) if critic_obs_dim > 0 else None
+
+    @torch.no_grad()
+    def update(self, obs: Any, reduce_sum: Reduce | None = None) -> None:
+        """Add a batch of observations (any dataclass with ``tokens``/``general``/``mask``/``critic``)."""
+        self.tokens.update(obs.tokens[obs.mask], reduce_sum)
+        self.general.update(obs.general, reduce_sum)
+        if self.critic is not None:
+            self.critic.update(obs.critic, reduce_sum)
+
+    def forward(self, obs: Any) -> Any:
+        """The same observations, normalized, with padded tokens set to zero."""
+        tokens = self.tokens(obs.tokens) * obs.mask.unsqueeze(-1).to(obs.tokens.dtype)
+        critic = self.critic(obs.critic) if self.critic is not None else obs.critic
+        return dataclasses.replace(obs, tokens=tokens, general=self.general(obs.general), critic=critic)
