@@ -14,6 +14,15 @@ from m2oe.core.policies import build_actor_critic, gate_entropy, load_balancing_
 KINDS = ("m2oe", "jointmlp", "transformer")
 
 
+@pytest.fixture(autouse=True)
+def single_thread():
+    """Tiny tensors: intra-op threads only add synchronization, and on a busy machine they spin."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @dataclass
 class Obs:
     tokens: torch.Tensor

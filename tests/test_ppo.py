@@ -1,0 +1,121 @@
+"""PPO pieces: GAE by hand, gradient flow through M2oE, clipping, the adaptive learning rate."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from m2oe.core.config import PolicyConfig, PPOConfig
+from m2oe.core.policies import PolicyEvaluation, build_actor_critic
+from m2oe.core.ppo import PPO, gaussian_kl
+from m2oe.core.storage import Batch, RolloutStorage, generalized_advantages
+from test_policies import random_obs, single_thread  # noqa: F401 (autouse fixture)
+
+
+def test_gae_matches_a_hand_computed_rollout() -> None:
+    # one env, three steps, the episode ends after step 1; γ = 0.9, λ = 0.8, V(s_3) = 2
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [1.5]])
+    dones = torch.tensor([[False], [True], [False]])
+    returns, advantages = generalized_advantages(rewards, values, dones, torch.tensor([2.0]), 0.9, 0.8)
+    # δ_2 = 3 + 0.9·2 − 1.5 = 3.3;  δ_1 = 2 − 1 = 1 (terminal);  δ_0 = 1 + 0.9·1 − 0.5 = 1.4
+    # A_2 = 3.3;  A_1 = 1;  A_0 = 1.4 + 0.9·0.8·1 = 2.12
+    torch.testing.assert_close(advantages, torch.tensor([[2.12], [1.0], [3.3]]))
+    torch.testing.assert_close(returns, torch.tensor([[2.62], [2.0], [4.8]]))
+
+
+def filled_storage(policy, steps: int = 4, envs: int = 6) -> RolloutStorage:
+    storage = RolloutStorage(steps, envs, 3, 33, 12, 9, 0, "cpu")
+    with torch.no_grad():
+        for t in range(steps):
+            obs = random_obs(batch=envs, seed=t)
+            actions, log_prob, value, mean, _ = policy.act(obs)
+            storage.add(obs, actions, log_prob, value, mean, torch.randn(envs), torch.rand(envs) < 0.2)
+        storage.compute_returns(torch.zeros(envs), 0.99, 0.95)
+    return storage
+
+
+def test_ppo_loss_gradients_reach_keys_gate_and_every_expert() -> None:
+    torch.manual_seed(0)
+    policy = build_actor_critic(PolicyConfig(kind="m2oe"), max_modules=3)
+    ppo = PPO(policy, PPOConfig())
+    batch = next(filled_storage(policy).mini_batches(1, 1))
+    terms = ppo.losses(batch, policy.evaluate(batch, batch.actions))
+    assert set(terms) == {"surrogate", "value", "entropy", "load_balance"}
+    ppo.total_loss(terms).backward()
+    actor = policy.actor
+    assert actor.expert_keys.grad.abs().sum(-1).min() > 0  # every key
+    assert actor.log_gate_scale.grad.abs() > 0
+    for name, p in actor.gate_encoder.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+    for layer, w in enumerate(actor.experts.weights):
+        per_expert = w.grad.abs().flatten(1).sum(-1)
+        assert torch.all(per_expert > 0), f"layer {layer}: {per_expert}"
+    assert policy.log_std.grad.abs().sum() > 0
+
+
+def test_update_improves_the_surrogate_and_changes_every_actor_kind() -> None:
+    for kind in ("m2oe", "jointmlp", "transformer"):
+        torch.manual_seed(0)
+        policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3)
+        storage = filled_storage(policy)
+        ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=2))
+        before = [p.detach().clone() for p in policy.parameters()]
+        stats = ppo.update(storage)
+        assert {"surrogate", "value", "entropy", "kl", "learning_rate", "action_std"} <= set(stats)
+        assert ("load_balance" in stats) == (kind == "m2oe")
+        assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+        assert any(not torch.equal(a, b) for a, b in zip(before, policy.parameters()))
+        # the rollout's own advantages are now more likely (surrogate below its value at ratio 1)
+        batch = next(storage.mini_batches(1, 1))
+        with torch.no_grad():
+            after = ppo.losses(batch, policy.evaluate(batch, batch.actions))["surrogate"]
+        assert after < -batch.advantages.mean() + 1e-6
+
+
+def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
+    ppo = PPO(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1), PPOConfig(clip_param=0.2))
+    zeros = torch.zeros(2)
+    batch = Batch(
+        tokens=torch.zeros(2, 1, 33), general=torch.zeros(2, 12), mask=torch.ones(2, 1, dtype=torch.bool),
+        critic=None, actions=torch.zeros(2, 1, 9), log_prob=zeros, mean=torch.zeros(2, 1, 9), value=zeros,
+        returns=zeros, advantages=torch.tensor([1.0, 1.0]),
+    )  # fmt: skip
+    new_log_prob = torch.log(torch.tensor([1.5, 1.1])).requires_grad_()  # ratios 1.5 (clipped), 1.1
+    ev = PolicyEvaluation(new_log_prob, torch.zeros(2), zeros, torch.zeros(2, 1, 9), None)
+    ppo.losses(batch, ev)["surrogate"].backward()
+    assert new_log_prob.grad[0] == 0 and new_log_prob.grad[1] < 0
+
+
+def test_adaptive_learning_rate_follows_rsl_rl_schedule() -> None:
+    policy = build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1)
+    ppo = PPO(policy, PPOConfig(learning_rate=1e-3, desired_kl=0.01))
+    ppo.adapt_learning_rate(0.05)
+    assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
+    ppo.adapt_learning_rate(0.01)  # inside [desired/2, 2·desired]: unchanged
+    assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
+    ppo.adapt_learning_rate(0.001)
+    assert ppo.learning_rate == pytest.approx(1e-3)
+    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
+    for _ in range(50):
+        ppo.adapt_learning_rate(1.0)
+    assert ppo.learning_rate == pytest.approx(1e-5)  # floor
+
+
+def test_gaussian_kl_ignores_padded_modules() -> None:
+    mean = torch.zeros(1, 2, 9)
+    moved = mean.clone()
+    moved[0, 1] = 3.0
+    std = torch.ones(9)
+    mask = torch.tensor([[True, False]])
+    assert gaussian_kl(mean, std, moved, std, mask) == 0
+    torch.testing.assert_close(gaussian_kl(mean, std, moved, std, ~mask), torch.tensor([9 * 4.5]))
+
+
+def test_bad_ppo_config_names_field_value_and_expectation() -> None:
+    with pytest.raises(ValueError, match=r"PPOConfig.gamma = 1.5 is invalid; expected a number in \[0, 1\]"):
+        PPOConfig(gamma=1.5)
+    with pytest.raises(ValueError, match=r"PPOConfig.schedule = 'cosine'"):
+        PPOConfig(schedule="cosine")
+    with pytest.raises(ValueError, match=r"PPOConfig.num_mini_batches = 0"):
+        PPOConfig(num_mini_batches=0)
