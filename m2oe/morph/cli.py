@@ -1,0 +1,40 @@
+"""``m2oe compose``: write a morphology's USD stage, or list what composes."""
+
+from __future__ import annotations
+
+import argparse
+
+from m2oe.morph.compose import PRESET_MODULES, PRESETS, TOPOLOGIES, compose
+from m2oe.morph.modules import MODULE_TYPES
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.list:
+        print("module types:")
+        for t in MODULE_TYPES.values():
+            print(f"  {t.name:10s} {t.description}  ({t.asset_path})")
+        print("presets:")
+        for name, modules in PRESET_MODULES.items():
+            m = PRESETS[name]
+            print(f"  {name:10s} {' '.join(modules):16s} {m.topology:6s} obs {m.obs_dim}, actions {m.action_dim}, "
+                  f"{m.total_mass:.1f} kg")
+        print(f"topologies: {', '.join(TOPOLOGIES)}")
+        return 0
+    if not args.modules:
+        raise ValueError("name the modules to compose (e.g. 'm2oe compose arm arm arm -o tricycle.usda'), or use --list")
+    morphology = compose(args.modules, args.topology, args.name)
+    out = args.output or f"{morphology.name}.usda"
+    morphology.save(out)
+    print(f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {morphology.obs_dim}, "
+          f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}")
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("compose", help="compose modules into a morphology and write its USD stage")
+    p.add_argument("modules", nargs="*", help="module type names, e.g. arm arm arm")
+    p.add_argument("--topology", choices=TOPOLOGIES, help="default: 1 module single, 2 chain, 3+ star")
+    p.add_argument("--name", help="morphology name (default: the preset's, or e.g. star4_arm)")
+    p.add_argument("-o", "--output", help="output .usda/.usd path (default: <name>.usda)")
+    p.add_argument("--list", action="store_true", help="list module types, presets and topologies")
+    p.set_defaults(func=_run)
