@@ -43,12 +43,14 @@ class TerrainSpec:
     wavelength: float = 3.0
     env_spacing: float = 6.0
     layer_spacing: float = 10.0
+    border: float = 10.0
+    """How far (m) each layer extends beyond the outermost env origins."""
     friction: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("flat", "wave"):
             raise ValueError(f"terrain kind {self.kind!r} is unknown; expected 'flat' or 'wave'")
-        for name in ("wavelength", "env_spacing", "layer_spacing"):
+        for name in ("wavelength", "env_spacing", "layer_spacing", "border"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"terrain {name} must be > 0, got {getattr(self, name)!r}")
         if self.amplitude < 0:

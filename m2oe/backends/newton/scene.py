@@ -1,0 +1,244 @@
+"""A Newton scene: ``E`` homogeneous worlds, each holding one robot of every morphology on its layer.
+
+Build: each morphology's USD stage is imported once (:func:`import_robot`), the robots are stacked
+into one world builder at their layer heights, the world is replicated at the env origins of
+:class:`TerrainLayers`, and the global terrain is added once.  Step: ``decimation`` MuJoCo substeps,
+the overflow monitor and the contact sensors, captured as one CUDA graph on GPU devices; then a
+batched health check and a refresh of every group's tensors.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import newton
+import numpy as np
+import torch
+import warp as wp
+from newton.sensors import SensorContact
+
+from m2oe.backends.base import Scene, SceneSpec
+from m2oe.backends.newton.group import NewtonRobotGroup, StateViews
+from m2oe.backends.newton.robot import RobotIndices, import_robot
+from m2oe.backends.newton.solver import OverflowMonitor, make_solver
+from m2oe.backends.newton.terrain import TerrainLayers
+
+# Control steps between two reads of the overflow bits (each read waits for the device).
+_OVERFLOW_CHECK_INTERVAL = 50
+
+
+class NewtonScene(Scene):
+    """A built Newton model with its MuJoCo-Warp solver, states and per-morphology groups."""
+
+    def __init__(self, spec: SceneSpec):
+        if spec.differentiable:
+            raise ValueError(
+                "differentiable=True is not supported by the Newton backend's MuJoCo-Warp solver; "
+                "expected differentiable=False"
+            )
+        self.spec = spec
+        self.wp_device = wp.get_device(spec.device)
+        self.torch_device = torch.device(str(self.wp_device))
+        e, g = spec.num_envs, len(spec.morphologies)
+        self.terrain = TerrainLayers(spec.terrain, num_layers=g, num_envs=e)
+
+        self.model, world_indices, counts = self._build_model()
+        self._check_layout(counts)
+        self.solver = make_solver(self.model, e, spec.solver)
+        kinds = self.solver.ObservableKind
+        self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.wp_device)
+        self._obs_substep = self.solver.observables(kinds={kinds.OVERFLOW})
+        self._obs_last = self.solver.observables(
+            contacts=self.contacts, kinds={kinds.OVERFLOW, kinds.QFRC_ACTUATOR, kinds.CONTACT_F}
+        )
+        self.overflow = OverflowMonitor(e, self.wp_device)
+        self._steps_taken = 0
+        self._steps_since_check = 0
+        self._overflow_reported = False
+
+        self.states = (self.model.state(), self.model.state())
+        self.control = self.model.control()
+        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.states[0])
+        self._views = self._make_views(counts)
+        self._sensors = [self._make_sensor(idx, counts[2]) for idx in world_indices]
+        self._world_mask = torch.zeros(e + 1, dtype=torch.bool, device=self.torch_device)
+        self._articulation_mask = torch.zeros(e * g, dtype=torch.bool, device=self.torch_device)
+        self._initial_target_q = self._views.target_q.clone()
+        self._initial_target_qd = self._views.target_qd.clone()
+
+        origins = torch.as_tensor(self.terrain.env_origins(), dtype=torch.float32, device=self.torch_device)
+        self.env_origins = origins  # [L, E, 3]
+        self.groups = [
+            NewtonRobotGroup(
+                morphology=m,
+                indices=idx,
+                origins=origins[k],
+                views=self._views,
+                contact_force=wp.to_torch(self._sensors[k].total_force).view(e, len(idx.undesired_bodies), 3),
+                sync_reset=self._sync_reset,
+                group_index=k,
+            )
+            for k, (m, idx) in enumerate(zip(spec.morphologies, world_indices))
+        ]
+        self.graph = self._capture() if self.wp_device.is_cuda else None
+        self._refresh(torch.zeros(e, dtype=torch.bool, device=self.torch_device))
+
+    # --- building -------------------------------------------------------------------------
+    def _build_model(self) -> tuple[newton.Model, list[RobotIndices], tuple[int, int, int]]:
+        """Model, world-local indices of each robot, and ``(coords, dofs, bodies)`` per world."""
+        world = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(world)
+        indices = []
+        for layer, (morphology, z) in enumerate(zip(self.spec.morphologies, self.terrain.layer_z)):
+            robot, idx = import_robot(morphology, layer)
+            indices.append(idx.shifted(world.joint_coord_count, world.joint_dof_count, world.body_count))
+            world.add_builder(robot, xform=wp.transform((0.0, 0.0, float(z)), wp.quat_identity()))
+        counts = (world.joint_coord_count, world.joint_dof_count, world.body_count)
+
+        scene = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(scene)
+        self.terrain.add_to(scene)
+        origin_xy = self.terrain.env_xy
+        origin_z = self.terrain.height(origin_xy[:, 0], origin_xy[:, 1])
+        xforms = [wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)]
+        scene.replicate(world, copy_count=len(xforms), xforms=xforms)
+        return scene.finalize(device=self.wp_device), indices, counts
+
+    def _check_layout(self, counts: tuple[int, int, int]) -> None:
+        """The views below assume contiguous homogeneous worlds and no global bodies or joints."""
+        e = self.spec.num_envs
+        got = (self.model.joint_coord_count, self.model.joint_dof_count, self.model.body_count)
+        want = tuple(e * c for c in counts)
+        if got != want or self.model.world_count != e:
+            raise RuntimeError(
+                f"model has {self.model.world_count} worlds and (coords, dofs, bodies) = {got}; "
+                f"expected {e} worlds and {want}"
+            )
+        labels = self.model.articulation_label
+        roots = [m.root_prim for m in self.spec.morphologies]
+        if [labels[i] for i in range(len(roots))] != roots:
+            raise RuntimeError(f"articulations of world 0 are {labels[: len(roots)]}; expected {roots}")
+
+    def _make_views(self, counts: tuple[int, int, int]) -> StateViews:
+        e, (nq, nd, nb) = self.spec.num_envs, counts
+        s = self.states[0]
+        return StateViews(
+            joint_q=wp.to_torch(s.joint_q).view(e, nq),
+            joint_qd=wp.to_torch(s.joint_qd).view(e, nd),
+            body_q=wp.to_torch(s.body_q).view(e, nb, 7),
+            body_qd=wp.to_torch(s.body_qd).view(e, nb, 6),
+            actuator_force=wp.to_torch(self._obs_last.qfrc_actuator).view(e, nd),
+            target_q=wp.to_torch(self.control.joint_target_q).view(e, nq),
+            target_qd=wp.to_torch(self.control.joint_target_qd).view(e, nd),
+        )
+
+    def _make_sensor(self, idx: RobotIndices, bodies_per_world: int) -> SensorContact:
+        """Total contact force on each undesired body, rows env-major: ``[E * B_u]``."""
+        worlds = np.arange(self.spec.num_envs)[:, None] * bodies_per_world
+        bodies = (worlds + idx.undesired_bodies[None, :]).reshape(-1)
+        return SensorContact(self.model, sensing_bodies=bodies.tolist(), request_contact_attributes=False)
+
+    # --- stepping -------------------------------------------------------------------------
+    def _simulate(self) -> None:
+        """One control step: ``decimation`` substeps; ``states[0]`` holds the result."""
+        n = self.spec.decimation
+        for i in range(n):
+            last = i == n - 1
+            obs = self._obs_last if last else self._obs_substep
+            self.solver.step(
+                self.states[i % 2],
+                self.states[(i + 1) % 2],
+                self.control,
+                self.contacts if last else None,
+                self.spec.dt,
+                observables=obs,
+            )
+            self.overflow.collect(obs.overflow)
+        if n % 2 == 1:
+            self.states[0].assign(self.states[1])
+        for sensor in self._sensors:
+            sensor.update(None, self.contacts, observables=self._obs_last)
+
+    def _capture(self) -> wp.Graph:
+        with wp.ScopedCapture(device=self.wp_device) as capture:
+            self._simulate()
+        return capture.graph
+
+    def step(self) -> None:
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            self._simulate()
+        self._refresh(self._quarantine_nonfinite())
+        self._steps_taken += 1
+        self._steps_since_check += 1
+        if self._steps_taken == 1 or self._steps_since_check >= _OVERFLOW_CHECK_INTERVAL:
+            self.check_overflow()
+
+    def _refresh(self, nonfinite_worlds: torch.Tensor) -> None:
+        for group in self.groups:
+            group.refresh(nonfinite_worlds)
+
+    def _quarantine_nonfinite(self) -> torch.Tensor:
+        """Find worlds whose state is not finite and put them back to the initial state.
+
+        Batched and without a host sync: the masked reset runs every step, on no worlds mostly.
+        The groups report these worlds through ``nonfinite`` (reading zeros) until reset.
+        """
+        v = self._views
+        finite = (
+            torch.isfinite(v.joint_q).all(1)
+            & torch.isfinite(v.joint_qd).all(1)
+            & torch.isfinite(v.body_q).flatten(1).all(1)
+            & torch.isfinite(v.body_qd).flatten(1).all(1)
+        )
+        bad = ~finite
+        self._world_mask[:-1] = bad
+        self.solver.reset(self.states[0], world_mask=wp.from_torch(self._world_mask))
+        self._articulation_mask.copy_(bad.repeat_interleave(len(self.groups)))
+        newton.eval_fk(
+            self.model, self.states[0].joint_q, self.states[0].joint_qd, self.states[0],
+            mask=wp.from_torch(self._articulation_mask),
+        )
+        keep = ~bad[:, None]
+        v.target_q.copy_(torch.where(keep, v.target_q, self._initial_target_q))
+        v.target_qd.copy_(torch.where(keep, v.target_qd, self._initial_target_qd))
+        v.actuator_force.masked_fill_(bad[:, None], 0.0)
+        return bad
+
+    def _sync_reset(self, env_ids: torch.Tensor, group_index: int) -> None:
+        """After a group wrote joint state for ``env_ids``: clear MuJoCo's per-world buffers and
+        recompute that group's body poses there."""
+        self._world_mask.zero_()
+        self._world_mask[env_ids] = True
+        self.solver.reset(self.states[0], world_mask=wp.from_torch(self._world_mask), flags=0)
+        self._articulation_mask.zero_()
+        self._articulation_mask[env_ids * len(self.groups) + group_index] = True
+        s = self.states[0]
+        newton.eval_fk(self.model, s.joint_q, s.joint_qd, s, mask=wp.from_torch(self._articulation_mask))
+
+    def check_overflow(self) -> np.ndarray:
+        """Worlds whose MuJoCo-Warp buffers overflowed since the last check, as ``[E]`` bitmasks.
+
+        Warns on the first overflow: MuJoCo-Warp then drops contacts or constraint rows silently.
+        """
+        self._steps_since_check = 0
+        bits = self.overflow.bits.numpy().copy()
+        self.overflow.clear()
+        if bits.any() and not self._overflow_reported:
+            self._overflow_reported = True
+            flags = newton.solvers.SolverMuJoCo.OverflowBits
+            warnings.warn(
+                f"MuJoCo-Warp buffers overflowed in {int((bits != 0).sum())} of {bits.size} worlds "
+                f"(bits {sorted({str(flags(int(b))) for b in bits[bits != 0]})}) with nconmax="
+                f"{self.solver.mjw_data.naconmax // self.spec.num_envs}, njmax={self.solver.mjw_data.njmax}; "
+                "raise them through SceneSpec.solver={'nconmax': ..., 'njmax': ...}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return bits
+
+    def close(self) -> None:
+        self.graph = None
+        self.groups = []
+        self.solver = None

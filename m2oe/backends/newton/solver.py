@@ -1,0 +1,99 @@
+"""MuJoCo-Warp for every device, with constraint buffers sized from the robots' own shapes.
+
+Why MuJoCo-Warp on the CPU too: the MuJoCo C library (``use_mujoco_cpu=True``) steps only world 0
+of a multi-world model (Newton 1.8: "only the template world is simulated when separate_worlds=True"),
+so its speed on a multi-env scene is the speed of simulating one env and dropping the rest.  The
+alternative, all envs in one MuJoCo world, needs a different layout and collision filtering per env
+and took minutes to compile for 64 three-module robots.  MuJoCo-Warp on the CPU device runs the
+same code path as on CUDA, so CPU tests check what the GPU trains on.  ``use_mujoco_cpu=True`` is
+accepted for a single env, where it is correct.
+
+Buffer sizing: MuJoCo-Warp's automatic ``nconmax``/``njmax`` overflow for multi-module robots and
+then drop constraints silently.  :func:`buffer_sizes` bounds them from what can touch: every
+collision shape of every robot resting on its terrain with the most contact points its geometry
+type produces against a box or heightfield, plus the same again for contacts between a robot's own
+links.  ``njmax`` then holds every row those contacts can create, plus joint limits.  The run-time
+check is :class:`OverflowMonitor`, which ORs MuJoCo-Warp's per-world overflow bits over every
+substep inside the (graph-captured) control step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import newton
+import numpy as np
+import warp as wp
+
+# Most contact points MuJoCo produces for one geom against a box or heightfield cell, by Newton
+# geometry type (multi-CCD off): a box face-to-face gives 4 (8 in box-box edge cases), a cylinder
+# rim up to 4, a capsule lying flat 2, a sphere 1.  Unknown convex types get the box's bound.
+_CONTACTS_PER_SHAPE = {
+    newton.GeoType.SPHERE: 1,
+    newton.GeoType.CAPSULE: 2,
+    newton.GeoType.CYLINDER: 4,
+    newton.GeoType.BOX: 8,
+}
+_DEFAULT_CONTACTS_PER_SHAPE = 8
+# Rows per contact in the constraint system: a pyramidal cone of condim 3 has 2 * (3 - 1) facets.
+_ROWS_PER_CONTACT = 4
+
+
+def buffer_sizes(model: newton.Model) -> tuple[int, int]:
+    """``(nconmax, njmax)`` per world for ``model``, an upper bound from its shapes and limits."""
+    world = model.shape_world.numpy()
+    body = model.shape_body.numpy()
+    types = model.shape_type.numpy()
+    groups = model.shape_collision_group.numpy()
+    in_world0 = (world == 0) & (body >= 0) & (groups != 0)
+    per_shape = np.array([_CONTACTS_PER_SHAPE.get(newton.GeoType(t), _DEFAULT_CONTACTS_PER_SHAPE) for t in types[in_world0]])
+    ground = int(per_shape.sum())
+    self_contacts = ground  # links touching links: as many points again, a generous allowance
+    nconmax = ground + self_contacts
+
+    # Each DoF adds at most one active limit row and one friction-loss row.
+    dofs_per_world = model.joint_dof_count // model.world_count
+    njmax = _ROWS_PER_CONTACT * nconmax + 2 * dofs_per_world
+    return nconmax, njmax
+
+
+def make_solver(model: newton.Model, num_envs: int, options: dict[str, Any]) -> newton.solvers.SolverMuJoCo:
+    """Build the MuJoCo solver for ``model``; ``options`` are passed to :class:`SolverMuJoCo` unchanged.
+
+    ``njmax``/``nconmax`` default to :func:`buffer_sizes`; pass them in ``options`` to override.
+    The constraint Jacobian defaults to sparse: with three robots (about 75 DoFs) in a world the
+    dense one made a CPU step 1.5x slower, and the bounds above leave most rows unused.
+    """
+    options = dict(options)
+    if options.get("use_mujoco_cpu") and num_envs != 1:
+        raise ValueError(
+            f"solver option use_mujoco_cpu=True simulates only world 0 of a multi-world model; "
+            f"got num_envs={num_envs}, expected 1 (or leave use_mujoco_cpu unset for MuJoCo-Warp)"
+        )
+    nconmax, njmax = buffer_sizes(model)
+    options.setdefault("nconmax", nconmax)
+    options.setdefault("njmax", njmax)
+    options.setdefault("jacobian", "sparse")
+    return newton.solvers.SolverMuJoCo(model, **options)
+
+
+@wp.kernel
+def _or_into(src: wp.array[wp.int32], dst: wp.array[wp.int32]):
+    w = wp.tid()
+    dst[w] = dst[w] | src[w]
+
+
+class OverflowMonitor:
+    """Per-world OR of MuJoCo-Warp's overflow bits since the last :meth:`clear`.
+
+    :meth:`collect` is a kernel launch, so it can sit inside a captured CUDA graph.
+    """
+
+    def __init__(self, world_count: int, device: wp.Device):
+        self.bits = wp.zeros(world_count, dtype=wp.int32, device=device)
+
+    def collect(self, overflow: wp.array) -> None:
+        wp.launch(_or_into, dim=self.bits.shape[0], inputs=[overflow, self.bits], device=self.bits.device)
+
+    def clear(self) -> None:
+        self.bits.zero_()
