@@ -1,0 +1,8 @@
+"""A MuJoCo (CPU) backend for m2oe, installed and found the way any third-party backend would be.
+
+See the README next to this package for how it registers itself.
+"""
+
+from m2oe_mujoco.backend import MujocoBackend
+
+__all__ = ["MujocoBackend"]

@@ -1,0 +1,213 @@
+"""The MuJoCo scene: for each morphology one compiled model, and every env a row of a state array.
+
+Stepping is :func:`mujoco.rollout`: one call per morphology advances all its envs ``decimation``
+physics steps on a thread pool in C++, so nothing loops over envs in Python and the work spreads
+over every core (the Python bindings hold the GIL in ``mj_step``, so Python threads would not).
+Each env keeps its own ``MjData``-free state row (``mjSTATE_FULLPHYSICS``); the pool's ``MjData``
+are scratch.  Envs never meet: each one is simulated alone on its own copy of the terrain.
+
+Readings come from that state (root pose and velocities, joints: exact at the returned state) and
+from sensors (torques, module positions, contact forces), which MuJoCo evaluates at the start of
+each physics step, so the latter describe the state one physics step (``dt``) before the returned
+one, as they do in any ``mj_step`` loop.  Joint torques are averaged over the control step.
+"""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+import torch
+from mujoco import rollout
+
+from m2oe.backends.base import RobotGroup, Scene, SceneSpec
+from m2oe.morph import JOINTS_PER_MODULE, Morphology
+from m2oe_mujoco.build import build_model
+from m2oe_mujoco.model import default_qpos
+from m2oe_mujoco.terrain import env_origins
+
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_ARM = JOINTS_PER_MODULE - 2  # the last two joints of a module are wheels
+
+
+def _rotate_inverse(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v [E, 3]`` expressed in the frames of unit quaternions ``quat_wxyz [E, 4]``."""
+    w, u = quat_wxyz[:, :1], quat_wxyz[:, 1:]
+    t = 2.0 * np.cross(v, u)
+    return v + w * t + np.cross(t, u)
+
+
+def _rotate(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    conj = quat_wxyz * np.array([1.0, -1.0, -1.0, -1.0])
+    return _rotate_inverse(conj, v)
+
+
+class MujocoRobotGroup(RobotGroup):
+    """All envs of one morphology: one ``MjModel``, a state row, a control row and readings per env."""
+
+    def __init__(self, morphology: Morphology, spec: SceneSpec, pool: rollout.Rollout, nthread: int):
+        self.morphology = morphology
+        self.num_envs = spec.num_envs
+        self.device = torch.device("cpu")
+        self.model, self._sensors = build_model(morphology, spec)
+        self._pool = pool
+        self._decimation = spec.decimation
+        self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
+        self.origins = torch.from_numpy(env_origins(spec.terrain, spec.num_envs))
+        """Each env's origin in this model's world, ``[E, 3]`` (m)."""
+
+        m = self.model
+        qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        qvel_at = qpos_at + m.nq
+        root = m.joint(f"{morphology.root_body}/root")
+        joints = [m.joint(p) for p in morphology.joint_paths]
+        self._root_q = qpos_at + root.qposadr[0] + np.arange(7)  # position, quaternion wxyz
+        self._root_v = qvel_at + root.dofadr[0] + np.arange(6)  # world linear, local angular
+        self._joint_q = qpos_at + np.array([j.qposadr[0] for j in joints])
+        self._joint_v = qvel_at + np.array([j.dofadr[0] for j in joints])
+        self._arm = (np.arange(len(joints)) % JOINTS_PER_MODULE) < _ARM
+
+        data = self._data[0]
+        data.qpos[:] = default_qpos(m, morphology)
+        self._default_state = np.empty(mujoco.mj_stateSize(m, _STATE))
+        mujoco.mj_getState(m, data, self._default_state, _STATE)
+        shape = (self.num_envs, len(self._default_state))
+        self._state = np.broadcast_to(self._default_state, shape).copy()
+        self._ctrl = np.zeros((self.num_envs, m.nu))
+        self._sensordata = np.zeros((self.num_envs, m.nsensordata))
+        self._torque = np.zeros((self.num_envs, m.nu))
+        self._nonfinite = np.zeros(self.num_envs, dtype=bool)
+        self.reset(torch.arange(self.num_envs))
+
+    # --- stepping ------------------------------------------------------------------------------
+    def advance(self) -> None:
+        """Step every env ``decimation`` physics steps with the held targets."""
+        ctrl = np.repeat(self._ctrl[:, None, :], self._decimation, axis=1)
+        states, sensordata = self._pool.rollout(self.model, self._data, self._state, ctrl, nstep=self._decimation)
+        self._state[:] = states[:, -1]
+        self._sensordata[:] = sensordata[:, -1]
+        self._torque[:] = sensordata[:, :, self._sensors.torque].mean(axis=1)
+        broken = ~(np.isfinite(states).all(axis=(1, 2)) & np.isfinite(sensordata).all(axis=(1, 2)))
+        self._nonfinite |= broken
+        # A broken env idles at the default state until it is reset; its readings stay zero.
+        self._state[self._nonfinite] = self._default_state
+        self._refresh()
+
+    def _evaluate(self, env_ids: np.ndarray) -> None:
+        """Sensor readings of ``env_ids`` at their current state (after a reset)."""
+        m, data = self.model, self._data[0]
+        for e in env_ids:
+            mujoco.mj_setState(m, data, self._state[e], _STATE)
+            data.ctrl[:] = self._ctrl[e]
+            mujoco.mj_forward(m, data)
+            self._sensordata[e] = data.sensordata
+            self._torque[e] = data.sensordata[self._sensors.torque]
+
+    def _refresh(self) -> None:
+        """Rebuild the torch readings from the state and sensor arrays."""
+        s, d, e = self._state, self._sensordata, self.num_envs
+        quat = s[:, self._root_q[3:]]
+        lin_w, ang_b = s[:, self._root_v[:3]], s[:, self._root_v[3:]]
+        gravity = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (e, 3))
+        readings = {
+            "joint_pos": s[:, self._joint_q].reshape(e, -1, JOINTS_PER_MODULE),
+            "joint_vel": s[:, self._joint_v].reshape(e, -1, JOINTS_PER_MODULE),
+            "joint_torque": self._torque.reshape(e, -1, JOINTS_PER_MODULE),
+            "module_base_pos_b": d[:, self._sensors.base_pos],
+            "ee_pos_b": d[:, self._sensors.ee_pos],
+            "root_pos_w": s[:, self._root_q[:3]] - self.origins.numpy(),
+            "root_quat_w": quat[:, [1, 2, 3, 0]],
+            "root_lin_vel_w": lin_w,
+            "root_ang_vel_w": _rotate(quat, ang_b),
+            "root_lin_vel_b": _rotate_inverse(quat, lin_w),
+            "root_ang_vel_b": ang_b,
+            "projected_gravity_b": _rotate_inverse(quat, gravity),
+            "undesired_contact_force": np.linalg.norm(d[:, self._sensors.contact_force], axis=-1),
+        }
+        self._readings = {}
+        for name, value in readings.items():
+            value = np.array(value, dtype=np.float32)
+            value[self._nonfinite] = 0.0
+            self._readings[name] = torch.from_numpy(value)
+
+    # --- the RobotGroup contract ----------------------------------------------------------------
+    joint_pos = property(lambda self: self._readings["joint_pos"])
+    joint_vel = property(lambda self: self._readings["joint_vel"])
+    joint_torque = property(lambda self: self._readings["joint_torque"])
+    module_base_pos_b = property(lambda self: self._readings["module_base_pos_b"])
+    ee_pos_b = property(lambda self: self._readings["ee_pos_b"])
+    root_pos_w = property(lambda self: self._readings["root_pos_w"])
+    root_quat_w = property(lambda self: self._readings["root_quat_w"])
+    root_lin_vel_w = property(lambda self: self._readings["root_lin_vel_w"])
+    root_ang_vel_w = property(lambda self: self._readings["root_ang_vel_w"])
+    root_lin_vel_b = property(lambda self: self._readings["root_lin_vel_b"])
+    root_ang_vel_b = property(lambda self: self._readings["root_ang_vel_b"])
+    projected_gravity_b = property(lambda self: self._readings["projected_gravity_b"])
+    undesired_contact_force = property(lambda self: self._readings["undesired_contact_force"])
+
+    @property
+    def nonfinite(self) -> torch.Tensor:
+        """``[E]``: the env went non-finite in a step since its last reset."""
+        return torch.from_numpy(self._nonfinite.copy())
+
+    def set_targets(self, targets: torch.Tensor) -> None:
+        expected = (self.num_envs, self.num_modules, JOINTS_PER_MODULE)
+        if tuple(targets.shape) != expected:
+            raise ValueError(f"targets of {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}")
+        self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_envs, -1).numpy()
+
+    def reset(self, env_ids: torch.Tensor, root_pos: torch.Tensor | None = None, root_quat: torch.Tensor | None = None,
+              joint_pos: torch.Tensor | None = None, joint_vel: torch.Tensor | None = None) -> None:
+        ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
+        n, m = len(ids), self.morphology
+
+        def given(value: torch.Tensor | None, default: np.ndarray, name: str) -> np.ndarray:
+            shape = (n, *np.shape(default))
+            if value is None:
+                return np.broadcast_to(default, shape)
+            value = value.detach().to("cpu", torch.float64).numpy()
+            if value.shape != shape:
+                raise ValueError(f"reset {name} of {m.name!r} has shape {value.shape}; expected {shape}")
+            return value
+
+        pos = given(root_pos, m.default_root_pos, "root_pos") + self.origins.numpy()[ids]
+        quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
+        q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
+        qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
+        state = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
+        state[:, self._root_q] = np.concatenate([pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)], axis=1)
+        state[:, self._joint_q] = q
+        state[:, self._joint_v] = qd
+        self._state[ids] = state
+        self._ctrl[ids] = np.where(self._arm, q, 0.0)
+        self._nonfinite[ids] = False
+        self._evaluate(ids)
+        self._refresh()
+
+
+class MujocoScene(Scene):
+    """``num_envs`` worlds of every morphology in ``spec``, simulated by MuJoCo on the CPU."""
+
+    def __init__(self, spec: SceneSpec, nthread: int | None = None):
+        if torch.device(spec.device).type != "cpu":
+            raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
+        if spec.differentiable:
+            raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False "
+                             "(use the newton backend's Featherstone or SemiImplicit solver)")
+        self.spec = spec
+        if nthread is None:
+            nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        nthread = min(nthread, spec.num_envs) if nthread > 1 else 0  # 0: run on the calling thread
+        self._pool = rollout.Rollout(nthread=nthread)
+        self.groups = [MujocoRobotGroup(m, spec, self._pool, nthread) for m in spec.morphologies]
+
+    def step(self) -> None:
+        for group in self.groups:
+            group.advance()
+
+    def close(self) -> None:
+        self._pool.close()
+        self.groups = []
