@@ -1,0 +1,82 @@
+"""The velocity command each env is asked to track, as in Isaac Lab's uniform velocity command.
+
+Each env holds ``(v_x, v_y, ω_z)``.  It is drawn at reset and again whenever the env's resampling
+timer runs out.  Heading envs draw a heading target instead of ``ω_z`` and turn towards it with a
+proportional yaw command; standing envs are commanded zero.  An evaluation can fix the command
+(:meth:`VelocityCommand.set_fixed`), e.g. the paper's (0.8, 0) m/s with the heading along world X.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from m2oe.core.math_utils import wrap_to_pi
+from m2oe.core.task_config import CommandsConfig
+
+
+class VelocityCommand:
+    """Commands of ``num_envs`` envs, drawn from ``generator``."""
+
+    def __init__(self, num_envs: int, cfg: CommandsConfig, device: torch.device, generator: torch.Generator) -> None:
+        self.cfg = cfg
+        self.device = device
+        self.generator = generator
+        self.command = torch.zeros(num_envs, 3, device=device)
+        """``[E, 3]``: v_x, v_y (root frame, m/s), ω_z (rad/s)."""
+        self.heading_target = torch.zeros(num_envs, device=device)
+        self.is_heading = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        self.is_standing = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        self.time_left = torch.zeros(num_envs, device=device)
+
+    def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
+        low, high = bounds
+        return low + (high - low) * torch.rand(n, generator=self.generator, device=self.device)
+
+    def resample(self, env_ids: torch.Tensor) -> None:
+        """Draw new commands (and timers) for ``env_ids``."""
+        n = env_ids.numel()
+        if n == 0:
+            return
+        cfg = self.cfg
+        self.time_left[env_ids] = self._uniform(n, cfg.resampling_time_s)
+        if cfg.fixed_command is not None:
+            vx, vy, heading = cfg.fixed_command
+            self.command[env_ids, 0], self.command[env_ids, 1] = vx, vy
+            self.heading_target[env_ids] = heading
+            self.is_heading[env_ids], self.is_standing[env_ids] = True, False
+            return
+        self.command[env_ids, 0] = self._uniform(n, cfg.lin_vel_x)
+        self.command[env_ids, 1] = self._uniform(n, cfg.lin_vel_y)
+        self.command[env_ids, 2] = self._uniform(n, cfg.ang_vel_z)
+        self.heading_target[env_ids] = self._uniform(n, cfg.heading)
+        self.is_heading[env_ids] = torch.rand(n, generator=self.generator, device=self.device) < cfg.rel_heading_envs
+        self.is_standing[env_ids] = torch.rand(n, generator=self.generator, device=self.device) < cfg.rel_standing_envs
+
+    def update(self, dt: float, yaw: torch.Tensor) -> None:
+        """Advance timers by ``dt``, resampling those due within half a step (so rounding in the
+        sum of steps does not delay a resample by one), then set heading envs' ``ω_z`` from their
+        current ``yaw`` ``[E]`` (rad) and zero the standing envs."""
+        self.time_left -= dt
+        self.resample((self.time_left < 0.5 * dt).nonzero(as_tuple=False).squeeze(-1))
+        error = wrap_to_pi(self.heading_target - yaw)
+        low, high = self.cfg.ang_vel_z
+        turn = (self.cfg.heading_stiffness * error).clamp(low, high)
+        self.command[:, 2] = torch.where(self.is_heading, turn, self.command[:, 2])
+        self.command[self.is_standing] = 0.0
+
+    def set_fixed(self, command: tuple[float, float, float] | None) -> None:
+        """Fix every env's command to ``(v_x, v_y, heading)`` from now on (``None``: sample again).
+        The new command takes effect at once; ``ω_z`` follows at the next :meth:`update`."""
+        self.cfg = dataclasses.replace(self.cfg, fixed_command=command)
+        self.resample(torch.arange(self.command.shape[0], device=self.device))
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {"command": self.command.clone(), "heading_target": self.heading_target.clone(),
+                "is_heading": self.is_heading.clone(), "is_standing": self.is_standing.clone(),
+                "time_left": self.time_left.clone()}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name, value in state.items():
+            getattr(self, name).copy_(value)

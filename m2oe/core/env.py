@@ -1,0 +1,329 @@
+"""The multi-morphology locomotion env: every morphology group of one scene as one batch.
+
+Rows ``[g·N, (g+1)·N)`` of every tensor are the ``N`` envs of the scene's group ``g``, so a
+Minimal env and a Tricycle env are rows of the same ``[E_total, M_max, …]`` tensors, told apart by
+the module mask and ``morph_ids`` (the paper's group-based training).  Each step gathers the
+groups into one padded :class:`~m2oe.core.task_state.TaskState`; observations, rewards and
+terminations are batched functions of it, with no per-env Python loop.
+
+Module order: at every reset each env draws a permutation of its real modules (padding stays at
+the end).  Token ``k`` of an env is the observation of module ``module_order[e, k]``, and the
+action in row ``k`` drives that same module's joints, so a policy cannot rely on a module's
+position in the sequence (Sec. III: "module ordering is randomized and modules are treated
+independently without fixed positional binding").
+
+Step order follows Isaac Lab's manager-based RL env: apply actions and simulate; compute
+terminations and rewards (under the command the action was taken for); reset the finished envs;
+advance commands; observe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from m2oe.backends.base import Scene
+from m2oe.core.commands import VelocityCommand
+from m2oe.core.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
+from m2oe.core.observations import critic_observation, general_observation, module_observation
+from m2oe.core.rewards import compute_rewards
+from m2oe.core.task_config import ARM_JOINTS, TaskConfig
+from m2oe.core.task_state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.terminations import Terminations, compute_terminations
+from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM
+
+_MODULE_FIELDS = {"joint_pos": 9, "joint_vel": 9, "joint_torque": 9, "module_base_pos_b": 3, "ee_pos_b": 3}
+_ROOT_FIELDS = {"root_pos_w": 3, "root_quat_w": 4, "root_lin_vel_b": 3, "root_ang_vel_b": 3, "projected_gravity_b": 3}
+_RANDOM_STREAMS = ("commands", "resets", "noise", "module_order", "episode_length")
+
+
+@dataclass
+class Observations:
+    """What the policy sees: module tokens in this episode's module order, with their mask."""
+
+    tokens: torch.Tensor  # [E, M_max, 33]
+    general: torch.Tensor  # [E, 12]
+    mask: torch.Tensor  # [E, M_max] bool, True for real modules
+    critic: torch.Tensor | None  # [E, 13] privileged critic observation, if configured
+
+
+class MultiMorphEnv:
+    """Locomotion on every morphology of ``scene`` (see the module docstring)."""
+
+    module_obs_dim = MODULE_OBS_DIM
+    general_obs_dim = GENERAL_OBS_DIM
+    module_action_dim = JOINTS_PER_MODULE
+
+    def __init__(self, scene: Scene, cfg: TaskConfig | None = None) -> None:
+        self.scene = scene
+        self.cfg = TaskConfig() if cfg is None else cfg
+        self.groups = list(scene.groups)
+        self.device = scene.device
+        self.dt = scene.control_dt
+        per_group = scene.num_envs
+        self.num_envs = per_group * len(self.groups)
+        self.max_modules = max(g.num_modules for g in self.groups)
+        self.morph_names = [g.morphology.name for g in self.groups]
+        self.morph_ids = torch.arange(len(self.groups), device=self.device).repeat_interleave(per_group)
+        self._rows = [slice(i * per_group, (i + 1) * per_group) for i in range(len(self.groups))]
+        self._num_contact_bodies = max(len(g.morphology.undesired_contact_bodies) for g in self.groups)
+        self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)
+
+        self.morph = self._morphology_batch()
+        self._default_root_pos, self._default_root_quat = self._default_root_poses()
+        self._generators = {}
+        for k, stream in enumerate(_RANDOM_STREAMS):
+            self._generators[stream] = torch.Generator(device=self.device)
+            self._generators[stream].manual_seed(self.cfg.seed * len(_RANDOM_STREAMS) + k)
+        self.commands = VelocityCommand(self.num_envs, self.cfg.commands, self.device, self._generators["commands"])
+
+        E, M, J = self.num_envs, self.max_modules, JOINTS_PER_MODULE
+        self.action = torch.zeros(E, M, J, device=self.device)  # last applied, module order
+        self.last_joint_vel = torch.zeros(E, M, J, device=self.device)
+        self.module_order = torch.arange(M, device=self.device).repeat(E, 1)
+        self.episode_length = torch.zeros(E, dtype=torch.long, device=self.device)  # drives the time-out
+        self._episode: dict[str, torch.Tensor] = {}  # per-episode sums, created on first use
+
+    # --- construction -------------------------------------------------------------------------
+    def _morphology_batch(self) -> MorphologyBatch:
+        E, M = self.num_envs, self.max_modules
+        mask = torch.zeros(E, M, dtype=torch.bool, device=self.device)
+        default_q = torch.zeros(E, M, JOINTS_PER_MODULE, device=self.device)
+        height = torch.zeros(E, device=self.device)
+        radius = torch.zeros(E, M, device=self.device)
+        for g, rows in zip(self.groups, self._rows):
+            morph, m = g.morphology, g.num_modules
+            mask[rows, :m] = True
+            default_q[rows, :m] = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32, device=self.device)
+            height[rows] = float(morph.default_root_pos[2])
+            radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=self.device)
+        return MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=height, wheel_radius=radius)
+
+    def _default_root_poses(self) -> tuple[torch.Tensor, torch.Tensor]:
+        pos = torch.zeros(self.num_envs, 3, device=self.device)
+        quat = torch.zeros(self.num_envs, 4, device=self.device)
+        for g, rows in zip(self.groups, self._rows):
+            pos[rows] = torch.as_tensor(g.morphology.default_root_pos, dtype=torch.float32, device=self.device)
+            quat[rows] = torch.as_tensor(g.morphology.default_root_quat, dtype=torch.float32, device=self.device)
+        return pos, quat
+
+    # --- the interface the trainer uses -------------------------------------------------------
+    def reset(self) -> Observations:
+        """Reset every env; with ``random_initial_episode_length`` the episode clocks start at
+        random points so that time-outs spread out."""
+        self._reset_envs(torch.arange(self.num_envs, device=self.device))
+        if self.cfg.resets.random_initial_episode_length:
+            self.episode_length = torch.randint(self.max_episode_length, (self.num_envs,), device=self.device,
+                                                generator=self._generators["episode_length"])  # fmt: skip
+        robot = self._gather()
+        self.last_joint_vel = robot.joint_vel
+        self.commands.update(0.0, yaw_from_quat(robot.root_quat_w))
+        return self._observe(robot)
+
+    def step(self, actions: torch.Tensor) -> tuple[Observations, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        """Apply ``actions`` ``[E, M_max, 9]`` (row ``k`` to module ``module_order[:, k]``; padding
+        rows are ignored) for one control step.
+
+        Returns the observation (after resets), rewards ``[E]``, dones ``[E]`` and extras:
+        ``time_outs`` ``[E]``; ``finished``, the statistics of episodes that ended at this step
+        (``env_ids``, ``return``, ``length`` in steps, ``lin_vel_mae``, ``ang_vel_mae``,
+        ``reward/<term>`` sums, ``termination/<reason>`` as 0/1); ``nonfinite_resets``, how many
+        envs were reset because their state went non-finite; ``tracking_error``, this step's
+        ``lin_vel`` and ``ang_vel`` absolute errors ``[E]`` (for evaluation).
+        """
+        expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
+        if tuple(actions.shape) != expected:
+            raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
+        action = self._route(actions.to(device=self.device, dtype=torch.float32))
+        self._apply(action)
+        self.scene.step()
+        self.episode_length += 1
+
+        robot = self._gather()
+        state = TaskState(robot, self.morph, self.commands.command, action, self.action, self.last_joint_vel, self.dt)
+        healthy = (~robot.nonfinite).to(torch.float32)
+        terms = {name: value * healthy for name, value in compute_rewards(state, self.cfg.rewards).items()}
+        rewards = torch.stack(list(terms.values())).sum(dim=0) if terms else torch.zeros_like(healthy)
+        terminations = compute_terminations(state, self.cfg.terminations, self.episode_length, self.max_episode_length)
+        errors = self._tracking_errors(state)
+        self._accumulate(rewards, terms, errors, healthy)
+        self.action = action
+
+        done = terminations.done
+        done_ids = done.nonzero(as_tuple=False).squeeze(-1)
+        finished = self._finished(done_ids, terminations)
+        if done_ids.numel() > 0:
+            self._reset_envs(done_ids)
+            robot = self._gather()
+        self.last_joint_vel = robot.joint_vel
+        self.commands.update(self.dt, yaw_from_quat(robot.root_quat_w))
+        extras = {
+            "time_outs": terminations.time_out,
+            "finished": finished,
+            "nonfinite_resets": int(terminations.nonfinite.sum()),
+            "tracking_error": errors,
+        }
+        return self._observe(robot), rewards, done, extras
+
+    def set_fixed_command(self, vx: float, vy: float = 0.0, heading: float = 0.0) -> None:
+        """Command every env ``(vx, vy)`` m/s in its root frame, turning towards world yaw
+        ``heading`` (rad), from now on; the paper's evaluation is ``(0.8, 0.0, 0.0)``."""
+        self.commands.set_fixed((float(vx), float(vy), float(heading)))
+
+    def state_dict(self) -> dict[str, Any]:
+        """The task's random streams and buffers (not the simulator's state)."""
+        return {
+            "generators": {k: g.get_state() for k, g in self._generators.items()},
+            "commands": self.commands.state_dict(),
+            "action": self.action.clone(),
+            "last_joint_vel": self.last_joint_vel.clone(),
+            "module_order": self.module_order.clone(),
+            "episode_length": self.episode_length.clone(),
+            "episode": {k: v.clone() for k, v in self._episode.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for k, g in self._generators.items():
+            g.set_state(state["generators"][k])
+        self.commands.load_state_dict(state["commands"])
+        for name in ("action", "last_joint_vel", "module_order", "episode_length"):
+            setattr(self, name, state[name].to(self.device))
+        self._episode = {k: v.to(self.device) for k, v in state["episode"].items()}
+
+    def close(self) -> None:
+        self.scene.close()
+
+    # --- internals ----------------------------------------------------------------------------
+    def _route(self, actions: torch.Tensor) -> torch.Tensor:
+        """Token-order actions → module order, padding zeroed."""
+        index = self.module_order.unsqueeze(-1).expand(-1, -1, JOINTS_PER_MODULE)
+        routed = torch.zeros_like(actions).scatter_(1, index, actions)
+        return routed * self.morph.mask.unsqueeze(-1).to(routed.dtype)
+
+    def _apply(self, action: torch.Tensor) -> None:
+        """Arm position targets around the standing pose, wheel velocity targets."""
+        scale = self.cfg.actions
+        arm = self.morph.default_joint_pos[..., :7] + scale.arm_scale * action[..., :7]
+        targets = torch.cat([arm, scale.wheel_scale * action[..., 7:]], dim=-1)
+        for g, rows in zip(self.groups, self._rows):
+            g.set_targets(targets[rows, : g.num_modules])
+
+    def _gather(self) -> RobotState:
+        """Every group's tensors in one padded batch; any row holding a non-finite value is zeroed
+        and flagged, whatever the backend reported."""
+        E, M = self.num_envs, self.max_modules
+        values: dict[str, torch.Tensor] = {}
+        for name, width in _MODULE_FIELDS.items():
+            values[name] = torch.zeros(E, M, width, device=self.device)
+        for name, width in _ROOT_FIELDS.items():
+            values[name] = torch.zeros(E, width, device=self.device)
+        values["undesired_contact_force"] = torch.zeros(E, self._num_contact_bodies, device=self.device)
+        nonfinite = torch.zeros(E, dtype=torch.bool, device=self.device)
+        for g, rows in zip(self.groups, self._rows):
+            for name in _MODULE_FIELDS:
+                values[name][rows, : g.num_modules] = getattr(g, name)
+            for name in _ROOT_FIELDS:
+                values[name][rows] = getattr(g, name)
+            force = g.undesired_contact_force
+            values["undesired_contact_force"][rows, : force.shape[1]] = force
+            nonfinite[rows] = g.nonfinite
+        for x in values.values():
+            nonfinite |= ~torch.isfinite(x).flatten(1).all(dim=1)
+        keep = (~nonfinite).to(torch.float32)
+        for name, x in values.items():
+            values[name] = torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) * keep.view(-1, *([1] * (x.dim() - 1)))
+        return RobotState(**values, nonfinite=nonfinite)
+
+    def _task_state(self, robot: RobotState) -> TaskState:
+        """The state at decision time: the last applied action is both ``action`` and ``last_action``."""
+        return TaskState(robot, self.morph, self.commands.command, self.action, self.action, self.last_joint_vel, self.dt)
+
+    def _observe(self, robot: RobotState) -> Observations:
+        s = self._task_state(robot)
+        obs_cfg = self.cfg.observations
+        noise = obs_cfg.noise if obs_cfg.add_noise else None
+        generator = self._generators["noise"]
+        tokens = module_observation(s, noise, generator)
+        index = self.module_order.unsqueeze(-1).expand(-1, -1, MODULE_OBS_DIM)
+        return Observations(
+            tokens=tokens.gather(1, index),
+            general=general_observation(s, noise, generator),
+            mask=self.morph.mask.clone(),
+            critic=critic_observation(s) if obs_cfg.privileged_critic else None,
+        )
+
+    @staticmethod
+    def _tracking_errors(s: TaskState) -> dict[str, torch.Tensor]:
+        """Absolute tracking errors, the paper's Table III metric: planar speed error averaged over
+        x and y, and the yaw-rate error."""
+        lin = (s.command[:, :2] - s.robot.root_lin_vel_b[:, :2]).abs().mean(dim=-1)
+        ang = (s.command[:, 2] - s.robot.root_ang_vel_b[:, 2]).abs()
+        return {"lin_vel": lin, "ang_vel": ang}
+
+    def _accumulate(
+        self, rewards: torch.Tensor, terms: dict[str, torch.Tensor], errors: dict[str, torch.Tensor], healthy: torch.Tensor
+    ) -> None:
+        step = {"return": rewards, "steps": torch.ones_like(rewards), "healthy_steps": healthy,
+                "lin_vel_error": errors["lin_vel"] * healthy, "ang_vel_error": errors["ang_vel"] * healthy,
+                **{f"reward/{name}": value for name, value in terms.items()}}  # fmt: skip
+        for key, value in step.items():
+            if key not in self._episode:
+                self._episode[key] = torch.zeros_like(value)
+            self._episode[key] += value
+
+    def _finished(self, env_ids: torch.Tensor, terminations: Terminations) -> dict[str, torch.Tensor]:
+        ep = {k: v[env_ids] for k, v in self._episode.items()}
+        healthy_steps = ep["healthy_steps"].clamp_min(1.0)
+        out = {
+            "env_ids": env_ids,
+            "return": ep["return"],
+            "length": ep["steps"],
+            "lin_vel_mae": ep["lin_vel_error"] / healthy_steps,
+            "ang_vel_mae": ep["ang_vel_error"] / healthy_steps,
+        }
+        out.update({k: v for k, v in ep.items() if k.startswith("reward/")})
+        out.update({f"termination/{k}": v[env_ids].to(torch.float32) for k, v in terminations.as_dict().items()})
+        return out
+
+    def _reset_envs(self, env_ids: torch.Tensor) -> None:
+        """Standing pose with arm-joint noise and a random yaw for ``env_ids``; their buffers, module
+        order and command start afresh.  Other envs are untouched."""
+        n = env_ids.numel()
+        rs, gen = self.cfg.resets, self._generators["resets"]
+        low, high = rs.yaw_range
+        yaw = low + (high - low) * torch.rand(n, generator=gen, device=self.device)
+        root_quat = quat_mul(quat_from_yaw(yaw), self._default_root_quat[env_ids])
+        joint_pos = self.morph.default_joint_pos[env_ids].clone()
+        noise = torch.rand(joint_pos[..., list(ARM_JOINTS)].shape, generator=gen, device=self.device)
+        joint_pos[..., list(ARM_JOINTS)] += rs.joint_pos_noise * (2.0 * noise - 1.0)
+        group_of = self.morph_ids[env_ids]
+        for i, (g, rows) in enumerate(zip(self.groups, self._rows)):
+            mine = group_of == i
+            if mine.any():
+                m = g.num_modules
+                g.reset(env_ids[mine] - rows.start, self._default_root_pos[env_ids[mine]], root_quat[mine],
+                        joint_pos[mine, :m], None)  # fmt: skip
+
+        self.module_order[env_ids] = self._draw_module_order(env_ids)
+        self.action[env_ids] = 0.0
+        self.episode_length[env_ids] = 0
+        for value in self._episode.values():
+            value[env_ids] = 0.0
+        self.commands.resample(env_ids)
+
+    def _draw_module_order(self, env_ids: torch.Tensor) -> torch.Tensor:
+        """A random order of each env's real modules, padding after them in index order."""
+        M = self.max_modules
+        identity = torch.arange(M, device=self.device).expand(env_ids.numel(), M)
+        if not self.cfg.randomize_module_order:
+            return identity.clone()
+        keys = torch.rand(env_ids.numel(), M, generator=self._generators["module_order"], device=self.device)
+        keys = torch.where(self.morph.mask[env_ids], keys, 1.0 + identity.to(keys.dtype))
+        return keys.argsort(dim=1)
+
+
+LocomotionEnv = MultiMorphEnv
+"""A scene of one morphology is the one-group case of :class:`MultiMorphEnv`."""

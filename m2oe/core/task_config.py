@@ -1,0 +1,290 @@
+"""Configuration of the locomotion task (Sec. IV-A): commands, observations, rewards, terminations,
+resets and action scaling, as validated dataclasses.
+
+Defaults are the paper's where it gives them (Table II's weights, 20 s episodes, module order
+randomized in training) and Isaac Lab's velocity-task defaults otherwise (command ranges and
+heading control, tracking σ, observation noise, contact threshold); the real robot's Isaac Lab
+tasks scale actions by 0.5 (arm) and 5.0 (wheels).  A bad value raises ``ValueError`` at
+construction, naming the field, the value and what was expected.  Sub-configs may be given as
+dicts (as read back from ``config.json``); lists become tuples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from m2oe.core.config import _check, _non_negative, _positive, _unit_interval
+from m2oe.morph import JOINTS_PER_MODULE
+
+ARM_JOINTS: tuple[int, ...] = tuple(range(7))
+"""Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
+
+ROLLING_MODES: tuple[str, ...] = ("speed", "table")
+
+
+def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[float, float]:
+    """A ``(low, high)`` pair of finite numbers with ``low <= high`` (and ``low > 0`` if ``positive``)."""
+    if isinstance(value, list):
+        value = tuple(value)
+    ok = (
+        isinstance(value, tuple)
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        and value[0] <= value[1]
+        and (not positive or value[0] > 0)
+    )
+    _check(owner, name, value, ok, "a (low, high) pair of finite numbers with low <= high" + (", low > 0" if positive else ""))
+    return (float(value[0]), float(value[1]))
+
+
+def _bool(owner: str, name: str, value: Any) -> None:
+    _check(owner, name, value, isinstance(value, bool), "True or False")
+
+
+def _sub(cls: type, value: Any) -> Any:
+    """A sub-config from itself or from a dict of its fields."""
+    if isinstance(value, dict):
+        return cls(**value)
+    if not isinstance(value, cls):
+        raise ValueError(f"expected a {cls.__name__} or a dict of its fields, got {value!r}")
+    return value
+
+
+@dataclass
+class CommandsConfig:
+    """Velocity commands ``(v_x, v_y, ω_z)``: v in the root frame (m/s), ω about z (rad/s).
+
+    Each env draws a command from the ranges every ``resampling_time_s`` seconds (uniform in the
+    range; Isaac Lab's 10 s, so twice per 20 s episode) and at reset.  A share
+    ``rel_heading_envs`` of envs instead draw a heading target (world yaw, rad) and get
+    ``ω_z = clip(heading_stiffness · wrap(heading − yaw), ang_vel_z)`` every step (Isaac Lab's
+    heading mode; the paper evaluates at (0.8, 0) m/s with the heading along world X).  A share
+    ``rel_standing_envs`` get the zero command.
+
+    ``lin_vel_y`` defaults to zero: every module's wheels roll along the root's x axis, so a
+    wheeled Moonbot can only move sideways by first turning; widen it to train lateral commands.
+
+    ``fixed_command`` ``(v_x, v_y, heading)`` replaces sampling for evaluation (also settable with
+    :meth:`m2oe.core.env.MultiMorphEnv.set_fixed_command`).
+    """
+
+    lin_vel_x: tuple[float, float] = (-1.0, 1.0)
+    lin_vel_y: tuple[float, float] = (0.0, 0.0)
+    ang_vel_z: tuple[float, float] = (-1.0, 1.0)
+    heading: tuple[float, float] = (-math.pi, math.pi)
+    rel_heading_envs: float = 1.0
+    heading_stiffness: float = 0.5
+    rel_standing_envs: float = 0.02
+    resampling_time_s: tuple[float, float] = (10.0, 10.0)
+    fixed_command: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        o = "CommandsConfig"
+        for name in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "heading"):
+            setattr(self, name, _range(o, name, getattr(self, name)))
+        self.resampling_time_s = _range(o, "resampling_time_s", self.resampling_time_s, positive=True)
+        _unit_interval(o, "rel_heading_envs", self.rel_heading_envs)
+        _unit_interval(o, "rel_standing_envs", self.rel_standing_envs)
+        _non_negative(o, "heading_stiffness", self.heading_stiffness)
+        if self.fixed_command is not None:
+            value = tuple(self.fixed_command) if isinstance(self.fixed_command, list) else self.fixed_command
+            ok = isinstance(value, tuple) and len(value) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            _check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
+            self.fixed_command = tuple(float(v) for v in value)
+
+
+@dataclass
+class ObservationNoiseConfig:
+    """Half-widths of the uniform noise added to each actor observation term (Isaac Lab's
+    velocity-task values; 1 cm on the kinematic positions).  Commands and last actions are exact."""
+
+    joint_pos: float = 0.01
+    joint_vel: float = 1.5
+    module_base_pos: float = 0.01
+    ee_pos: float = 0.01
+    base_lin_vel: float = 0.1
+    base_ang_vel: float = 0.2
+    projected_gravity: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _non_negative("ObservationNoiseConfig", f.name, getattr(self, f.name))
+
+
+@dataclass
+class ObservationsConfig:
+    """Table I observations; noise and a privileged critic observation are off unless asked for.
+
+    ``privileged_critic`` gives the critic the noise-free general observation and the root height
+    relative to the morphology's standing height (13 values, :func:`m2oe.core.observations.critic_observation`).
+    """
+
+    add_noise: bool = False
+    noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
+    privileged_critic: bool = False
+
+    def __post_init__(self) -> None:
+        o = "ObservationsConfig"
+        _bool(o, "add_noise", self.add_noise)
+        _bool(o, "privileged_critic", self.privileged_critic)
+        self.noise = _sub(ObservationNoiseConfig, self.noise)
+
+
+@dataclass
+class RewardWeights:
+    """Table II's weights, one per term of :data:`m2oe.core.rewards.REWARD_TERMS`.  A zero weight
+    switches its term off (it is then neither computed nor reported)."""
+
+    track_lin_vel_xy: float = 6.0
+    track_ang_vel_z: float = 3.0
+    initial_pose: float = 5.0
+    wheel_rolling: float = -1.0
+    projected_gravity: float = -5.0
+    undesired_contact: float = -0.5
+    lin_vel_z: float = -2.0
+    ang_vel_xy: float = -0.1
+    joint_acc: float = -2e-5
+    joint_vel: float = -0.02
+    joint_power: float = -5e-4
+    action_rate: float = -0.01
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            _check("RewardWeights", f.name, value, ok, "a finite number")
+
+
+@dataclass
+class RewardsConfig:
+    """Table II's weights and the parameters the table leaves open (each documented at its term in
+    :mod:`m2oe.core.rewards`).  Every term is multiplied by the control dt, as Isaac Lab's reward
+    manager does, so weights mean "per second" and returns do not depend on the control rate.
+
+    * ``lin_vel_sigma``/``ang_vel_sigma``: σ of the tracking kernels; Isaac Lab's σ² = 0.25.
+    * ``pose_scale``: 0.25 rad, from Table II.
+    * ``leg_joints``: which of a module's nine joints are "leg" joints: the seven arm joints; the
+      wheels must spin to drive, so their velocity, acceleration and power are not penalized.
+    * ``rolling_mode``: ``"speed"`` (default) penalizes ``|mean_i |ω_i| r_i − ‖v_cmd^xy‖|``;
+      ``"table"`` is Table II's signed ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
+    * ``contact_threshold``: τ of the undesired-contact count, N (Isaac Lab's 1 N).
+    * ``joint_power_abs``: sum ``|q̇ τ|`` (default: braking costs energy as driving does) or the
+      signed ``q̇ τ`` as printed.
+    """
+
+    weights: RewardWeights = field(default_factory=RewardWeights)
+    lin_vel_sigma: float = 0.5
+    ang_vel_sigma: float = 0.5
+    pose_scale: float = 0.25
+    leg_joints: tuple[int, ...] = ARM_JOINTS
+    rolling_mode: str = "speed"
+    contact_threshold: float = 1.0
+    joint_power_abs: bool = True
+
+    def __post_init__(self) -> None:
+        o = "RewardsConfig"
+        self.weights = _sub(RewardWeights, self.weights)
+        for name in ("lin_vel_sigma", "ang_vel_sigma", "pose_scale"):
+            _positive(o, name, getattr(self, name))
+        _non_negative(o, "contact_threshold", self.contact_threshold)
+        if isinstance(self.leg_joints, list):
+            self.leg_joints = tuple(self.leg_joints)
+        ok = (
+            isinstance(self.leg_joints, tuple)
+            and len(self.leg_joints) > 0
+            and len(set(self.leg_joints)) == len(self.leg_joints)
+            and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE for j in self.leg_joints)
+        )
+        _check(o, "leg_joints", self.leg_joints, ok, f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")
+        _check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
+        _bool(o, "joint_power_abs", self.joint_power_abs)
+
+
+@dataclass
+class TerminationsConfig:
+    """When an episode ends.
+
+    * ``episode_length_s``: time-out (the trainer bootstraps these), 20 s.
+    * A fall: the root tilted more than ``max_tilt`` rad from upright, or its height (relative to
+      the env origin) below ``min_height_fraction`` of the morphology's standing height.
+    * ``terminate_on_undesired_contact``: also end the episode when a body that should not touch
+      the ground pushes with more than ``undesired_contact_force`` N (off: Table II penalizes it).
+    * A non-finite simulator state always ends the episode; it is counted, never raised.
+    """
+
+    episode_length_s: float = 20.0
+    max_tilt: float = 1.0
+    min_height_fraction: float = 0.5
+    terminate_on_undesired_contact: bool = False
+    undesired_contact_force: float = 1.0
+
+    def __post_init__(self) -> None:
+        o = "TerminationsConfig"
+        _positive(o, "episode_length_s", self.episode_length_s)
+        _check(o, "max_tilt", self.max_tilt,
+               isinstance(self.max_tilt, (int, float)) and 0 < self.max_tilt <= math.pi, "a number in (0, π] rad")  # fmt: skip
+        _unit_interval(o, "min_height_fraction", self.min_height_fraction)
+        _bool(o, "terminate_on_undesired_contact", self.terminate_on_undesired_contact)
+        _non_negative(o, "undesired_contact_force", self.undesired_contact_force)
+
+
+@dataclass
+class ResetsConfig:
+    """How a terminated env restarts: the morphology's standing pose, arm joints offset by uniform
+    noise of ``±joint_pos_noise`` rad (small: the feet start on the ground, and a large offset at a
+    shoulder lifts or sinks a wheel by centimetres), the root turned by a yaw from ``yaw_range``.
+
+    ``random_initial_episode_length`` starts the first episodes at random lengths (rsl_rl's
+    ``init_at_random_ep_len``) so that time-outs do not all fall on the same step.
+    """
+
+    joint_pos_noise: float = 0.05
+    yaw_range: tuple[float, float] = (-math.pi, math.pi)
+    random_initial_episode_length: bool = True
+
+    def __post_init__(self) -> None:
+        o = "ResetsConfig"
+        _non_negative(o, "joint_pos_noise", self.joint_pos_noise)
+        self.yaw_range = _range(o, "yaw_range", self.yaw_range)
+        _bool(o, "random_initial_episode_length", self.random_initial_episode_length)
+
+
+@dataclass
+class ActionsConfig:
+    """Policy action ``a`` → drive targets: arm position target = default pose + ``arm_scale``·a
+    (rad), wheel velocity target = ``wheel_scale``·a (rad/s), as in the real robot's tasks."""
+
+    arm_scale: float = 0.5
+    wheel_scale: float = 5.0
+
+    def __post_init__(self) -> None:
+        _positive("ActionsConfig", "arm_scale", self.arm_scale)
+        _positive("ActionsConfig", "wheel_scale", self.wheel_scale)
+
+
+@dataclass
+class TaskConfig:
+    """The whole locomotion task.  ``randomize_module_order`` shuffles the module order of every
+    env at every reset (Sec. III: "module ordering is randomized"); ``seed`` seeds the task's own
+    random streams (commands, resets, noise, module order)."""
+
+    commands: CommandsConfig = field(default_factory=CommandsConfig)
+    observations: ObservationsConfig = field(default_factory=ObservationsConfig)
+    rewards: RewardsConfig = field(default_factory=RewardsConfig)
+    terminations: TerminationsConfig = field(default_factory=TerminationsConfig)
+    resets: ResetsConfig = field(default_factory=ResetsConfig)
+    actions: ActionsConfig = field(default_factory=ActionsConfig)
+    randomize_module_order: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, cls in (("commands", CommandsConfig), ("observations", ObservationsConfig),
+                          ("rewards", RewardsConfig), ("terminations", TerminationsConfig),
+                          ("resets", ResetsConfig), ("actions", ActionsConfig)):  # fmt: skip
+            setattr(self, name, _sub(cls, getattr(self, name)))
+        _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
+        _check("TaskConfig", "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")

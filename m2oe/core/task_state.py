@@ -1,0 +1,60 @@
+"""The state the task's terms read: every env of every morphology in one padded batch.
+
+The env gathers each :class:`~m2oe.backends.base.RobotGroup` into these ``[E_total, M_max, …]``
+tensors once per control step; observation, reward and termination terms are then plain functions
+of a :class:`TaskState`, with no knowledge of groups, so each one is testable on synthetic tensors.
+Modules are in each morphology's own order here (the env permutes tokens only at the end), and
+padded modules hold zeros.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class RobotState:
+    """One control step's measurements; frames as in :mod:`m2oe.backends.base`."""
+
+    joint_pos: torch.Tensor  # [E, M, 9] rad
+    joint_vel: torch.Tensor  # [E, M, 9] rad/s
+    joint_torque: torch.Tensor  # [E, M, 9] N·m
+    module_base_pos_b: torch.Tensor  # [E, M, 3] m, root frame
+    ee_pos_b: torch.Tensor  # [E, M, 3] m, root frame
+    root_pos_w: torch.Tensor  # [E, 3] m, world frame relative to the env origin
+    root_quat_w: torch.Tensor  # [E, 4] xyzw
+    root_lin_vel_b: torch.Tensor  # [E, 3] m/s, root frame
+    root_ang_vel_b: torch.Tensor  # [E, 3] rad/s, root frame
+    projected_gravity_b: torch.Tensor  # [E, 3] unit vector, root frame
+    undesired_contact_force: torch.Tensor  # [E, B_max] N, padded with zeros
+    nonfinite: torch.Tensor  # [E] bool: the row was non-finite and has been zeroed
+
+
+@dataclass
+class MorphologyBatch:
+    """What each env's morphology is, per row; constant over training."""
+
+    mask: torch.Tensor  # [E, M] bool, True for real modules
+    default_joint_pos: torch.Tensor  # [E, M, 9] rad, the standing pose
+    default_root_height: torch.Tensor  # [E] m, standing height of the root above the ground
+    wheel_radius: torch.Tensor  # [E, M] m (zero for padding)
+
+    @property
+    def num_modules(self) -> torch.Tensor:
+        """``[E]`` number of real modules."""
+        return self.mask.sum(dim=1)
+
+
+@dataclass
+class TaskState:
+    """Everything a term may read at one control step."""
+
+    robot: RobotState
+    morph: MorphologyBatch
+    command: torch.Tensor  # [E, 3]: v_x, v_y (root frame, m/s), ω_z (rad/s)
+    action: torch.Tensor  # [E, M, 9] the raw policy action just applied, module order, zero on padding
+    last_action: torch.Tensor  # [E, M, 9] the action of the step before (zero after a reset)
+    last_joint_vel: torch.Tensor  # [E, M, 9] joint velocities one control step ago
+    dt: float  # control step, s

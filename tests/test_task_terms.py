@@ -1,0 +1,327 @@
+"""The task's terms as pure functions on synthetic states: each reward responds to what it
+describes, observations have Table I's layout, terminations, commands, config validation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from m2oe.core import observations as obs
+from m2oe.core import rewards as rw
+from m2oe.core.commands import VelocityCommand
+from m2oe.core.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
+from m2oe.core.task_config import (CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
+                                   TerminationsConfig)
+from m2oe.core.task_state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.terminations import compute_terminations
+
+CFG = RewardsConfig()
+
+
+def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: torch.Tensor) -> TaskState:
+    """A level robot at rest in its standing pose, modules padded to 3; ``robot`` overrides fields."""
+    M = 3
+    mask = torch.arange(M).expand(E, M) < torch.tensor(modules[:E]).unsqueeze(1)
+    default_q = torch.linspace(-0.5, 0.5, 9).expand(E, M, 9) * mask.unsqueeze(-1)
+    fields = dict(
+        joint_pos=default_q.clone(), joint_vel=torch.zeros(E, M, 9), joint_torque=torch.zeros(E, M, 9),
+        module_base_pos_b=torch.zeros(E, M, 3), ee_pos_b=torch.zeros(E, M, 3),
+        root_pos_w=torch.tensor([0.0, 0.0, 0.5]).expand(E, 3).clone(), root_quat_w=torch.tensor([0.0, 0, 0, 1]).expand(E, 4),
+        root_lin_vel_b=torch.zeros(E, 3), root_ang_vel_b=torch.zeros(E, 3),
+        projected_gravity_b=torch.tensor([0.0, 0.0, -1.0]).expand(E, 3).clone(),
+        undesired_contact_force=torch.zeros(E, 5), nonfinite=torch.zeros(E, dtype=torch.bool),
+    )
+    fields.update(robot)
+    morph = MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=torch.full((E,), 0.5),
+                            wheel_radius=0.25 * mask.float())
+    zeros = torch.zeros(E, M, 9)
+    return TaskState(RobotState(**fields), morph, torch.zeros(E, 3), zeros.clone(), zeros.clone(), zeros.clone(), 0.02)
+
+
+def strictly_decreasing(x: torch.Tensor) -> bool:
+    return bool((x[1:] < x[:-1]).all())
+
+
+def strictly_increasing(x: torch.Tensor) -> bool:
+    return bool((x[1:] > x[:-1]).all())
+
+
+# --- tracking -------------------------------------------------------------------------------------
+def test_lin_vel_tracking_is_one_at_the_command_and_falls_monotonically_with_error() -> None:
+    errors = torch.tensor([0.0, 0.1, 0.3, 0.6, 1.0, 2.0])
+    s = make_state(E=6, modules=(1,) * 6)
+    s.command[:, 0], s.command[:, 1] = 0.8, -0.2
+    s.robot.root_lin_vel_b[:, 0] = 0.8 + errors  # along x
+    s.robot.root_lin_vel_b[:, 1] = -0.2
+    r = rw.track_lin_vel_xy(s, CFG)
+    assert r[0] == pytest.approx(1.0)
+    assert strictly_decreasing(r)
+    torch.testing.assert_close(r, torch.exp(-errors**2 / CFG.lin_vel_sigma**2))
+    s.robot.root_lin_vel_b[:, 0], s.robot.root_lin_vel_b[:, 1] = 0.8, -0.2 - errors  # same errors along y
+    torch.testing.assert_close(rw.track_lin_vel_xy(s, CFG), r)
+    s.robot.root_lin_vel_b[:, 2] = 5.0  # vertical velocity is not tracked
+    torch.testing.assert_close(rw.track_lin_vel_xy(s, CFG), r)
+
+
+def test_yaw_tracking_is_one_at_the_command_and_falls_monotonically_with_error() -> None:
+    s = make_state(E=5, modules=(2,) * 5)
+    s.command[:, 2] = -0.5
+    s.robot.root_ang_vel_b[:, 2] = -0.5 - torch.tensor([0.0, 0.2, 0.5, 1.0, 3.0])
+    r = rw.track_ang_vel_z(s, CFG)
+    assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
+    s.robot.root_ang_vel_b[:, :2] = 3.0  # roll and pitch rates are not its business
+    torch.testing.assert_close(rw.track_ang_vel_z(s, CFG), r)
+
+
+# --- pose and wheels ------------------------------------------------------------------------------
+def test_initial_pose_is_one_at_the_standing_pose_and_ignores_wheels_and_padding() -> None:
+    s = make_state(E=4, modules=(1, 1, 1, 1))
+    offsets = torch.tensor([0.0, 0.05, 0.1, 0.3])
+    s.robot.joint_pos[:, 0, :7] += offsets.unsqueeze(-1) * torch.tensor([1.0, -1, 1, -1, 1, -1, 1])  # signs must not cancel
+    r = rw.initial_pose(s, CFG)
+    assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
+    torch.testing.assert_close(r, torch.exp(-(offsets / 0.25) ** 2))
+    s.robot.joint_pos[:, 0, 7:] += 100.0  # wheels turn freely
+    s.robot.joint_pos[:, 1:] = 7.0  # padding holds garbage
+    torch.testing.assert_close(rw.initial_pose(s, CFG), r)
+
+
+def test_wheel_rolling_is_zero_when_rim_speed_matches_the_commanded_speed() -> None:
+    s = make_state(E=4, modules=(3,) * 4)
+    s.command[:, 0], s.command[:, 1] = 0.6, 0.8  # speed 1.0 m/s
+    omega = torch.tensor([4.0, -4.0, 6.0, 0.0])  # rad/s, r = 0.25 → rim 1.0, 1.0 (backwards), 1.5, 0
+    s.robot.joint_vel[..., 7:] = omega.view(-1, 1, 1)
+    r = rw.wheel_rolling(s, CFG)
+    torch.testing.assert_close(r, torch.tensor([0.0, 0.0, 0.5, 1.0]))
+    table = rw.wheel_rolling(s, dataclasses.replace(CFG, rolling_mode="table"))
+    torch.testing.assert_close(table, torch.tensor([0.0, -2.0, 0.5, -1.0]))
+
+
+def test_wheel_rolling_averages_over_real_wheels_only() -> None:
+    s = make_state(E=2, modules=(1, 2))
+    s.robot.joint_vel[0, 0, 7:] = 4.0
+    s.robot.joint_vel[1, 0, 7:] = 4.0  # second env: module 1's wheels still → mean rim 0.5
+    torch.testing.assert_close(rw.wheel_rolling(s, CFG), torch.tensor([1.0, 0.5]))
+
+
+# --- body motion ----------------------------------------------------------------------------------
+def test_projected_gravity_penalty_grows_with_tilt_and_is_zero_level() -> None:
+    tilt = torch.tensor([0.0, 0.1, 0.3, 0.7, 1.2])
+    g = torch.stack([torch.sin(tilt), torch.zeros(5), -torch.cos(tilt)], dim=-1)
+    r = rw.projected_gravity(make_state(E=5, modules=(1,) * 5, projected_gravity_b=g), CFG)
+    assert r[0] == 0.0 and strictly_increasing(r)
+
+
+def test_undesired_contact_counts_bodies_above_the_threshold() -> None:
+    force = torch.tensor([[0.0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0], [2.0, 0, 0, 30, 0], [5.0, 5, 5, 5, 5]])
+    r = rw.undesired_contact(make_state(undesired_contact_force=force), CFG)
+    torch.testing.assert_close(r, torch.tensor([0.0, 0.0, 2.0, 5.0]))
+
+
+def test_lin_vel_z_and_ang_vel_xy_see_only_their_components() -> None:
+    s = make_state(E=2, modules=(1, 1))
+    s.robot.root_lin_vel_b[:] = torch.tensor([[3.0, 3.0, 0.0], [0.0, 0.0, 0.5]])
+    s.robot.root_ang_vel_b[:] = torch.tensor([[0.0, 0.0, 3.0], [0.3, 0.4, 0.0]])
+    torch.testing.assert_close(rw.lin_vel_z(s, CFG), torch.tensor([0.0, 0.25]))
+    torch.testing.assert_close(rw.ang_vel_xy(s, CFG), torch.tensor([0.0, 0.25]))
+
+
+# --- joints and actions ---------------------------------------------------------------------------
+def test_joint_velocity_and_acceleration_penalize_leg_joints_only() -> None:
+    s = make_state(E=3, modules=(2, 2, 2))
+    s.robot.joint_vel[0, :, 7:] = 20.0  # spinning wheels: free
+    s.last_joint_vel[0, :, 7:] = 0.0
+    s.robot.joint_vel[1, 1, 3] = 2.0  # a steady leg joint: velocity, no acceleration
+    s.last_joint_vel[1, 1, 3] = 2.0
+    s.robot.joint_vel[2, 0, 0] = 1.0  # a leg joint speeding up by 1 rad/s in one step
+    torch.testing.assert_close(rw.joint_vel(s, CFG), torch.tensor([0.0, 4.0, 1.0]))
+    torch.testing.assert_close(rw.joint_acc(s, CFG), torch.tensor([0.0, 0.0, (1.0 / 0.02) ** 2]))
+
+
+def test_joint_power_is_the_absolute_mechanical_power_of_leg_joints() -> None:
+    s = make_state(E=4, modules=(1,) * 4)
+    s.robot.joint_vel[:, 0, 1] = torch.tensor([0.0, 2.0, 2.0, 0.0])
+    s.robot.joint_torque[:, 0, 1] = torch.tensor([50.0, 3.0, -3.0, 0.0])  # driving and braking
+    s.robot.joint_vel[3, 0, 7], s.robot.joint_torque[3, 0, 7] = 10.0, 100.0  # wheel power is free
+    torch.testing.assert_close(rw.joint_power(s, CFG), torch.tensor([0.0, 6.0, 6.0, 0.0]))
+    signed = dataclasses.replace(CFG, joint_power_abs=False)
+    torch.testing.assert_close(rw.joint_power(s, signed), torch.tensor([0.0, 6.0, -6.0, 0.0]))
+
+
+def test_action_rate_responds_only_to_action_change() -> None:
+    s = make_state(E=3, modules=(3,) * 3)
+    s.action[0] = s.last_action[0] = 0.9  # large but constant
+    s.action[1, 2, 4], s.last_action[1, 2, 4] = 0.5, 0.2
+    s.action[2, 0, 8] = 1.0  # a wheel action changes: not a leg joint
+    s.robot.joint_vel[:] = 3.0  # motion is not action change
+    torch.testing.assert_close(rw.action_rate(s, CFG), torch.tensor([0.0, 0.09, 0.0]))
+
+
+# --- the weighted sum -----------------------------------------------------------------------------
+def test_default_weights_are_table_ii() -> None:
+    assert dataclasses.astuple(RewardWeights()) == (6.0, 3.0, 5.0, -1.0, -5.0, -0.5, -2.0, -0.1, -2e-5, -0.02, -5e-4, -0.01)
+    assert list(rw.REWARD_TERMS) == [f.name for f in dataclasses.fields(RewardWeights)]
+
+
+def test_compute_rewards_weights_each_term_by_its_weight_and_the_control_dt() -> None:
+    s = make_state()
+    s.robot.projected_gravity_b[:, 0] = 0.3
+    weights = RewardWeights(joint_acc=0.0)
+    out = rw.compute_rewards(s, RewardsConfig(weights=weights))
+    assert "joint_acc" not in out and len(out) == len(rw.REWARD_TERMS) - 1
+    torch.testing.assert_close(out["projected_gravity"], torch.full((4,), -5.0 * 0.09 * 0.02))
+    torch.testing.assert_close(out["track_lin_vel_xy"], torch.full((4,), 6.0 * 0.02))
+
+
+# --- observations ---------------------------------------------------------------------------------
+def test_observation_layout_is_table_i_and_padding_is_zero() -> None:
+    s = make_state(E=2, modules=(1, 3))
+    s.robot.joint_vel[:] = torch.arange(9.0)
+    s.robot.ee_pos_b[:] = torch.tensor([1.0, 2.0, 3.0])
+    s.action[:] = 0.5
+    s.command[:] = torch.tensor([0.8, 0.0, 0.1])
+    tokens, general = obs.module_observation(s), obs.general_observation(s)
+    assert tokens.shape == (2, 3, 33) and general.shape == (2, 12)
+    assert [t.name for t in obs.MODULE_TERMS] == ["joint_pos", "joint_vel", "module_base_pos", "ee_pos", "last_action"]
+    assert [t.name for t in obs.GENERAL_TERMS] == ["base_lin_vel", "base_ang_vel", "velocity_command", "projected_gravity"]
+    torch.testing.assert_close(tokens[1, 2, 9:18], torch.arange(9.0))
+    torch.testing.assert_close(tokens[1, 2, 21:24], torch.tensor([1.0, 2.0, 3.0]))
+    torch.testing.assert_close(tokens[1, 2, 24:], torch.full((9,), 0.5))
+    assert tokens[1, :, :9].abs().max() == 0  # standing pose: zero joint offsets
+    assert (tokens[0, 1:] == 0).all()  # padding
+    torch.testing.assert_close(general[0, 6:9], torch.tensor([0.8, 0.0, 0.1]))
+    torch.testing.assert_close(general[0, 9:], torch.tensor([0.0, 0.0, -1.0]))
+
+
+def test_wheel_angles_are_wrapped_in_the_joint_position_observation() -> None:
+    s = make_state(E=1, modules=(1,))
+    s.robot.joint_pos[0, 0, 7] = s.morph.default_joint_pos[0, 0, 7] + 4 * math.pi + 0.3
+    assert obs.joint_pos(s)[0, 0, 7].item() == pytest.approx(0.3, abs=1e-5)
+
+
+def test_noise_touches_sensor_terms_but_not_command_or_last_action() -> None:
+    s = make_state()
+    s.command[:] = 0.7
+    s.action[:] = 0.2 * s.morph.mask.unsqueeze(-1)
+    g = torch.Generator().manual_seed(0)
+    noisy_t, noisy_g = obs.module_observation(s, ObservationNoiseConfig(), g), obs.general_observation(s, ObservationNoiseConfig(), g)
+    clean_t, clean_g = obs.module_observation(s), obs.general_observation(s)
+    assert not torch.equal(noisy_t[..., :24], clean_t[..., :24])
+    torch.testing.assert_close(noisy_t[..., 24:], clean_t[..., 24:])
+    torch.testing.assert_close(noisy_g[:, 6:9], clean_g[:, 6:9])
+    assert (noisy_t[..., 9:18] - clean_t[..., 9:18]).abs().max() <= 1.5
+    assert (noisy_t[~s.morph.mask] == 0).all()
+
+
+def test_privileged_critic_observation_is_exact_general_plus_height() -> None:
+    s = make_state()
+    s.robot.root_pos_w[:, 2] = torch.tensor([0.5, 0.4, 0.6, 0.5])
+    critic = obs.critic_observation(s)
+    assert critic.shape == (4, obs.CRITIC_OBS_DIM)
+    torch.testing.assert_close(critic[:, :12], obs.general_observation(s))
+    torch.testing.assert_close(critic[:, 12], torch.tensor([0.0, -0.1, 0.1, 0.0]))
+
+
+# --- terminations ---------------------------------------------------------------------------------
+def test_falls_by_tilt_or_height_and_time_outs_exclude_terminated_envs() -> None:
+    cfg = TerminationsConfig(max_tilt=1.0)
+    tilt = torch.tensor([0.0, 0.9, 1.1, 0.0, 0.0, 0.0])
+    g = torch.stack([torch.zeros(6), torch.sin(tilt), -torch.cos(tilt)], dim=-1)
+    s = make_state(E=6, modules=(1,) * 6, projected_gravity_b=g)
+    s.robot.root_pos_w[3, 2] = 0.2  # below half the standing height 0.5
+    s.robot.nonfinite[4] = True
+    length = torch.tensor([1000, 5, 1000, 5, 1000, 1000])
+    t = compute_terminations(s, cfg, length, 1000)
+    assert t.fall.tolist() == [False, False, True, True, False, False]
+    assert t.nonfinite.tolist() == [False, False, False, False, True, False]
+    assert t.time_out.tolist() == [True, False, False, False, False, True]
+    assert t.done.tolist() == [True, False, True, True, True, True]
+    assert not t.undesired_contact.any()
+
+
+def test_undesired_contact_terminates_only_when_configured() -> None:
+    force = torch.zeros(4, 5)
+    force[2, 1] = 10.0
+    s = make_state(undesired_contact_force=force)
+    length = torch.zeros(4, dtype=torch.long)
+    assert not compute_terminations(s, TerminationsConfig(), length, 10).terminated.any()
+    on = TerminationsConfig(terminate_on_undesired_contact=True, undesired_contact_force=5.0)
+    assert compute_terminations(s, on, length, 10).undesired_contact.tolist() == [False, False, True, False]
+
+
+# --- commands -------------------------------------------------------------------------------------
+def test_commands_stay_in_their_ranges_with_a_share_of_standing_envs() -> None:
+    cfg = CommandsConfig(lin_vel_x=(-1.0, 1.0), lin_vel_y=(-0.3, 0.3), rel_heading_envs=0.0, rel_standing_envs=0.25)
+    c = VelocityCommand(4000, cfg, torch.device("cpu"), torch.Generator().manual_seed(1))
+    c.resample(torch.arange(4000))
+    c.update(0.02, torch.zeros(4000))
+    standing = (c.command == 0).all(dim=1)
+    assert 0.2 < standing.float().mean() < 0.3
+    moving = c.command[~standing]
+    assert moving[:, 0].min() >= -1 and moving[:, 0].max() <= 1 and moving[:, 0].std() > 0.5
+    assert moving[:, 1].abs().max() <= 0.3 and moving[:, 2].abs().max() <= 1.0
+
+
+def test_heading_mode_turns_towards_the_heading_within_the_yaw_range() -> None:
+    cfg = CommandsConfig(fixed_command=(0.8, 0.0, 0.0), heading_stiffness=0.5, ang_vel_z=(-1.0, 1.0))
+    c = VelocityCommand(4, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
+    c.resample(torch.arange(4))
+    yaw = torch.tensor([0.0, 0.4, -1.0, 3.0])
+    c.update(0.02, yaw)
+    torch.testing.assert_close(c.command[:, 0], torch.full((4,), 0.8))
+    torch.testing.assert_close(c.command[:, 2], torch.tensor([0.0, -0.2, 0.5, -1.0]))
+
+
+def test_commands_are_resampled_when_their_timer_runs_out() -> None:
+    cfg = CommandsConfig(resampling_time_s=(1.0, 1.0), rel_heading_envs=0.0, rel_standing_envs=0.0)
+    c = VelocityCommand(3, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
+    c.resample(torch.arange(3))
+    first = c.command.clone()
+    for _ in range(49):
+        c.update(0.02, torch.zeros(3))
+    assert torch.equal(c.command, first)
+    c.update(0.02, torch.zeros(3))
+    assert not torch.equal(c.command, first)
+
+
+def test_set_fixed_fixes_every_env() -> None:
+    c = VelocityCommand(5, CommandsConfig(), torch.device("cpu"), torch.Generator().manual_seed(0))
+    c.resample(torch.arange(5))
+    c.set_fixed((0.8, 0.0, 0.0))
+    c.update(0.02, torch.zeros(5))
+    torch.testing.assert_close(c.command, torch.tensor([[0.8, 0.0, 0.0]]).expand(5, 3))
+
+
+# --- config and math ------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "build, fragment",
+    [
+        (lambda: CommandsConfig(lin_vel_x=(1.0, -1.0)), "CommandsConfig.lin_vel_x"),
+        (lambda: CommandsConfig(rel_standing_envs=1.5), "rel_standing_envs"),
+        (lambda: RewardsConfig(leg_joints=(0, 9)), "leg_joints"),
+        (lambda: RewardsConfig(rolling_mode="signed"), "rolling_mode"),
+        (lambda: RewardWeights(joint_vel=float("nan")), "joint_vel"),
+        (lambda: TerminationsConfig(max_tilt=4.0), "max_tilt"),
+        (lambda: TaskConfig(rewards={"lin_vel_sigma": -1.0}), "lin_vel_sigma"),
+    ],
+)
+def test_bad_config_values_are_named(build, fragment: str) -> None:
+    with pytest.raises(ValueError, match=fragment):
+        build()
+
+
+def test_task_config_round_trips_through_a_dict() -> None:
+    cfg = TaskConfig(commands=CommandsConfig(fixed_command=(0.8, 0.0, 0.0)), seed=3)
+    as_json = dataclasses.asdict(cfg)
+    as_json["rewards"]["leg_joints"] = list(as_json["rewards"]["leg_joints"])
+    assert TaskConfig(**as_json) == cfg
+
+
+def test_quaternion_helpers_compose_yaws() -> None:
+    a, b = torch.tensor([0.3, -2.0, 3.0]), torch.tensor([0.5, 1.0, 1.0])
+    q = quat_mul(quat_from_yaw(a), quat_from_yaw(b))
+    torch.testing.assert_close(yaw_from_quat(q), wrap_to_pi(a + b))
+    assert wrap_to_pi(torch.tensor(3 * math.pi / 2)).item() == pytest.approx(-math.pi / 2)
