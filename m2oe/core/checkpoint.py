@@ -1,0 +1,131 @@
+"""Checkpoints: atomic files, RNG capture, and refusing a checkpoint that belongs to another run.
+
+A checkpoint is written to a temporary file in its own directory, fsynced and renamed over the
+target, so a crash mid-write leaves the previous checkpoint intact rather than a truncated one.
+It records the policy kind, the policy config and the morphology names; loading it for a
+different policy or morphology set is refused with both named, before any tensor is touched.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, IO
+
+import numpy as np
+import torch
+
+from m2oe.core.config import PolicyConfig, from_dict
+from m2oe.core.normalizer import ObservationNormalizer
+from m2oe.core.policies import ActorCritic, build_actor_critic
+
+CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
+
+
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)  # make the rename itself durable
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def atomic_write_text(path: Path | str, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old file or the new one, never half."""
+    _atomic_write(Path(path), lambda f: f.write(text.encode("utf-8")))
+
+
+def atomic_torch_save(obj: Any, path: Path | str) -> None:
+    """``torch.save`` with the same all-or-nothing guarantee."""
+    _atomic_write(Path(path), lambda f: torch.save(obj, f))
+
+
+def checkpoint_path(run_dir: Path | str, iteration: int) -> Path:
+    return Path(run_dir) / f"model_{iteration:06d}.pt"
+
+
+def latest_checkpoint(run_dir: Path | str) -> Path:
+    """The checkpoint of the highest iteration in ``run_dir``."""
+    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_PATTERN.search(p.name))]
+    if not found:
+        raise ValueError(f"no checkpoint (model_<iteration>.pt) in run directory {str(run_dir)!r}")
+    return max(found)[1]
+
+
+def capture_rng_state() -> dict[str, Any]:
+    """Python, NumPy, torch CPU and (if used) the current CUDA device's generator states."""
+    state: dict[str, Any] = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state()
+    return state
+
+
+def restore_rng_state(state: dict[str, Any]) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state(state["cuda"])
+
+
+def check_compatible(checkpoint: dict[str, Any], policy_cfg: PolicyConfig, morph_names: list[str], path: Any) -> None:
+    """Refuse a checkpoint of another policy kind, policy config or morphology set."""
+    theirs_kind, ours_kind = checkpoint["policy_kind"], policy_cfg.kind
+    if theirs_kind != ours_kind:
+        raise ValueError(f"checkpoint {path} holds a {theirs_kind!r} policy, but this run trains a {ours_kind!r} policy")
+    if list(checkpoint["morph_names"]) != list(morph_names):
+        raise ValueError(
+            f"checkpoint {path} was trained on morphologies {list(checkpoint['morph_names'])}, "
+            f"but this run has {list(morph_names)}"
+        )
+    theirs = from_dict(PolicyConfig, dict(checkpoint["policy_config"]))
+    diff = {
+        k: (getattr(theirs, k), getattr(policy_cfg, k))
+        for k in vars(policy_cfg)
+        if getattr(theirs, k) != getattr(policy_cfg, k)
+    }
+    if diff:
+        detail = ", ".join(f"{k}: checkpoint {a!r} vs this run {b!r}" for k, (a, b) in diff.items())
+        raise ValueError(f"checkpoint {path} has another policy configuration ({detail})")
+
+
+def load_checkpoint(path: Path | str) -> dict[str, Any]:
+    """Read a checkpoint written by the runner (our own files: full unpickling is allowed)."""
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def load_policy(path: Path | str, device: str = "cpu") -> tuple[ActorCritic, ObservationNormalizer | None, dict]:
+    """A trained policy and its observation normalizer, rebuilt from a checkpoint alone.
+
+    Returns ``(policy, normalizer, checkpoint)``; the policy is in eval mode, and the checkpoint
+    dict carries ``morph_names``, ``iteration`` and the rest for the caller.
+    """
+    ckpt = load_checkpoint(path)
+    dims = ckpt["dims"]
+    policy = build_actor_critic(from_dict(PolicyConfig, dict(ckpt["policy_config"])), **dims)
+    policy.load_state_dict(ckpt["model"])
+    normalizer = None
+    if ckpt["normalizer"] is not None:
+        normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
+        normalizer.load_state_dict(ckpt["normalizer"])
+        normalizer.to(device)
+    return policy.to(device).eval(), normalizer, ckpt

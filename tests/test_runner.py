@@ -1,0 +1,259 @@
+"""The runner on a small pure-torch control problem: learning, exact resume, refusals, two ranks."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from m2oe.core.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
+from m2oe.core.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.distributed import Distributed
+from m2oe.core.runner import Runner
+from test_policies import single_thread  # noqa: F401 (autouse fixture)
+
+
+@dataclass
+class Observations:
+    tokens: torch.Tensor
+    general: torch.Tensor
+    mask: torch.Tensor
+    critic: torch.Tensor | None = None
+
+
+class ReachTargetsEnv:
+    """Every module steers a point on a line towards its own random target in [-1, 1].
+
+    A module's point moves by ``0.1 ×`` the mean of its nine (clipped) action entries each step, so
+    the best policy is per module (push all entries against the module's error) and must read each
+    module's own token, which holds its error, position, target and last action.  The reward is
+    ``1 − mean |error| − 0.01·mean a²``.  Morphologies ``one``/``two``/``three`` have 1, 2 and 3
+    modules, padded to 3.  Episodes end by timeout after ``episode_length`` steps, or terminally
+    when a point leaves [-3, 3].
+    """
+
+    module_obs_dim, general_obs_dim, module_action_dim = 33, 12, 9
+
+    def __init__(self, worlds: int = 8, episode_length: int = 16, seed: int = 0, names=("one", "two", "three")):
+        self.morph_names = list(names)
+        self.max_modules = 3
+        self.num_envs = worlds * len(names)
+        self.device = torch.device("cpu")
+        self.morph_ids = torch.arange(self.num_envs) % len(names)
+        self.mask = torch.arange(3).unsqueeze(0) < (self.morph_ids + 1).unsqueeze(1)
+        self.episode_length = episode_length
+        self.generator = torch.Generator().manual_seed(seed)
+        e = self.num_envs
+        self.x, self.target, self.last_action = torch.zeros(e, 3), torch.zeros(e, 3), torch.zeros(e, 3, 9)
+        self.t = torch.zeros(e, dtype=torch.long)
+        self.sums = torch.zeros(e, 4)  # return, |error|, |mean action|, effort
+
+    def _reset(self, ids: torch.Tensor) -> None:
+        self.x[ids] = 0.0
+        self.target[ids] = torch.rand(len(ids), 3, generator=self.generator) * 2 - 1
+        self.last_action[ids] = 0.0
+        self.t[ids] = 0
+        self.sums[ids] = 0.0
+
+    def _obs(self) -> Observations:
+        state = torch.stack([self.x - self.target, self.x, self.target], -1)
+        tokens = torch.cat([state, self.last_action, torch.zeros(self.num_envs, 3, 21)], -1)
+        general = torch.zeros(self.num_envs, 12)
+        general[:, 0] = self.t / self.episode_length
+        return Observations(tokens * self.mask.unsqueeze(-1), general, self.mask.clone())
+
+    def step(self, actions: torch.Tensor):
+        m = self.mask.float()
+        n = m.sum(1)
+        a = actions.clamp(-3, 3) * m.unsqueeze(-1)
+        push = a.mean(-1)
+        self.x += 0.1 * push
+        self.last_action = a
+        err = (self.x - self.target).abs() * m
+        effort = -0.01 * (a**2).mean(-1).sum(1) / n
+        reward = 1 - err.sum(1) / n + effort
+        self.t += 1
+        self.sums += torch.stack([reward, err.sum(1) / n, push.abs().sum(1) / n, effort], 1)
+        time_outs = self.t >= self.episode_length
+        dones = time_outs | (self.x.abs() > 3).any(1)
+        ids = dones.nonzero().flatten()
+        length = self.t[ids].float()
+        finished = {
+            "env_ids": ids,
+            "return": self.sums[ids, 0],
+            "length": length,
+            "lin_vel_mae": self.sums[ids, 1] / length,  # this env's tracking errors
+            "ang_vel_mae": self.sums[ids, 2] / length,
+            "reward/effort": self.sums[ids, 3],
+        }
+        self._reset(ids)
+        return self._obs(), reward, dones, {"time_outs": time_outs, "finished": finished, "nonfinite_resets": 0}
+
+    def reset(self) -> Observations:
+        self._reset(torch.arange(self.num_envs))
+        return self._obs()
+
+    def state_dict(self) -> dict:
+        keys = ("x", "target", "last_action", "t", "sums")
+        return {"generator": self.generator.get_state(), **{k: getattr(self, k).clone() for k in keys}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.generator.set_state(state["generator"])
+        for k in ("x", "target", "last_action", "t", "sums"):
+            setattr(self, k, state[k].clone())
+
+
+def small_policy(kind: str) -> PolicyConfig:
+    return PolicyConfig(
+        kind=kind, expert_hidden=(32,), gate_dim=16, gate_heads=2, gate_ff_dim=32, transformer_dim=16,
+        transformer_layers=1, transformer_heads=2, transformer_ff_dim=32, mlp_hidden=(64,), critic_dim=16,
+        critic_heads=2, critic_ff_dim=32, critic_hidden=(64,),
+    )  # fmt: skip
+
+
+def make_runner(run_dir: Path | None, kind: str = "m2oe", env: ReachTargetsEnv | None = None, **runner) -> Runner:
+    cfg = RunnerConfig(**{"num_steps_per_env": 16, "save_interval": 2, "max_iterations": 4, **runner})
+    return Runner(env or ReachTargetsEnv(), small_policy(kind), PPOConfig(), cfg, run_dir)
+
+
+def evaluation_returns(runner: Runner) -> torch.Tensor:
+    """Mean return per morphology of the deterministic policy over one episode of fixed targets."""
+    env = ReachTargetsEnv(worlds=16, seed=123)
+    obs, total = env.reset(), torch.zeros(env.num_envs)
+    with torch.no_grad():
+        for _ in range(env.episode_length):
+            obs, reward, _, _ = env.step(runner.policy.act_inference(runner.normalizer(obs)))
+            total += reward
+    return torch.stack([total[env.morph_ids == i].mean() for i in range(3)])
+
+
+def test_ppo_raises_the_return_of_every_morphology() -> None:
+    runner = make_runner(None, "m2oe")
+    before = evaluation_returns(runner)
+    rows = runner.learn(6)
+    after = evaluation_returns(runner)
+    assert torch.all(after > before + 1.0), (before, after)  # returns are at most 16; about +2 in practice
+    assert all(0 < rows[-1][f"gate/entropy/{m}"] < math.log(6) for m in runner.morph_names)
+
+
+@pytest.mark.parametrize("kind", ("jointmlp", "transformer"))
+def test_ppo_raises_the_return_of_the_baselines(kind: str) -> None:
+    """The baselines learn this task more slowly (as in the paper); their mean return still rises."""
+    runner = make_runner(None, kind)
+    before = evaluation_returns(runner)
+    runner.learn(6)
+    assert evaluation_returns(runner).mean() > before.mean() + 0.2
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_resume_repeats_the_uninterrupted_run_bitwise(tmp_path: Path) -> None:
+    straight = make_runner(tmp_path / "a")
+    straight.learn(4)  # checkpoints at 2 and 4
+    assert sorted(p.name for p in (tmp_path / "a").glob("model_*.pt")) == ["model_000002.pt", "model_000004.pt"]
+    assert not list((tmp_path / "a").glob(".*.tmp")), "temporary checkpoint files left behind"
+
+    resumed = make_runner(tmp_path / "b")
+    resumed.load(checkpoint_path(tmp_path / "a", 2))
+    assert resumed.iteration == 2
+    resumed.learn(4)
+    for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
+        assert torch.equal(a, b), name
+    assert resumed.ppo.learning_rate == straight.ppo.learning_rate
+    for field in ("tokens", "general", "mask"):
+        assert torch.equal(getattr(straight.obs, field), getattr(resumed.obs, field))
+    rows_a, rows_b = read_csv(tmp_path / "a" / "progress.csv"), read_csv(tmp_path / "b" / "progress.csv")
+    assert [r["iteration"] for r in rows_b] == ["3", "4"]
+    for a, b in zip(rows_a[2:], rows_b):
+        assert {k: v for k, v in a.items() if not k.startswith("perf/")} == {
+            k: v for k, v in b.items() if not k.startswith("perf/")
+        }
+
+    # the run directory: config, per-morphology CSV columns, TensorBoard events, report
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert config["policy"]["kind"] == "m2oe" and config["morph_names"] == ["one", "two", "three"]
+    columns = rows_a[0].keys()
+    for morph in ("one", "two", "three"):
+        for metric in ("return", "length", "lin_vel_mae", "ang_vel_mae", "reward/effort"):
+            assert f"episode/{metric}/{morph}" in columns
+        assert f"gate/entropy/{morph}" in columns
+    assert list((tmp_path / "a").glob("events.out.tfevents.*"))
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "| three | return |" in report and "lin_vel_mae" in report
+
+
+def test_resume_through_the_run_dir_truncates_later_rows(tmp_path: Path) -> None:
+    make_runner(tmp_path).learn(4)
+    again = make_runner(tmp_path)
+    again.load(checkpoint_path(tmp_path, 2))
+    again.learn(3)
+    assert [r["iteration"] for r in read_csv(tmp_path / "progress.csv")] == ["1", "2", "3"]
+
+
+def test_mismatched_checkpoints_are_refused(tmp_path: Path) -> None:
+    make_runner(tmp_path).learn(2)
+    path = checkpoint_path(tmp_path, 2)
+    with pytest.raises(ValueError, match=r"holds a 'm2oe' policy, but this run trains a 'jointmlp' policy"):
+        make_runner(None, "jointmlp").load(path)
+    other_morphs = ReachTargetsEnv(names=("one", "two", "tri"))
+    with pytest.raises(ValueError, match=r"\['one', 'two', 'three'\].*\['one', 'two', 'tri'\]"):
+        make_runner(None, env=other_morphs).load(path)
+    wider = Runner(ReachTargetsEnv(), PolicyConfig(kind="m2oe"), PPOConfig(), RunnerConfig())
+    with pytest.raises(ValueError, match=r"gate_dim: checkpoint 16 vs this run 64"):
+        wider.load(path)
+
+
+def test_a_failed_checkpoint_write_keeps_the_previous_file(tmp_path: Path) -> None:
+    path = tmp_path / "model_000001.pt"
+    atomic_torch_save({"iteration": 1}, path)
+    with pytest.raises(Exception):
+        atomic_torch_save({"iteration": 2, "unpicklable": lambda: None}, path)
+    assert load_checkpoint(path) == {"iteration": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["model_000001.pt"]
+
+
+def _rank_main(rank: int, world_size: int, store: str, out: str) -> None:
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"file://{store}", rank=rank, world_size=world_size)
+    try:
+        ctx = Distributed(rank=rank, world_size=world_size)
+        cfg = RunnerConfig(num_steps_per_env=8, save_interval=2, seed=0)
+        run_dir = Path(out) / "run"
+        runner = Runner(ReachTargetsEnv(worlds=4, seed=100 + rank), small_policy("m2oe"), PPOConfig(), cfg, run_dir, ctx)
+        runner.learn(2)
+        torch.save(
+            {"params": runner.policy.state_dict(), "normalizer": runner.normalizer.state_dict(),
+             "lr": runner.ppo.learning_rate, "tokens": runner.obs.tokens},
+            Path(out) / f"rank{rank}.pt",
+        )  # fmt: skip
+    finally:
+        dist.destroy_process_group()
+
+
+def test_two_ranks_share_one_policy_and_all_reduce_gradients(tmp_path: Path) -> None:
+    mp.spawn(_rank_main, args=(2, str(tmp_path / "store"), str(tmp_path)), nprocs=2, join=True)
+    r0, r1 = torch.load(tmp_path / "rank0.pt"), torch.load(tmp_path / "rank1.pt")
+    assert not torch.equal(r0["tokens"], r1["tokens"])  # each rank ran its own envs
+    for key in r0["params"]:
+        assert torch.equal(r0["params"][key], r1["params"][key]), key
+    for key in r0["normalizer"]:
+        assert torch.equal(r0["normalizer"][key], r1["normalizer"][key]), key
+    assert r0["lr"] == r1["lr"]
+    ckpt = load_checkpoint(tmp_path / "run" / "model_000002.pt")
+    assert ckpt["world_size"] == 2 and len(ckpt["local_states"]) == 2
+    assert not torch.equal(ckpt["local_states"][0]["obs"]["tokens"], ckpt["local_states"][1]["obs"]["tokens"])
+    # the policy moved away from rank 0's initialization in both ranks identically
+    init = Runner(ReachTargetsEnv(worlds=4), small_policy("m2oe"), PPOConfig(), RunnerConfig(seed=0)).policy
+    assert any(not torch.equal(a, r0["params"][k]) for k, a in init.state_dict().items())
+    assert os.path.exists(tmp_path / "run" / "report.md")
