@@ -125,7 +125,8 @@ class MultiMorphEnv:
 
     def step(self, actions: torch.Tensor) -> tuple[Observations, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """Apply ``actions`` ``[E, M_max, 9]`` (row ``k`` to module ``module_order[:, k]``; padding
-        rows are ignored) for one control step.
+        rows are ignored) for one control step.  Non-finite action entries are taken as zero, so a
+        broken action cannot reach the simulator or the observations.
 
         Returns the observation (after resets), rewards ``[E]``, dones ``[E]`` and extras:
         ``time_outs`` ``[E]``; ``finished``, the statistics of episodes that ended at this step
@@ -137,7 +138,8 @@ class MultiMorphEnv:
         expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
-        action = self._route(actions.to(device=self.device, dtype=torch.float32))
+        actions = torch.nan_to_num(actions.to(device=self.device, dtype=torch.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        action = self._route(actions)
         self._apply(action)
         self.scene.step()
         self.episode_length += 1

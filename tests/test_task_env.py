@@ -1,0 +1,185 @@
+"""MultiMorphEnv on the real Newton backend (CPU): Table I sizes, module-order permutation of tokens
+and of action routing, resets of only the finished envs, non-finite states, episode statistics,
+and a scripted wheel controller against the tracking reward.
+
+One scene (2 worlds, each holding Minimal, Dragon and Tricycle) serves the whole module; every
+test starts with ``env.reset()``, which puts every env of the scene back to its standing state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from m2oe.backends import SceneSpec, load
+from m2oe.core.env import MultiMorphEnv
+from m2oe.core.task_config import CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
+from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+
+N = 2  # envs per morphology
+DETERMINISTIC = ResetsConfig(yaw_range=(0.0, 0.0), joint_pos_noise=0.0, random_initial_episode_length=False)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    torch.set_num_threads(1)
+    built = load("newton").build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=N))
+    yield built
+    built.close()
+
+
+def zeros(env: MultiMorphEnv) -> torch.Tensor:
+    return torch.zeros(env.num_envs, env.max_modules, env.module_action_dim)
+
+
+def test_interface_and_flattened_observation_sizes_are_table_i(scene) -> None:
+    env = MultiMorphEnv(scene)
+    obs = env.reset()
+    assert env.morph_names == ["minimal", "dragon", "tricycle"]
+    assert env.morph_ids.tolist() == [0, 0, 1, 1, 2, 2]
+    assert (env.num_envs, env.max_modules, env.module_obs_dim, env.general_obs_dim, env.module_action_dim) == (6, 3, 33, 12, 9)
+    assert obs.tokens.shape == (6, 3, 33) and obs.general.shape == (6, 12) and obs.mask.shape == (6, 3)
+    assert obs.critic is None
+    for e in range(env.num_envs):
+        flat = torch.cat([obs.general[e], obs.tokens[e][obs.mask[e]].flatten()])
+        assert flat.numel() == {0: 45, 1: 78, 2: 111}[int(env.morph_ids[e])]
+        assert int(obs.mask[e].sum()) * env.module_action_dim == {0: 9, 1: 18, 2: 27}[int(env.morph_ids[e])]
+    assert torch.isfinite(obs.tokens).all() and torch.isfinite(obs.general).all()
+    assert (obs.tokens[~obs.mask] == 0).all()
+    obs, rewards, dones, extras = env.step(zeros(env))
+    assert rewards.shape == (6,) and dones.dtype == torch.bool and extras["time_outs"].shape == (6,)
+    privileged = MultiMorphEnv(scene, TaskConfig(observations={"privileged_critic": True})).reset()
+    assert privileged.critic.shape == (6, 13)
+
+
+def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
+    env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC))
+    env.reset()
+    env.module_order[2:] = torch.tensor([[1, 0, 2], [0, 1, 2], [2, 0, 1], [1, 2, 0]])  # Dragon, Tricycle rows
+    received = {}
+    for g in scene.groups:
+        original = g.set_targets
+        monkeypatch.setattr(g, "set_targets", lambda t, g=g, f=original: (received.__setitem__(g.morphology.name, t.clone()), f(t)))
+    rank = torch.arange(1.0, 4.0).view(1, 3, 1)  # token k carries k + 1
+    actions = torch.cat([0.1 * rank.expand(6, 3, 7), 0.2 * rank.expand(6, 3, 2)], dim=-1).contiguous()
+    obs, *_ = env.step(actions)
+
+    for e in range(env.num_envs):
+        g = scene.groups[int(env.morph_ids[e])]
+        local, default = e % N, torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32)
+        for k in range(g.num_modules):
+            m = int(env.module_order[e, k])
+            target = received[g.morphology.name][local, m]
+            torch.testing.assert_close(target[:7], default[m, :7] + 0.5 * 0.1 * (k + 1))
+            torch.testing.assert_close(target[7:], torch.full((2,), 5.0 * 0.2 * (k + 1)))
+            token = obs.tokens[e, k]
+            torch.testing.assert_close(token[:7], g.joint_pos[local, m, :7] - default[m, :7])
+            torch.testing.assert_close(token[9:18], g.joint_vel[local, m])
+            torch.testing.assert_close(token[18:21], g.module_base_pos_b[local, m])
+            torch.testing.assert_close(token[21:24], g.ee_pos_b[local, m])
+            torch.testing.assert_close(token[24:], actions[e, k])  # the last action, as the policy gave it
+
+
+def test_module_order_is_redrawn_per_episode_with_padding_last(scene) -> None:
+    env = MultiMorphEnv(scene)
+    orders = []
+    for _ in range(4):
+        env.reset()
+        orders.append(env.module_order.clone())
+    orders = torch.stack(orders)  # [resets, E, M]
+    assert (orders[:, :2] == torch.tensor([0, 1, 2])).all()  # Minimal: nothing to permute
+    assert (orders[:, 2:4, 2] == 2).all()  # Dragon: the padding slot stays last
+    tricycle = orders[:, 4:].reshape(-1, 3)
+    assert (tricycle.sort(dim=1).values == torch.tensor([0, 1, 2])).all()
+    assert len({tuple(row) for row in tricycle.tolist()}) > 1
+    fixed = MultiMorphEnv(scene, TaskConfig(randomize_module_order=False))
+    fixed.reset()
+    assert (fixed.module_order == torch.arange(3)).all()
+
+
+def test_a_fall_terminates_and_resets_only_that_env(scene) -> None:
+    env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC))
+    env.reset()
+    for _ in range(3):
+        env.step(zeros(env))
+    dragon = scene.group("dragon")
+    on_its_side = torch.tensor([[math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]])  # 90° about x
+    dragon.reset(torch.tensor([1]), root_quat=on_its_side)  # env 3 of the batch
+    before = {g.morphology.name: g.root_pos_w.clone() for g in scene.groups}
+
+    obs, rewards, dones, extras = env.step(zeros(env))
+    assert dones.tolist() == [False, False, False, True, False, False]
+    finished = extras["finished"]
+    assert finished["env_ids"].tolist() == [3]
+    assert finished["termination/fall"].tolist() == [1.0] and finished["termination/time_out"].tolist() == [0.0]
+    assert env.episode_length.tolist() == [4, 4, 4, 0, 4, 4]
+    assert dragon.projected_gravity_b[1, 2] < -0.95  # standing again
+    torch.testing.assert_close(obs.general[3, 9:], dragon.projected_gravity_b[1])
+    for g in scene.groups:  # nobody else was moved back to the start
+        others = [i for i in range(N) if not (g is dragon and i == 1)]
+        torch.testing.assert_close(g.root_pos_w[others], before[g.morphology.name][others], atol=0.02, rtol=0)
+
+
+def test_a_non_finite_world_is_reset_and_counted_without_poisoning_the_batch(scene) -> None:
+    env = MultiMorphEnv(scene)
+    env.reset()
+    scene.group("dragon").reset(torch.tensor([1]), joint_vel=torch.full((1, 2, 9), float("inf")))
+    actions = zeros(env)
+    actions[0, 0, 0] = float("nan")  # a broken action is ignored, too
+    obs, rewards, dones, extras = env.step(actions)
+    assert extras["nonfinite_resets"] == 3  # world 1 holds env 1 of every morphology
+    assert dones.tolist() == [False, True, False, True, False, True]
+    assert extras["finished"]["termination/nonfinite"].tolist() == [1.0, 1.0, 1.0]
+    assert rewards[[1, 3, 5]].eq(0).all() and torch.isfinite(rewards).all()
+    assert torch.isfinite(obs.tokens).all() and torch.isfinite(obs.general).all()
+    obs, rewards, dones, extras = env.step(zeros(env))
+    assert extras["nonfinite_resets"] == 0 and not dones.any() and torch.isfinite(rewards).all()
+
+
+def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
+    cfg = TaskConfig(terminations=TerminationsConfig(episode_length_s=0.2), resets=DETERMINISTIC)
+    env = MultiMorphEnv(scene, cfg)
+    env.reset()
+    total = torch.zeros(env.num_envs)
+    for step in range(10):
+        obs, rewards, dones, extras = env.step(zeros(env))
+        total += rewards
+        assert dones.all() == (step == 9)
+    assert extras["time_outs"].all()
+    finished = extras["finished"]
+    assert finished["env_ids"].tolist() == list(range(6)) and finished["length"].eq(10).all()
+    torch.testing.assert_close(finished["return"], total)
+    terms = sum(v for k, v in finished.items() if k.startswith("reward/"))
+    torch.testing.assert_close(terms, finished["return"])
+    assert (finished["lin_vel_mae"] >= 0).all() and (finished["ang_vel_mae"] >= 0).all()
+    assert env.episode_length.eq(0).all()
+
+
+def test_constant_wheel_speed_earns_more_tracking_reward_for_the_matching_command(scene) -> None:
+    """Minimal's wheels turn about +y of its root, so positive spin rolls it along +x."""
+    returns, speeds = {}, {}
+    for vx in (0.5, -0.5):
+        env = MultiMorphEnv(scene, TaskConfig(commands=CommandsConfig(fixed_command=(vx, 0.0, 0.0)), resets=DETERMINISTIC))
+        env.reset()
+        actions = zeros(env)
+        actions[:N, 0, 7:] = 0.5 / MINIMAL.modules[0].wheel_radius / env.cfg.actions.wheel_scale  # rim speed 0.5 m/s
+        total = torch.zeros(env.num_envs)
+        for _ in range(40):
+            obs, rewards, *_ = env.step(actions)
+            total += rewards
+        returns[vx], speeds[vx] = total[:N], obs.general[:N, 0]
+    assert (speeds[0.5] > 0.25).all()  # it does drive forward
+    assert (returns[0.5] > returns[-0.5] + 0.5).all()
+
+
+def test_state_dict_restores_the_random_streams(scene) -> None:
+    env = MultiMorphEnv(scene)
+    env.reset()
+    saved = env.state_dict()
+    env.reset()
+    order, command = env.module_order.clone(), env.commands.command.clone()
+    env.load_state_dict(saved)
+    env.reset()
+    assert torch.equal(env.module_order, order) and torch.equal(env.commands.command, command)
