@@ -94,13 +94,23 @@ class MujocoRobotGroup(RobotGroup):
         self._state[self._nonfinite] = self._default_state
         self._refresh()
 
+    def mjdata(self, env: int) -> mujoco.MjData:
+        """A fresh ``MjData`` holding env ``env``'s state and controls, forward-evaluated: for looking
+        at one env with MuJoCo's own tools (``mj_contactForce``, a viewer, ``mj_saveLastXML``)."""
+        data = mujoco.MjData(self.model)
+        self._load(data, env)
+        return data
+
+    def _load(self, data: mujoco.MjData, env: int) -> None:
+        mujoco.mj_setState(self.model, data, self._state[env], _STATE)
+        data.ctrl[:] = self._ctrl[env]
+        mujoco.mj_forward(self.model, data)
+
     def _evaluate(self, env_ids: np.ndarray) -> None:
         """Sensor readings of ``env_ids`` at their current state (after a reset)."""
-        m, data = self.model, self._data[0]
+        data = self._data[0]
         for e in env_ids:
-            mujoco.mj_setState(m, data, self._state[e], _STATE)
-            data.ctrl[:] = self._ctrl[e]
-            mujoco.mj_forward(m, data)
+            self._load(data, e)
             self._sensordata[e] = data.sensordata
             self._torque[e] = data.sensordata[self._sensors.torque]
 
