@@ -14,6 +14,7 @@ import sys
 SUBCOMMAND_MODULES = (
     "m2oe.morph.cli",
     "m2oe.backends.cli",
+    "m2oe.core.train_cli",
 )
 
 

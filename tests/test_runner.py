@@ -119,9 +119,13 @@ def small_policy(kind: str) -> PolicyConfig:
     )  # fmt: skip
 
 
-def make_runner(run_dir: Path | None, kind: str = "m2oe", env: ReachTargetsEnv | None = None, **runner) -> Runner:
-    cfg = RunnerConfig(**{"num_steps_per_env": 16, "save_interval": 2, "max_iterations": 4, **runner})
-    return Runner(env or ReachTargetsEnv(), small_policy(kind), PPOConfig(), cfg, run_dir)
+def make_runner(
+    run_dir: Path | None, kind: str = "m2oe", env: ReachTargetsEnv | None = None, quick: bool = True
+) -> Runner:
+    """A runner on the small env; ``quick`` shortens rollouts and updates for tests of plumbing."""
+    ppo = PPOConfig(num_learning_epochs=2, num_mini_batches=2) if quick else PPOConfig()
+    cfg = RunnerConfig(num_steps_per_env=8 if quick else 16, save_interval=2)
+    return Runner(env or ReachTargetsEnv(), small_policy(kind), ppo, cfg, run_dir)
 
 
 def evaluation_returns(runner: Runner) -> torch.Tensor:
@@ -136,7 +140,7 @@ def evaluation_returns(runner: Runner) -> torch.Tensor:
 
 
 def test_ppo_raises_the_return_of_every_morphology() -> None:
-    runner = make_runner(None, "m2oe")
+    runner = make_runner(None, "m2oe", quick=False)
     before = evaluation_returns(runner)
     rows = runner.learn(6)
     after = evaluation_returns(runner)
@@ -147,7 +151,7 @@ def test_ppo_raises_the_return_of_every_morphology() -> None:
 @pytest.mark.parametrize("kind", ("jointmlp", "transformer"))
 def test_ppo_raises_the_return_of_the_baselines(kind: str) -> None:
     """The baselines learn this task more slowly (as in the paper); their mean return still rises."""
-    runner = make_runner(None, kind)
+    runner = make_runner(None, kind, quick=False)
     before = evaluation_returns(runner)
     runner.learn(6)
     assert evaluation_returns(runner).mean() > before.mean() + 0.2
@@ -229,8 +233,9 @@ def _rank_main(rank: int, world_size: int, store: str, out: str) -> None:
     try:
         ctx = Distributed(rank=rank, world_size=world_size)
         cfg = RunnerConfig(num_steps_per_env=8, save_interval=2, seed=0)
+        ppo = PPOConfig(num_learning_epochs=2, num_mini_batches=2)
         run_dir = Path(out) / "run"
-        runner = Runner(ReachTargetsEnv(worlds=4, seed=100 + rank), small_policy("m2oe"), PPOConfig(), cfg, run_dir, ctx)
+        runner = Runner(ReachTargetsEnv(worlds=4, seed=100 + rank), small_policy("m2oe"), ppo, cfg, run_dir, ctx)
         runner.learn(2)
         torch.save(
             {"params": runner.policy.state_dict(), "normalizer": runner.normalizer.state_dict(),

@@ -173,10 +173,15 @@ class PPOConfig:
 
 @dataclass
 class RunnerConfig:
-    """The training loop: how long, how often to save, how episode statistics are smoothed."""
+    """The training loop: how long, how often to save, how episode statistics are smoothed.
+
+    ``empirical_normalization`` keeps running statistics of the observations and normalizes the
+    policy's inputs with them (saved in checkpoints); ``episode_window`` is how many recent
+    episodes of each morphology the logged episode metrics average over.
+    """
 
     num_steps_per_env: int = 24
-    max_iterations: int = 1500
+    max_iterations: int = 10_000  # the paper trains every model for 10k iterations
     save_interval: int = 50
     seed: int = 0
     empirical_normalization: bool = True

@@ -70,9 +70,10 @@ class Distributed:
         dist.all_gather_object(gathered, obj)
         return gathered
 
-    def barrier(self) -> None:
-        if self.enabled:
-            dist.barrier()
+    def shutdown(self) -> None:
+        """Leave the process group (at the end of a run)."""
+        if self.enabled and dist.is_initialized():
+            dist.destroy_process_group()
 
 
 def from_environment(device: str) -> Distributed:

@@ -1,0 +1,120 @@
+"""``m2oe train``: build the scene and the env, then hand them to the runner.
+
+This is glue only: the scene comes from ``m2oe.backends.load(name).build(SceneSpec(...))``, the
+env is :class:`m2oe.core.env.MultiMorphEnv`, and :class:`m2oe.core.runner.Runner` does the rest.
+Under ``torchrun`` every rank builds its own scene (seeded by rank) on its own GPU.
+
+``--resume RUN_DIR`` continues the run in ``RUN_DIR`` from its latest checkpoint.  Options not
+given on the command line are taken from the run's ``config.json``; options that are given must
+agree with the checkpoint (a different ``--policy`` or ``--morphs`` is refused).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from m2oe.core.checkpoint import latest_checkpoint
+from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
+from m2oe.core.distributed import Distributed, from_environment, rank_device
+
+PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
+PAPER_NUM_ENVS = 2048
+# options a resumed run takes from its config.json's "train" section unless given, with their defaults
+RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("train", help="train a multi-morphology locomotion policy with PPO")
+    p.add_argument("--policy", choices=POLICY_KINDS, help="policy architecture (default: m2oe)")
+    p.add_argument("--morphs", nargs="+", metavar="MORPH",
+                   help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm "
+                        "or arm,arm,arm,arm:chain (default: minimal dragon tricycle)")  # fmt: skip
+    p.add_argument("--envs", type=int, help=f"worlds, each holding every morphology (default: {PAPER_NUM_ENVS})")
+    p.add_argument("--iterations", type=int, help="train until this iteration (default: the paper's 10000)")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available)")
+    p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
+    p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    p.add_argument("--save-every", type=int, metavar="N", help="checkpoint every N iterations (default: 50)")
+    p.set_defaults(func=run)
+
+
+def build_env(morphs: list[str], num_envs: int, backend: str, device: str, seed: int) -> Any:
+    """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology."""
+    # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
+    from m2oe.backends import SceneSpec, load
+    from m2oe.core.env import MultiMorphEnv
+    from m2oe.core.task_config import TaskConfig
+    from m2oe.morph import morphology_from_string
+
+    spec = SceneSpec(
+        morphologies=[morphology_from_string(m) for m in morphs], num_envs=num_envs, device=device, seed=seed
+    )
+    return MultiMorphEnv(load(backend).build(spec), TaskConfig(seed=seed))
+
+
+def _resolve(args: argparse.Namespace, saved: dict[str, Any]) -> dict[str, Any]:
+    """Each resumable option: the command line's, else the resumed run's, else the default."""
+    train = saved.get("train", {})
+    return {k: v if (v := getattr(args, k)) is not None else train.get(k, default) for k, default in RESUMABLE.items()}
+
+
+def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
+    if args.resume is not None:
+        return args.resume
+    if args.out is not None:
+        return args.out
+    stamp = dist.all_gather_object(time.strftime("%Y%m%d-%H%M%S"))[0]  # every rank writes into rank 0's dir
+    return Path("runs") / f"{policy}-{stamp}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from m2oe.core.runner import Runner  # pulls in TensorBoard; `m2oe --help` should not wait for it
+
+    saved: dict[str, Any] = {}
+    if args.resume is not None:
+        config_path = args.resume / "config.json"
+        if not config_path.exists():
+            raise ValueError(f"--resume {str(args.resume)!r} is not a run directory (no config.json)")
+        saved = json.loads(config_path.read_text())
+    opts = _resolve(args, saved)
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    dist = from_environment(device)
+    device = rank_device(device, dist)
+
+    policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
+    ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
+    runner_fields = dict(saved["runner"]) if saved else {}
+    runner_fields["seed"] = opts["seed"]
+    if args.iterations is not None:
+        runner_fields["max_iterations"] = args.iterations
+    if args.save_every is not None:
+        runner_fields["save_interval"] = args.save_every
+    runner_cfg = from_dict(RunnerConfig, runner_fields)
+    if not isinstance(opts["envs"], int) or opts["envs"] < 1:
+        raise ValueError(f"--envs = {opts['envs']!r} is invalid; expected a positive integer")
+
+    run_dir = _run_dir(args, opts["policy"], dist)
+    checkpoint = latest_checkpoint(run_dir) if args.resume is not None else None
+    env_seed = opts["seed"] + dist.rank
+    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, env_seed)
+    train_record = {**opts, "device": device, "task": asdict(env.cfg)}
+    runner = Runner(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, dist, extra_config={"train": train_record})
+    if checkpoint is not None:
+        runner.load(checkpoint)
+        if dist.is_main:
+            print(f"resuming {run_dir} from {checkpoint.name} (iteration {runner.iteration})")
+    try:
+        runner.learn()
+    finally:
+        env.close()
+        dist.shutdown()
+    return 0
