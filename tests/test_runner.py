@@ -14,6 +14,8 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+import m2oe.core.train_cli as train_cli
+from m2oe.cli import main
 from m2oe.core.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
 from m2oe.core.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.distributed import Distributed
@@ -100,6 +102,9 @@ class ReachTargetsEnv:
     def reset(self) -> Observations:
         self._reset(torch.arange(self.num_envs))
         return self._obs()
+
+    def close(self) -> None:
+        """Nothing to release: no simulator behind this env."""
 
     def state_dict(self) -> dict:
         keys = ("x", "target", "last_action", "t", "sums")
@@ -225,6 +230,41 @@ def test_a_failed_checkpoint_write_keeps_the_previous_file(tmp_path: Path) -> No
         atomic_torch_save({"iteration": 2, "unpicklable": lambda: None}, path)
     assert load_checkpoint(path) == {"iteration": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["model_000001.pt"]
+
+
+def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypatch, capsys) -> None:
+    """``m2oe train`` end to end, with the scene-building glue swapped for the small env."""
+    built = []
+
+    def build_env(morphs, num_envs, backend, device, task_cfg):
+        built.append((morphs, num_envs, backend, device, task_cfg.seed))
+        return ReachTargetsEnv(worlds=num_envs, seed=task_cfg.seed)
+
+    monkeypatch.setattr(train_cli, "build_env", build_env)
+    run = tmp_path / "run"
+    common = ["--iterations", "2", "--save-every", "1", "--device", "cpu"]
+    args = ["train", "--policy", "jointmlp", "--morphs", "minimal", "arm,arm", "--envs", "2", "--seed", "3"]
+    assert main([*args, *common, "--out", str(run)]) == 0
+    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3)
+    assert "actor parameters (M_max=3): m2oe " in capsys.readouterr().out
+    config = json.loads((run / "config.json").read_text())
+    assert config["policy"]["kind"] == "jointmlp" and config["runner"]["seed"] == 3
+    assert config["train"]["morphs"] == ["minimal", "arm,arm"] and config["train"]["task"]["seed"] == 3
+
+    assert main(["train", "--resume", str(run), "--iterations", "3", "--device", "cpu"]) == 0
+    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3)  # the run's own options
+    assert [r["iteration"] for r in read_csv(run / "progress.csv")] == ["1", "2", "3"]
+    assert (run / "report.md").exists() and checkpoint_path(run, 3).exists()
+
+    assert main(["train", "--resume", str(run), "--policy", "m2oe", "--device", "cpu"]) == 2
+    assert "holds a 'jointmlp' policy, but this run trains a 'm2oe' policy" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path), "--device", "cpu"]) == 2
+    assert "is not a run directory" in capsys.readouterr().err
+
+
+def test_bad_runner_config_names_the_field() -> None:
+    with pytest.raises(ValueError, match=r"RunnerConfig.num_steps_per_env = 0 is invalid; expected a positive"):
+        RunnerConfig(num_steps_per_env=0)
 
 
 def _rank_main(rank: int, world_size: int, store: str, out: str) -> None:

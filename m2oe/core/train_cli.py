@@ -47,18 +47,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def build_env(morphs: list[str], num_envs: int, backend: str, device: str, seed: int) -> Any:
+def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_cfg: Any) -> Any:
     """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, load
     from m2oe.core.env import MultiMorphEnv
-    from m2oe.core.task_config import TaskConfig
     from m2oe.morph import morphology_from_string
 
-    spec = SceneSpec(
-        morphologies=[morphology_from_string(m) for m in morphs], num_envs=num_envs, device=device, seed=seed
-    )
-    return MultiMorphEnv(load(backend).build(spec), TaskConfig(seed=seed))
+    morphologies = [morphology_from_string(m) for m in morphs]
+    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed)
+    return MultiMorphEnv(load(backend).build(spec), task_cfg)
 
 
 def _resolve(args: argparse.Namespace, saved: dict[str, Any]) -> dict[str, Any]:
@@ -77,7 +75,9 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.runner import Runner  # pulls in TensorBoard; `m2oe --help` should not wait for it
+    # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
+    from m2oe.core.runner import Runner
+    from m2oe.core.task_config import TaskConfig
 
     saved: dict[str, Any] = {}
     if args.resume is not None:
@@ -99,20 +99,19 @@ def run(args: argparse.Namespace) -> int:
     if args.save_every is not None:
         runner_fields["save_interval"] = args.save_every
     runner_cfg = from_dict(RunnerConfig, runner_fields)
-    if not isinstance(opts["envs"], int) or opts["envs"] < 1:
-        raise ValueError(f"--envs = {opts['envs']!r} is invalid; expected a positive integer")
 
     run_dir = _run_dir(args, opts["policy"], dist)
     checkpoint = latest_checkpoint(run_dir) if args.resume is not None else None
-    env_seed = opts["seed"] + dist.rank
-    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, env_seed)
-    train_record = {**opts, "device": device, "task": asdict(env.cfg)}
-    runner = Runner(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, dist, extra_config={"train": train_record})
-    if checkpoint is not None:
-        runner.load(checkpoint)
-        if dist.is_main:
-            print(f"resuming {run_dir} from {checkpoint.name} (iteration {runner.iteration})")
+    saved_task = saved.get("train", {}).get("task")
+    task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"] + dist.rank)
+    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg)
+    train_record = {**opts, "device": device, "task": asdict(task_cfg)}
     try:
+        runner = Runner(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, dist, extra_config={"train": train_record})
+        if checkpoint is not None:
+            runner.load(checkpoint)
+            if dist.is_main:
+                print(f"resuming {run_dir} from {checkpoint.name} (iteration {runner.iteration})")
         runner.learn()
     finally:
         env.close()
