@@ -1,0 +1,140 @@
+"""Sim-to-sim: the Newton backend (MuJoCo-Warp) and this one (MuJoCo C) simulate the same robots alike.
+
+Both backends build the same three presets from the same USD stages, start from the same state and
+get the same open-loop controls for 2 s: env 0 drives every module's wheels forward at 2 rad/s
+(forward is the module's own +x, so Tricycle's reversed spoke spins the other way) while every
+arm_joint1 swings ±0.2 rad at 0.5 Hz; env 1 holds its default pose.  The two are different
+implementations (Warp kernels vs the C library, different collision pipelines, different contact
+sets), so trajectories drift apart slowly.  Measured on the CPU (newton 1.8, mujoco 3.17), largest
+gaps over the 2 s: Minimal 1.9 cm / 0.033 rad / 1.8 % of 0.88 m travelled (its limb end drags on
+the ground, so friction decides), Dragon 1.3 mm / 0.002 rad / 0.1 %, Tricycle 3.6 mm / 0.001 rad /
+0.2 %; holding torques within 0.74 N·m of up to 97 N·m.  The tolerances are about three times
+those gaps, and no tighter than 2 cm / 0.02 rad / 2 %.  Newton's kernels take ~20 s to load warm.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from pxr import Usd, UsdGeom
+
+from m2oe.backends import SceneSpec, load
+from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+
+MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
+SECONDS = 2.0
+WHEEL_SPEED, SWING, SWING_HZ = 2.0, 0.2, 0.5
+
+# name: (root position gap (m), yaw gap (rad), travelled-distance gap (fraction)) over the 2 s run
+TOLERANCE = {"minimal": (0.06, 0.10, 0.06), "dragon": (0.02, 0.02, 0.02), "tricycle": (0.02, 0.02, 0.02)}
+STILL_TORQUE_TOL = 2.5  # N·m, holding the default pose (loads up to ~100 N·m)
+
+
+def _forward_sign(morphology) -> torch.Tensor:
+    """+1 or -1 per module: the sign of its wheel module's +x along the root's +x at the default pose."""
+    stage = morphology.stage
+
+    def x_axis(path: str) -> np.ndarray:
+        return np.array(UsdGeom.Xformable(stage.GetPrimAtPath(path)).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))[0, :3]
+
+    root_x = x_axis(morphology.root_body)
+    return torch.tensor([float(np.sign(x_axis(m.base_body) @ root_x)) for m in morphology.modules])
+
+
+def _targets(morphology, t: float) -> torch.Tensor:
+    """``[2, M, 9]``: env 0 drives and swings, env 1 holds still."""
+    hold = torch.as_tensor(morphology.default_joint_pos, dtype=torch.float32)
+    drive = hold.clone()
+    drive[:, 0] += SWING * math.sin(2 * math.pi * SWING_HZ * t)
+    drive[:, 7:] = WHEEL_SPEED * _forward_sign(morphology)[:, None]
+    return torch.stack([drive, hold])
+
+
+def _yaw(quat_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = quat_xyzw[..., 0], quat_xyzw[..., 1], quat_xyzw[..., 2], quat_xyzw[..., 3]
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _run(backend: str) -> dict:
+    scene = load(backend).build(SceneSpec(list(MORPHOLOGIES), num_envs=2))
+    steps = round(SECONDS / scene.control_dt)
+    traj = {m.name: [] for m in MORPHOLOGIES}
+    for k in range(steps):
+        for g in scene.groups:
+            g.set_targets(_targets(g.morphology, k * scene.control_dt))
+        scene.step()
+        for g in scene.groups:
+            traj[g.morphology.name].append(torch.cat([g.root_pos_w[0], g.root_quat_w[0]]).numpy().copy())
+    result = {"traj": {n: np.array(v) for n, v in traj.items()},
+              "still_torque": {g.morphology.name: g.joint_torque[1].clone() for g in scene.groups},
+              "nonfinite": any(bool(g.nonfinite.any()) for g in scene.groups)}
+    # Put env 1 into an unusual pose; both backends must place the module bodies alike.
+    fk = {}
+    for g in scene.groups:
+        offsets = 0.05 * torch.arange(1, 10, dtype=torch.float32) * torch.tensor([1, -1, 1, -1, 1, -1, 1, 0, 0])
+        q = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32) + offsets
+        g.reset(torch.tensor([1]), joint_pos=q[None])
+        fk[g.morphology.name] = (g.joint_pos[1].clone(), g.module_base_pos_b[1].clone(), g.ee_pos_b[1].clone())
+    result["fk"] = fk
+    result["counts"] = _counts(backend, scene)
+    scene.close()
+    return result
+
+
+def _counts(backend: str, scene) -> tuple[float, int, int]:
+    """(total robot mass per env, revolute joints per env, velocity DoFs per env) from the simulator's own model."""
+    if backend == "newton":
+        import newton
+
+        model, e = scene.model, scene.num_envs
+        revolute = int((model.joint_type.numpy() == int(newton.JointType.REVOLUTE)).sum())
+        return float(model.body_mass.numpy().sum()) / e, revolute // e, model.joint_dof_count // e
+    import mujoco
+
+    models = [g.model for g in scene.groups]
+    hinges = sum(int((m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE).sum()) for m in models)
+    return float(sum(m.body_mass.sum() for m in models)), hinges, sum(m.nv for m in models)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {name: _run(name) for name in ("newton", "mujoco")}
+
+
+def test_models_agree_on_mass_joints_and_dofs(runs):
+    newton_counts, mujoco_counts = runs["newton"]["counts"], runs["mujoco"]["counts"]
+    assert mujoco_counts[0] == pytest.approx(sum(m.total_mass for m in MORPHOLOGIES), rel=1e-6)
+    assert newton_counts[0] == pytest.approx(mujoco_counts[0], rel=1e-6)
+    assert newton_counts[1:] == mujoco_counts[1:] == (sum(9 * m.num_modules for m in MORPHOLOGIES),
+                                                      sum(9 * m.num_modules + 6 for m in MORPHOLOGIES))
+
+
+@pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
+def test_joint_order_and_forward_kinematics_agree(runs, name):
+    (q_n, base_n, ee_n), (q_m, base_m, ee_m) = runs["newton"]["fk"][name], runs["mujoco"]["fk"][name]
+    torch.testing.assert_close(q_m, q_n, atol=1e-5, rtol=0)
+    torch.testing.assert_close(base_m, base_n, atol=1e-4, rtol=0)
+    torch.testing.assert_close(ee_m, ee_n, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
+def test_open_loop_root_trajectories_agree_for_two_seconds(runs, name):
+    assert not runs["newton"]["nonfinite"] and not runs["mujoco"]["nonfinite"]
+    a, b = runs["newton"]["traj"][name], runs["mujoco"]["traj"][name]
+    pos_tol, yaw_tol, travel_tol = TOLERANCE[name]
+    gap = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
+    yaw_gap = np.abs(np.angle(np.exp(1j * (_yaw(a[:, 3:]) - _yaw(b[:, 3:])))))
+    travel = np.linalg.norm(a[-1, :2] - a[0, :2]), np.linalg.norm(b[-1, :2] - b[0, :2])
+    print(f"{name}: max root gap {gap.max():.4f} m, max yaw gap {yaw_gap.max():.4f} rad, travel {travel[0]:.3f} / {travel[1]:.3f} m")
+    assert travel[0] > 0.5  # the run is a real drive, not a robot standing still
+    assert gap.max() < pos_tol
+    assert yaw_gap.max() < yaw_tol
+    assert abs(travel[0] - travel[1]) < travel_tol * travel[0]
+
+
+@pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
+def test_holding_torques_agree(runs, name):
+    a, b = runs["newton"]["still_torque"][name], runs["mujoco"]["still_torque"][name]
+    print(f"{name}: max holding-torque gap {(a - b).abs().max():.2f} N·m of {a.abs().max():.1f}")
+    torch.testing.assert_close(b, a, atol=STILL_TORQUE_TOL, rtol=0)
