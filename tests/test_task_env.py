@@ -139,7 +139,9 @@ def test_a_non_finite_world_is_reset_and_counted_without_poisoning_the_batch(sce
 
 
 def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
-    cfg = TaskConfig(terminations=TerminationsConfig(episode_length_s=0.2), resets=DETERMINISTIC)
+    """Standing still under a standing command: the episode sums show the state terms at their best."""
+    cfg = TaskConfig(commands=CommandsConfig(rel_standing_envs=1.0), terminations=TerminationsConfig(episode_length_s=0.2),
+                     resets=DETERMINISTIC)  # fmt: skip
     env = MultiMorphEnv(scene, cfg)
     env.reset()
     total = torch.zeros(env.num_envs)
@@ -153,7 +155,11 @@ def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
     torch.testing.assert_close(finished["return"], total)
     terms = sum(v for k, v in finished.items() if k.startswith("reward/"))
     torch.testing.assert_close(terms, finished["return"])
-    assert (finished["lin_vel_mae"] >= 0).all() and (finished["ang_vel_mae"] >= 0).all()
+    seconds = 10 * env.dt
+    assert (finished["reward/initial_pose"] > 0.95 * 5.0 * seconds).all()  # the backend holds the standing pose
+    assert (finished["reward/track_lin_vel_xy"] > 0.9 * 6.0 * seconds).all()
+    assert (finished["reward/projected_gravity"] > -0.01 * seconds).all()
+    assert (finished["lin_vel_mae"] < 0.1).all() and (finished["ang_vel_mae"] < 0.1).all()
     assert env.episode_length.eq(0).all()
 
 
@@ -183,3 +189,17 @@ def test_state_dict_restores_the_random_streams(scene) -> None:
     env.load_state_dict(saved)
     env.reset()
     assert torch.equal(env.module_order, order) and torch.equal(env.commands.command, command)
+
+
+@pytest.mark.xfail(reason="the Newton backend's undesired_contact_force reads zero although links lie on the ground "
+                          "(its SensorContact totals stay zero while the solver's contact_f is not)", strict=False)
+def test_a_robot_on_its_side_reports_the_undesired_contact_its_reward_term_counts(scene) -> None:
+    env = MultiMorphEnv(scene, TaskConfig(terminations=TerminationsConfig(max_tilt=math.pi, min_height_fraction=0.0),
+                                          resets=DETERMINISTIC))  # fmt: skip
+    env.reset()
+    on_its_side = torch.tensor([[math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]])
+    scene.group("minimal").reset(torch.tensor([1]), root_quat=on_its_side)
+    for _ in range(10):
+        env.step(zeros(env))
+    assert scene.group("minimal").undesired_contact_force[1].max() > 1.0
+    assert scene.group("minimal").undesired_contact_force[0].max() <= 1.0  # the standing one: only its feet touch
