@@ -15,6 +15,7 @@ import torch
 
 from m2oe.backends import SceneSpec, load
 from m2oe.core.env import MultiMorphEnv
+from m2oe.core.math_utils import yaw_from_quat
 from m2oe.core.task_config import CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
@@ -97,6 +98,17 @@ def test_module_order_is_redrawn_per_episode_with_padding_last(scene) -> None:
     fixed = MultiMorphEnv(scene, TaskConfig(randomize_module_order=False))
     fixed.reset()
     assert (fixed.module_order == torch.arange(3)).all()
+
+
+def test_resets_randomize_yaw_and_arm_joints_around_the_standing_pose(scene) -> None:
+    env = MultiMorphEnv(scene)
+    env.reset()
+    yaws = torch.cat([yaw_from_quat(g.root_quat_w) for g in scene.groups])
+    assert len({round(y, 3) for y in yaws.tolist()}) == env.num_envs
+    for g in scene.groups:
+        offset = g.joint_pos[..., :7] - torch.as_tensor(g.morphology.default_joint_pos[:, :7], dtype=torch.float32)
+        assert 0 < offset.abs().max() <= env.cfg.resets.joint_pos_noise + 1e-5
+        assert g.projected_gravity_b[:, 2].max() < -0.999  # turned about z only
 
 
 def test_a_fall_terminates_and_resets_only_that_env(scene) -> None:
