@@ -46,12 +46,16 @@ class NewtonScene(Scene):
         self._check_layout(counts)
         self.solver = make_solver(self.model, e, spec.solver)
         kinds = self.solver.ObservableKind
-        self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.wp_device)
+        self.collision = self._make_collision_pipeline()
+        self.contacts = self.collision.contacts() if self.collision is not None else newton.Contacts(
+            self.solver.get_max_contact_count(), 0, device=self.wp_device
+        )
         self._obs_substep = self.solver.observables(kinds={kinds.OVERFLOW})
         self._obs_last = self.solver.observables(
             contacts=self.contacts, kinds={kinds.OVERFLOW, kinds.QFRC_ACTUATOR, kinds.CONTACT_F}
         )
         self.overflow = OverflowMonitor(e, self.wp_device)
+        self.overflow_seen = np.zeros(e, dtype=np.int32)  # OR of every check since the build
         self._steps_taken = 0
         self._steps_since_check = 0
         self._overflow_reported = False
@@ -97,7 +101,7 @@ class NewtonScene(Scene):
 
         scene = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(scene)
-        self.terrain.add_to(scene)
+        self.terrain_shapes = self.terrain.add_to(scene)  # one per layer
         origin_xy = self.terrain.env_xy
         origin_z = self.terrain.height(origin_xy[:, 0], origin_xy[:, 1])
         xforms = [wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)]
@@ -118,6 +122,15 @@ class NewtonScene(Scene):
         roots = [m.root_prim for m in self.spec.morphologies]
         if [labels[i] for i in range(len(roots))] != roots:
             raise RuntimeError(f"articulations of world 0 are {labels[: len(roots)]}; expected {roots}")
+
+    def _make_collision_pipeline(self) -> newton.CollisionPipeline | None:
+        """Newton's collision pipeline, sized like the solver's contact buffer; ``None`` when the
+        solver was asked to detect contacts itself (``use_mujoco_contacts=True``)."""
+        options = self.spec.solver
+        if options.get("use_mujoco_contacts", False) or options.get("use_mujoco_cpu", False):
+            return None
+        capacity = self.solver.mjw_data.naconmax
+        return newton.CollisionPipeline(self.model, rigid_contact_max=capacity, soft_contact_max=0)
 
     def _make_views(self, counts: tuple[int, int, int]) -> StateViews:
         e, (nq, nd, nb) = self.spec.num_envs, counts
@@ -145,13 +158,11 @@ class NewtonScene(Scene):
         for i in range(n):
             last = i == n - 1
             obs = self._obs_last if last else self._obs_substep
+            src, dst = self.states[i % 2], self.states[(i + 1) % 2]
+            if self.collision is not None:
+                self.collision.collide(src, self.contacts)
             self.solver.step(
-                self.states[i % 2],
-                self.states[(i + 1) % 2],
-                self.control,
-                self.contacts if last else None,
-                self.spec.dt,
-                observables=obs,
+                src, dst, self.control, self.contacts if last or self.collision else None, self.spec.dt, observables=obs
             )
             self.overflow.collect(obs.overflow)
         if n % 2 == 1:
@@ -225,6 +236,7 @@ class NewtonScene(Scene):
         self._steps_since_check = 0
         bits = self.overflow.bits.numpy().copy()
         self.overflow.clear()
+        self.overflow_seen |= bits
         if bits.any() and not self._overflow_reported:
             self._overflow_reported = True
             flags = newton.solvers.SolverMuJoCo.OverflowBits

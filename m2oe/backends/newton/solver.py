@@ -8,6 +8,12 @@ and took minutes to compile for 64 three-module robots.  MuJoCo-Warp on the CPU 
 same code path as on CUDA, so CPU tests check what the GPU trains on.  ``use_mujoco_cpu=True`` is
 accepted for a single env, where it is correct.
 
+Contacts come from Newton's collision pipeline (``use_mujoco_contacts=False``), not from MuJoCo's
+own collision detection: Newton's collision groups are what keep a robot off the other layers, and
+MuJoCo 3.17's conversion of them to ``contype``/``conaffinity`` is exact only when the pair graph
+fits 32 mask bits; for three robots per world it falls back to a graph colouring that lets shapes of
+different groups collide (measured: the minimal robot and the dragon dropped onto it touched).
+
 Buffer sizing: MuJoCo-Warp's automatic ``nconmax``/``njmax`` overflow for multi-module robots and
 then drop constraints silently.  :func:`buffer_sizes` bounds them from what can touch: every
 collision shape of every robot resting on its terrain with the most contact points its geometry
@@ -74,6 +80,7 @@ def make_solver(model: newton.Model, num_envs: int, options: dict[str, Any]) -> 
     options.setdefault("nconmax", nconmax)
     options.setdefault("njmax", njmax)
     options.setdefault("jacobian", "sparse")
+    options.setdefault("use_mujoco_contacts", False)
     return newton.solvers.SolverMuJoCo(model, **options)
 
 
