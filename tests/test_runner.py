@@ -44,31 +44,33 @@ class ReachTargetsEnv:
 
     module_obs_dim, general_obs_dim, module_action_dim = 33, 12, 9
 
-    def __init__(self, worlds: int = 8, episode_length: int = 16, seed: int = 0, names=("one", "two", "three")):
+    def __init__(
+        self, worlds: int = 8, episode_length: int = 16, seed: int = 0, names=("one", "two", "three"), device="cpu"
+    ):
         self.morph_names = list(names)
         self.max_modules = 3
-        self.num_envs = worlds * len(names)
-        self.device = torch.device("cpu")
-        self.morph_ids = torch.arange(self.num_envs) % len(names)
-        self.mask = torch.arange(3).unsqueeze(0) < (self.morph_ids + 1).unsqueeze(1)
+        self.num_envs = e = worlds * len(names)
+        self.device = d = torch.device(device)
+        self.morph_ids = torch.arange(e, device=d) % len(names)
+        self.mask = torch.arange(3, device=d).unsqueeze(0) < (self.morph_ids + 1).unsqueeze(1)
         self.episode_length = episode_length
-        self.generator = torch.Generator().manual_seed(seed)
-        e = self.num_envs
-        self.x, self.target, self.last_action = torch.zeros(e, 3), torch.zeros(e, 3), torch.zeros(e, 3, 9)
-        self.t = torch.zeros(e, dtype=torch.long)
-        self.sums = torch.zeros(e, 4)  # return, |error|, |mean action|, effort
+        self.generator = torch.Generator(device=d).manual_seed(seed)
+        self.x, self.target, self.last_action = (torch.zeros(e, 3, device=d), torch.zeros(e, 3, device=d),
+                                                 torch.zeros(e, 3, 9, device=d))  # fmt: skip
+        self.t = torch.zeros(e, dtype=torch.long, device=d)
+        self.sums = torch.zeros(e, 4, device=d)  # return, |error|, |mean action|, effort
 
     def _reset(self, ids: torch.Tensor) -> None:
         self.x[ids] = 0.0
-        self.target[ids] = torch.rand(len(ids), 3, generator=self.generator) * 2 - 1
+        self.target[ids] = torch.rand(len(ids), 3, generator=self.generator, device=self.device) * 2 - 1
         self.last_action[ids] = 0.0
         self.t[ids] = 0
         self.sums[ids] = 0.0
 
     def _obs(self) -> Observations:
         state = torch.stack([self.x - self.target, self.x, self.target], -1)
-        tokens = torch.cat([state, self.last_action, torch.zeros(self.num_envs, 3, 21)], -1)
-        general = torch.zeros(self.num_envs, 12)
+        tokens = torch.cat([state, self.last_action, torch.zeros(self.num_envs, 3, 21, device=self.device)], -1)
+        general = torch.zeros(self.num_envs, 12, device=self.device)
         general[:, 0] = self.t / self.episode_length
         return Observations(tokens * self.mask.unsqueeze(-1), general, self.mask.clone())
 
@@ -100,7 +102,7 @@ class ReachTargetsEnv:
         return self._obs(), reward, dones, {"time_outs": time_outs, "finished": finished, "nonfinite_resets": 0}
 
     def reset(self) -> Observations:
-        self._reset(torch.arange(self.num_envs))
+        self._reset(torch.arange(self.num_envs, device=self.device))
         return self._obs()
 
     def close(self) -> None:
@@ -113,7 +115,7 @@ class ReachTargetsEnv:
     def load_state_dict(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
         for k in ("x", "target", "last_action", "t", "sums"):
-            setattr(self, k, state[k].clone())
+            setattr(self, k, state[k].to(self.device, copy=True))
 
 
 def small_policy(kind: str) -> PolicyConfig:

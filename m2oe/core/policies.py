@@ -141,7 +141,12 @@ class M2oEActor(nn.Module):
 
 
 class TransformerActor(nn.Module):
-    """Body-Transformer-like baseline: an encoder over module tokens, one action head per token."""
+    """Body-Transformer-like baseline: an encoder over module tokens, one action head per token.
+
+    Attention is over all real modules (no morphology-graph mask as in Body Transformer): the
+    paper calls its baseline only "similar to Body-Transformer", and modules here carry no fixed
+    place in a graph because their order is randomized.
+    """
 
     def __init__(self, module_obs_dim: int, general_obs_dim: int, action_dim: int, cfg: PolicyConfig) -> None:
         super().__init__()

@@ -121,7 +121,8 @@ class RolloutStorage:
         self.step = 0
 
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
-        """GAE returns, and advantages normalized over the whole rollout (as rsl_rl does)."""
+        """GAE returns, and advantages normalized over the whole rollout (as rsl_rl does; under
+        torch.distributed, over this rank's rollout)."""
         self.returns, advantages = generalized_advantages(
             self.rewards, self.value, self.dones, last_values, gamma, lam
         )
