@@ -40,7 +40,8 @@ def test_interface_and_flattened_observation_sizes_are_table_i(scene) -> None:
     obs = env.reset()
     assert env.morph_names == ["minimal", "dragon", "tricycle"]
     assert env.morph_ids.tolist() == [0, 0, 1, 1, 2, 2]
-    assert (env.num_envs, env.max_modules, env.module_obs_dim, env.general_obs_dim, env.module_action_dim) == (6, 3, 33, 12, 9)
+    dims = (env.num_envs, env.max_modules, env.module_obs_dim, env.general_obs_dim, env.module_action_dim)
+    assert dims == (6, 3, 33, 12, 9)
     assert obs.tokens.shape == (6, 3, 33) and obs.general.shape == (6, 12) and obs.mask.shape == (6, 3)
     assert obs.critic is None
     for e in range(env.num_envs):
@@ -61,8 +62,11 @@ def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
     env.module_order[2:] = torch.tensor([[1, 0, 2], [0, 1, 2], [2, 0, 1], [1, 2, 0]])  # Dragon, Tricycle rows
     received = {}
     for g in scene.groups:
-        original = g.set_targets
-        monkeypatch.setattr(g, "set_targets", lambda t, g=g, f=original: (received.__setitem__(g.morphology.name, t.clone()), f(t)))
+        def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
+            received[name] = targets.clone()
+            send(targets)
+
+        monkeypatch.setattr(g, "set_targets", spy)
     rank = torch.arange(1.0, 4.0).view(1, 3, 1)  # token k carries k + 1
     actions = torch.cat([0.1 * rank.expand(6, 3, 7), 0.2 * rank.expand(6, 3, 2)], dim=-1).contiguous()
     obs, *_ = env.step(actions)
@@ -152,8 +156,8 @@ def test_a_non_finite_world_is_reset_and_counted_without_poisoning_the_batch(sce
 
 def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
     """Standing still under a standing command: the episode sums show the state terms at their best."""
-    cfg = TaskConfig(commands=CommandsConfig(rel_standing_envs=1.0), terminations=TerminationsConfig(episode_length_s=0.2),
-                     resets=DETERMINISTIC)  # fmt: skip
+    cfg = TaskConfig(commands=CommandsConfig(rel_standing_envs=1.0),
+                     terminations=TerminationsConfig(episode_length_s=0.2), resets=DETERMINISTIC)  # fmt: skip
     env = MultiMorphEnv(scene, cfg)
     env.reset()
     total = torch.zeros(env.num_envs)
@@ -179,7 +183,8 @@ def test_constant_wheel_speed_earns_more_tracking_reward_for_the_matching_comman
     """Minimal's wheels turn about +y of its root, so positive spin rolls it along +x."""
     returns, speeds = {}, {}
     for vx in (0.5, -0.5):
-        env = MultiMorphEnv(scene, TaskConfig(commands=CommandsConfig(fixed_command=(vx, 0.0, 0.0)), resets=DETERMINISTIC))
+        cfg = TaskConfig(commands=CommandsConfig(fixed_command=(vx, 0.0, 0.0)), resets=DETERMINISTIC)
+        env = MultiMorphEnv(scene, cfg)
         env.reset()
         actions = zeros(env)
         actions[:N, 0, 7:] = 0.5 / MINIMAL.modules[0].wheel_radius / env.cfg.actions.wheel_scale  # rim speed 0.5 m/s

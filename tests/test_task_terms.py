@@ -29,7 +29,8 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
     fields = dict(
         joint_pos=default_q.clone(), joint_vel=torch.zeros(E, M, 9), joint_torque=torch.zeros(E, M, 9),
         module_base_pos_b=torch.zeros(E, M, 3), ee_pos_b=torch.zeros(E, M, 3),
-        root_pos_w=torch.tensor([0.0, 0.0, 0.5]).expand(E, 3).clone(), root_quat_w=torch.tensor([0.0, 0, 0, 1]).expand(E, 4),
+        root_pos_w=torch.tensor([0.0, 0.0, 0.5]).expand(E, 3).clone(),
+        root_quat_w=torch.tensor([0.0, 0, 0, 1]).expand(E, 4),
         root_lin_vel_b=torch.zeros(E, 3), root_ang_vel_b=torch.zeros(E, 3),
         projected_gravity_b=torch.tensor([0.0, 0.0, -1.0]).expand(E, 3).clone(),
         undesired_contact_force=torch.zeros(E, 5), nonfinite=torch.zeros(E, dtype=torch.bool),
@@ -80,7 +81,8 @@ def test_yaw_tracking_is_one_at_the_command_and_falls_monotonically_with_error()
 def test_initial_pose_is_one_at_the_standing_pose_and_ignores_wheels_and_padding() -> None:
     s = make_state(E=4, modules=(1, 1, 1, 1))
     offsets = torch.tensor([0.0, 0.05, 0.1, 0.3])
-    s.robot.joint_pos[:, 0, :7] += offsets.unsqueeze(-1) * torch.tensor([1.0, -1, 1, -1, 1, -1, 1])  # signs must not cancel
+    signs = torch.tensor([1.0, -1, 1, -1, 1, -1, 1])  # offsets of both signs must not cancel
+    s.robot.joint_pos[:, 0, :7] += offsets.unsqueeze(-1) * signs
     r = rw.initial_pose(s, CFG)
     assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
     torch.testing.assert_close(r, torch.exp(-(offsets / 0.25) ** 2))
@@ -162,7 +164,8 @@ def test_action_rate_responds_only_to_action_change() -> None:
 
 # --- the weighted sum -----------------------------------------------------------------------------
 def test_default_weights_are_table_ii() -> None:
-    assert dataclasses.astuple(RewardWeights()) == (6.0, 3.0, 5.0, -1.0, -5.0, -0.5, -2.0, -0.1, -2e-5, -0.02, -5e-4, -0.01)
+    table_ii = (6.0, 3.0, 5.0, -1.0, -5.0, -0.5, -2.0, -0.1, -2e-5, -0.02, -5e-4, -0.01)
+    assert dataclasses.astuple(RewardWeights()) == table_ii
     assert list(rw.REWARD_TERMS) == [f.name for f in dataclasses.fields(RewardWeights)]
 
 
@@ -186,7 +189,8 @@ def test_observation_layout_is_table_i_and_padding_is_zero() -> None:
     tokens, general = obs.module_observation(s), obs.general_observation(s)
     assert tokens.shape == (2, 3, 33) and general.shape == (2, 12)
     assert [t.name for t in obs.MODULE_TERMS] == ["joint_pos", "joint_vel", "module_base_pos", "ee_pos", "last_action"]
-    assert [t.name for t in obs.GENERAL_TERMS] == ["base_lin_vel", "base_ang_vel", "velocity_command", "projected_gravity"]
+    general_names = ["base_lin_vel", "base_ang_vel", "velocity_command", "projected_gravity"]
+    assert [t.name for t in obs.GENERAL_TERMS] == general_names
     torch.testing.assert_close(tokens[1, 2, 9:18], torch.arange(9.0))
     torch.testing.assert_close(tokens[1, 2, 21:24], torch.tensor([1.0, 2.0, 3.0]))
     torch.testing.assert_close(tokens[1, 2, 24:], torch.full((9,), 0.5))
@@ -207,7 +211,8 @@ def test_noise_touches_sensor_terms_but_not_command_or_last_action() -> None:
     s.command[:] = 0.7
     s.action[:] = 0.2 * s.morph.mask.unsqueeze(-1)
     g = torch.Generator().manual_seed(0)
-    noisy_t, noisy_g = obs.module_observation(s, ObservationNoiseConfig(), g), obs.general_observation(s, ObservationNoiseConfig(), g)
+    noise = ObservationNoiseConfig()
+    noisy_t, noisy_g = obs.module_observation(s, noise, g), obs.general_observation(s, noise, g)
     clean_t, clean_g = obs.module_observation(s), obs.general_observation(s)
     assert not torch.equal(noisy_t[..., :24], clean_t[..., :24])
     torch.testing.assert_close(noisy_t[..., 24:], clean_t[..., 24:])

@@ -241,7 +241,8 @@ class MultiMorphEnv:
 
     def _task_state(self, robot: RobotState) -> TaskState:
         """The state at decision time: the last applied action is both ``action`` and ``last_action``."""
-        return TaskState(robot, self.morph, self.commands.command, self.action, self.action, self.last_joint_vel, self.dt)
+        command, action = self.commands.command, self.action
+        return TaskState(robot, self.morph, command, action, action, self.last_joint_vel, self.dt)
 
     def _observe(self, robot: RobotState) -> Observations:
         s = self._task_state(robot)
@@ -266,7 +267,11 @@ class MultiMorphEnv:
         return {"lin_vel": lin, "ang_vel": ang}
 
     def _accumulate(
-        self, rewards: torch.Tensor, terms: dict[str, torch.Tensor], errors: dict[str, torch.Tensor], healthy: torch.Tensor
+        self,
+        rewards: torch.Tensor,
+        terms: dict[str, torch.Tensor],
+        errors: dict[str, torch.Tensor],
+        healthy: torch.Tensor,
     ) -> None:
         step = {"return": rewards, "steps": torch.ones_like(rewards), "healthy_steps": healthy,
                 "lin_vel_error": errors["lin_vel"] * healthy, "ang_vel_error": errors["ang_vel"] * healthy,

@@ -36,7 +36,8 @@ def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[f
         and value[0] <= value[1]
         and (not positive or value[0] > 0)
     )
-    _check(owner, name, value, ok, "a (low, high) pair of finite numbers with low <= high" + (", low > 0" if positive else ""))
+    expected = "a (low, high) pair of finite numbers with low <= high" + (", low > 0" if positive else "")
+    _check(owner, name, value, ok, expected)
     return (float(value[0]), float(value[1]))
 
 
@@ -197,9 +198,11 @@ class RewardsConfig:
             isinstance(self.leg_joints, tuple)
             and len(self.leg_joints) > 0
             and len(set(self.leg_joints)) == len(self.leg_joints)
-            and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE for j in self.leg_joints)
+            and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE
+                    for j in self.leg_joints)
         )
-        _check(o, "leg_joints", self.leg_joints, ok, f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")
+        _check(o, "leg_joints", self.leg_joints, ok,
+               f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")  # fmt: skip
         _check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
         _bool(o, "joint_power_abs", self.joint_power_abs)
 
@@ -225,8 +228,9 @@ class TerminationsConfig:
     def __post_init__(self) -> None:
         o = "TerminationsConfig"
         _positive(o, "episode_length_s", self.episode_length_s)
-        _check(o, "max_tilt", self.max_tilt,
-               isinstance(self.max_tilt, (int, float)) and 0 < self.max_tilt <= math.pi, "a number in (0, π] rad")  # fmt: skip
+        tilt = self.max_tilt
+        ok = isinstance(tilt, (int, float)) and not isinstance(tilt, bool) and 0 < tilt <= math.pi
+        _check(o, "max_tilt", tilt, ok, "a number in (0, π] rad")
         _unit_interval(o, "min_height_fraction", self.min_height_fraction)
         _bool(o, "terminate_on_undesired_contact", self.terminate_on_undesired_contact)
         _non_negative(o, "undesired_contact_force", self.undesired_contact_force)
@@ -287,4 +291,5 @@ class TaskConfig:
                           ("resets", ResetsConfig), ("actions", ActionsConfig)):  # fmt: skip
             setattr(self, name, _sub(cls, getattr(self, name)))
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
-        _check("TaskConfig", "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")
+        ok = isinstance(self.seed, int) and not isinstance(self.seed, bool)
+        _check("TaskConfig", "seed", self.seed, ok, "an integer")
