@@ -1,0 +1,512 @@
+"""The paper's evaluation protocol (Sec. V-A/B) and its metrics: Table III and the fall rate.
+
+Protocol: 64 envs of every morphology, 3000 control steps, every env commanded (0.8, 0.0) m/s in
+its root frame with the heading target along world X (so the heading controller generates the
+yaw-rate command), no observation noise, deterministic actions (the policy's mean).  Envs that
+finish an episode restart from the trained reset distribution and keep being measured, as in an
+Isaac Lab test run.
+
+Metrics, per morphology (the paper's "average step error"):
+
+* ``lin_vel_mae`` — the mean over env-steps of ``(|v_x* - v_x| + |v_y* - v_y|) / 2`` in the root
+  frame, the env's ``tracking_error["lin_vel"]``;
+* ``ang_vel_mae`` — the mean over env-steps of ``|ω_z* - ω_z|``;
+* ``fall_rate`` — the share of episodes that ended in a failure (any termination other than the
+  time-out: a fall, an undesired contact if configured, a non-finite state).  Episodes still
+  running at the end of the test count as episodes that did not fail.
+
+Env-steps whose simulator state went non-finite carry no measurement (the env zeroes them) and
+are left out of the errors.  The "Average" row is the unweighted mean over morphologies, as in
+Table III.
+
+The evaluation is a plain loop over :func:`rollout`, which ``m2oe play`` shares; the gate values
+and gate query features of an M2oE policy are gathered on the way for Fig. 6 and Fig. 7.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+
+from m2oe.core.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint
+from m2oe.core.config import PolicyConfig, from_dict
+from m2oe.core.normalizer import ObservationNormalizer
+from m2oe.core.policies import ActorCritic, ActorOutput, build_actor_critic
+from m2oe.core.task_config import TaskConfig
+
+PAPER_COMMAND = (0.8, 0.0, 0.0)
+"""``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
+CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
+
+
+@dataclass(frozen=True)
+class EvalProtocol:
+    """What one evaluation runs; the defaults are the paper's (Sec. V-B)."""
+
+    num_envs: int = 64
+    num_steps: int = 3000
+    command: tuple[float, float, float] = PAPER_COMMAND
+    terrain: str = "flat"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "num_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"evaluation {name} = {value!r} is invalid; expected a positive integer")
+        if len(self.command) != 3 or not all(math.isfinite(float(c)) for c in self.command):
+            raise ValueError(f"evaluation command {self.command!r} is invalid; expected finite (v_x, v_y, heading)")
+        if self.terrain not in ("flat", "wave"):
+            raise ValueError(f"evaluation terrain {self.terrain!r} is unknown; expected 'flat' or 'wave'")
+
+
+# --- the trained policy ---------------------------------------------------------------------------
+class InferenceActor(torch.nn.Module):
+    """The deployed policy: raw observations in, the actor's output (its mean is the action) out.
+
+    It normalizes the observations as training did (the actor's half of
+    :class:`~m2oe.core.normalizer.ObservationNormalizer`: tokens and general obs; padded tokens
+    zero) and pads a JointMLP's input to the module count it was trained for (its input size is
+    fixed), cutting the actions back.  Evaluation, ``m2oe play`` and the ONNX export all run this.
+    """
+
+    def __init__(self, policy: ActorCritic, normalizer: ObservationNormalizer | None, max_modules: int) -> None:
+        super().__init__()
+        self.actor = policy.actor
+        self.normalizer = normalizer
+        self.pad_to = max_modules if policy.kind == "jointmlp" else None
+
+    def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> ActorOutput:
+        num_modules = tokens.shape[1]
+        if self.normalizer is not None:
+            tokens = self.normalizer.tokens(tokens) * mask.unsqueeze(-1).to(tokens.dtype)
+            general = self.normalizer.general(general)
+        pad = 0 if self.pad_to is None else self.pad_to - num_modules
+        if pad > 0:
+            tokens = torch.nn.functional.pad(tokens, (0, 0, 0, pad))
+            mask = torch.nn.functional.pad(mask, (0, pad), value=False)
+        out = self.actor(tokens, general, mask)
+        return ActorOutput(out.mean[:, :num_modules], out.gates, out.queries) if pad > 0 else out
+
+
+@dataclass
+class TrainedPolicy:
+    """A policy restored from a checkpoint, with what is needed to rebuild its task.
+
+    ``task`` is the task configuration of the training run (from ``config.json`` beside the
+    checkpoint) or ``None`` when the checkpoint travels alone; ``train_morphs`` are the
+    morphology strings it was trained on, in a form :func:`m2oe.morph.morphology_from_string` reads.
+    """
+
+    path: Path
+    policy: ActorCritic
+    inference: InferenceActor
+    dims: dict[str, int]
+    morph_names: list[str]
+    train_morphs: list[str]
+    task: TaskConfig | None
+    iteration: int
+
+    @property
+    def kind(self) -> str:
+        return self.policy.kind
+
+    @property
+    def max_modules(self) -> int:
+        return int(self.dims["max_modules"])
+
+    @torch.no_grad()
+    def act(self, obs: Any) -> ActorOutput:
+        """The actor's output for an env's raw observations; its mean is the deterministic action."""
+        return self.inference(obs.tokens, obs.general, obs.mask)
+
+
+def _resolve_checkpoint(path: Path | str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        return latest_checkpoint(path)
+    if not path.exists():
+        raise ValueError(f"checkpoint {str(path)!r} does not exist; expected a model_<iteration>.pt file or a run directory")
+    return path
+
+
+def _training_record(checkpoint_path: Path) -> dict[str, Any]:
+    """The ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
+    config = checkpoint_path.parent / "config.json"
+    if not config.exists():
+        return {}
+    return json.loads(config.read_text()).get("train", {})
+
+
+def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
+    """Restore the policy of a checkpoint (or of a run directory's latest one).
+
+    Refuses, naming the file and what is wrong: a missing path, a file that is not a checkpoint
+    of ``m2oe train``, and weights that do not fit the policy its own config describes.
+    """
+    path = _resolve_checkpoint(path)
+    try:
+        ckpt = load_checkpoint(path)
+    except Exception as exc:  # any unpickling failure means the same thing to the user
+        raise ValueError(f"checkpoint {str(path)!r} could not be read ({type(exc).__name__}: {exc})") from exc
+    missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
+    if missing:
+        raise ValueError(f"{str(path)!r} is not a checkpoint of `m2oe train`: it lacks {missing}")
+    dims = dict(ckpt["dims"])
+    cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
+    if cfg.kind != ckpt["policy_kind"]:
+        raise ValueError(f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}")
+    policy = build_actor_critic(cfg, **dims)
+    try:
+        policy.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise ValueError(f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}") from exc
+    normalizer = None
+    if ckpt["normalizer"] is not None:
+        normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
+        normalizer.load_state_dict(ckpt["normalizer"])
+        normalizer.to(device)
+    record = _training_record(path)
+    policy = policy.to(device).eval()
+    return TrainedPolicy(
+        path=path,
+        policy=policy,
+        inference=InferenceActor(policy, normalizer, int(dims["max_modules"])).eval(),
+        dims=dims,
+        morph_names=list(ckpt["morph_names"]),
+        train_morphs=list(record.get("morphs", ckpt["morph_names"])),
+        task=TaskConfig(**record["task"]) if "task" in record else None,
+        iteration=int(ckpt.get("iteration", 0)),
+    )
+
+
+def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int,
+                     action_dim: int) -> None:  # fmt: skip
+    """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
+    (JointMLP only: its input is padded to a fixed size) more modules than it was trained with."""
+    ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}
+    for key, value in ours.items():
+        if int(trained.dims[key]) != value:
+            raise ValueError(
+                f"checkpoint {str(trained.path)!r} has {key} = {trained.dims[key]}, but the env has {value}"
+            )
+    if trained.kind == "jointmlp":
+        too_many = [f"{m.name} ({m.num_modules} modules)" for m in morphologies if m.num_modules > trained.max_modules]
+        if too_many:
+            raise ValueError(
+                f"the JointMLP of {str(trained.path)!r} was trained for at most {trained.max_modules} modules "
+                f"(its input is padded to that size); it cannot drive {', '.join(too_many)}"
+            )
+
+
+def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
+    """The training task with the protocol's changes: a fixed command, no observation noise,
+    episodes starting at step 0, the protocol's seed."""
+    base = TaskConfig() if trained is None else trained
+    return dataclasses.replace(
+        base,
+        commands=dataclasses.replace(base.commands, fixed_command=tuple(float(c) for c in protocol.command)),
+        observations=dataclasses.replace(base.observations, add_noise=False),
+        resets=dataclasses.replace(base.resets, random_initial_episode_length=False),
+        seed=protocol.seed,
+    )
+
+
+def build_evaluation_env(
+    trained: TrainedPolicy, protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str
+) -> Any:
+    """A :class:`~m2oe.core.env.MultiMorphEnv` of ``morphs`` (default: the training morphologies)
+    under the protocol, on ``backend``; refused before any scene is built if the policy cannot
+    drive one of the morphologies."""
+    # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
+    from m2oe.backends import SceneSpec, TerrainSpec, load
+    from m2oe.core.env import MultiMorphEnv
+    from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, morphology_from_string
+
+    morphologies = [morphology_from_string(m) for m in (morphs or trained.train_morphs)]
+    check_drivable(trained, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
+    if trained.task is None:
+        print(f"note: no config.json beside {trained.path}; evaluating with the default task configuration")
+    spec = SceneSpec(morphologies, num_envs=protocol.num_envs, terrain=TerrainSpec(kind=protocol.terrain),
+                     device=device, seed=protocol.seed)  # fmt: skip
+    return MultiMorphEnv(load(backend).build(spec), evaluation_task(trained.task, protocol))
+
+
+# --- the rollout ----------------------------------------------------------------------------------
+@dataclass
+class Step:
+    """One control step of a rollout: what the policy saw and did, and what the env reported.
+
+    ``module_order`` ``[E, M]`` is the token → module map the action was taken under (the env
+    draws a new one for envs it resets during the step)."""
+
+    obs: Any
+    output: ActorOutput
+    module_order: torch.Tensor
+    dones: torch.Tensor
+    extras: dict[str, Any]
+
+
+def rollout(env: Any, trained: TrainedPolicy, num_steps: int) -> Iterator[Step]:
+    """Reset ``env`` and run the policy's deterministic actions for ``num_steps`` control steps."""
+    obs = env.reset()
+    for _ in range(num_steps):
+        output = trained.act(obs)
+        order = env.module_order.clone()
+        next_obs, _, dones, extras = env.step(output.mean)
+        yield Step(obs, output, order, dones, extras)
+        obs = next_obs
+
+
+def to_module_order(x: torch.Tensor, module_order: torch.Tensor) -> torch.Tensor:
+    """Token-order ``x`` ``[E, M, ...]`` → module order: row ``module_order[e, k]`` of the result is
+    row ``k`` of ``x``."""
+    index = module_order.view(*module_order.shape, *([1] * (x.dim() - 2))).expand_as(x)
+    return torch.zeros_like(x).scatter_(1, index, x)
+
+
+# --- metrics --------------------------------------------------------------------------------------
+@dataclass
+class MorphologyResult:
+    """Table III's entries for one morphology, with the counts behind the fall rate."""
+
+    name: str
+    lin_vel_mae: float
+    ang_vel_mae: float
+    fall_rate: float
+    falls: int
+    episodes: int
+    env_steps: int
+
+
+class TrackingStatistics:
+    """Sums of the tracking errors and episode outcomes per morphology, step by step."""
+
+    def __init__(self, morph_ids: torch.Tensor, morph_names: list[str]) -> None:
+        self.morph_ids = morph_ids
+        self.morph_names = list(morph_names)
+        n, device = len(morph_names), morph_ids.device
+        self.error_sums = torch.zeros(2, n, dtype=torch.float64, device=device)
+        self.valid_steps = torch.zeros(n, dtype=torch.float64, device=device)
+        self.falls = torch.zeros(n, dtype=torch.float64, device=device)
+        self.finished = torch.zeros(n, dtype=torch.float64, device=device)
+        self.running_length = torch.zeros(morph_ids.numel(), dtype=torch.long, device=device)
+
+    def add(self, lin_err: torch.Tensor, ang_err: torch.Tensor, valid: torch.Tensor, done: torch.Tensor,
+            failed: torch.Tensor) -> None:  # fmt: skip
+        """One step of every env: errors ``[E]``, ``valid`` (the env had a finite state), ``done``
+        (its episode ended at this step) and ``failed`` (it ended other than by time-out)."""
+        ids, w = self.morph_ids, valid.to(torch.float64)
+        self.error_sums[0].index_add_(0, ids, lin_err.to(torch.float64) * w)
+        self.error_sums[1].index_add_(0, ids, ang_err.to(torch.float64) * w)
+        self.valid_steps.index_add_(0, ids, w)
+        self.finished.index_add_(0, ids, done.to(torch.float64))
+        self.falls.index_add_(0, ids, (failed & done).to(torch.float64))
+        self.running_length = torch.where(done, 0, self.running_length + 1)
+
+    def add_step(self, step: Step) -> None:
+        """The errors and outcomes an env step reports (see :meth:`MultiMorphEnv.step`)."""
+        errors, finished = step.extras["tracking_error"], step.extras["finished"]
+        failed = torch.zeros_like(step.dones)
+        nonfinite = torch.zeros_like(step.dones)
+        ids = finished["env_ids"]
+        if ids.numel() > 0:
+            failed[ids] = finished["termination/time_out"] < 0.5
+            nonfinite[ids] = finished["termination/nonfinite"] > 0.5
+        self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed)
+
+    def results(self) -> list[MorphologyResult]:
+        running = torch.zeros_like(self.finished).index_add_(0, self.morph_ids, (self.running_length > 0).to(torch.float64))
+        episodes = self.finished + running
+        mae = self.error_sums / self.valid_steps.clamp_min(1.0)
+        out = []
+        for i, name in enumerate(self.morph_names):
+            has_steps = bool(self.valid_steps[i] > 0)
+            out.append(MorphologyResult(
+                name=name,
+                lin_vel_mae=float(mae[0, i]) if has_steps else math.nan,
+                ang_vel_mae=float(mae[1, i]) if has_steps else math.nan,
+                fall_rate=float(self.falls[i] / episodes[i]) if episodes[i] > 0 else math.nan,
+                falls=int(self.falls[i]), episodes=int(episodes[i]), env_steps=int(self.valid_steps[i]),
+            ))  # fmt: skip
+        return out
+
+
+@dataclass
+class GateRecord:
+    """M2oE's gates over a test: Fig. 6's mean gate value per (morphology, module, expert) and a
+    sample of the gate query features h_m for Fig. 7.
+
+    ``mean_gates`` ``[n_morph, M_max, K]`` is NaN for modules a morphology does not have; the
+    queries ``[N, D]`` carry the morphology index and the module index (in the morphology's own
+    order, whatever the token order was) of each point."""
+
+    morph_names: list[str]
+    mean_gates: np.ndarray
+    queries: np.ndarray
+    query_morph: np.ndarray
+    query_module: np.ndarray
+
+
+class GateStatistics:
+    """Accumulates gate values per morphology and module, and samples query features evenly over
+    the test (every ``query_stride``-th step, every env, every real module)."""
+
+    def __init__(self, morph_ids: torch.Tensor, morph_names: list[str], query_stride: int) -> None:
+        self.morph_ids = morph_ids
+        self.morph_names = list(morph_names)
+        self.query_stride = max(1, int(query_stride))
+        self.sums: torch.Tensor | None = None
+        self.counts: torch.Tensor | None = None
+        self.steps = 0
+        self.queries: list[np.ndarray] = []
+        self.labels: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def add_step(self, step: Step) -> None:
+        gates, queries = step.output.gates, step.output.queries
+        if gates is None or queries is None:
+            raise ValueError("gate statistics need an M2oE policy; this actor returns no gates")
+        mask = to_module_order(step.obs.mask, step.module_order)
+        gates = to_module_order(gates, step.module_order) * mask.unsqueeze(-1)
+        n, (_, M, K) = len(self.morph_names), gates.shape
+        if self.sums is None:
+            self.sums = torch.zeros(n, M, K, dtype=torch.float64, device=gates.device)
+            self.counts = torch.zeros(n, M, dtype=torch.float64, device=gates.device)
+        self.sums.index_add_(0, self.morph_ids, gates.to(torch.float64))
+        self.counts.index_add_(0, self.morph_ids, mask.to(torch.float64))
+        if self.steps % self.query_stride == 0:
+            q = to_module_order(queries, step.module_order)
+            real = mask.nonzero(as_tuple=False)  # [N, 2]: env, module
+            self.queries.append(q[real[:, 0], real[:, 1]].float().cpu().numpy())
+            self.labels.append((self.morph_ids[real[:, 0]].cpu().numpy(), real[:, 1].cpu().numpy()))
+        self.steps += 1
+
+    def record(self) -> GateRecord:
+        if self.sums is None or self.counts is None:
+            raise ValueError("no step was recorded; gate statistics need at least one step")
+        counts = self.counts.unsqueeze(-1)
+        mean = torch.where(counts > 0, self.sums / counts.clamp_min(1.0), torch.nan)
+        return GateRecord(
+            morph_names=self.morph_names,
+            mean_gates=mean.cpu().numpy(),
+            queries=np.concatenate(self.queries),
+            query_morph=np.concatenate([m for m, _ in self.labels]),
+            query_module=np.concatenate([k for _, k in self.labels]),
+        )
+
+
+@dataclass
+class EvalResult:
+    """One evaluation: Table III's rows, and the gate record of an M2oE policy if gathered."""
+
+    policy_kind: str
+    checkpoint: str
+    protocol: EvalProtocol
+    morphologies: list[MorphologyResult]
+    gates: GateRecord | None = field(default=None)
+
+    def average(self) -> dict[str, float]:
+        """Table III's "Average": the unweighted mean over morphologies."""
+        return {key: float(np.mean([getattr(m, key) for m in self.morphologies]))
+                for key in ("lin_vel_mae", "ang_vel_mae", "fall_rate")}  # fmt: skip
+
+
+def evaluate(
+    env: Any, trained: TrainedPolicy, protocol: EvalProtocol, gates: bool = False, max_query_points: int = 3000,
+    progress: bool = False,
+) -> EvalResult:  # fmt: skip
+    """Run the protocol on ``env`` (built for it, e.g. by :func:`build_evaluation_env`).
+
+    ``gates`` also gathers M2oE's gate record, sampling about ``max_query_points`` query features.
+    """
+    if gates and trained.kind != "m2oe":
+        raise ValueError(f"gate statistics need an M2oE policy; {str(trained.path)!r} holds a {trained.kind!r} policy")
+    tracking = TrackingStatistics(env.morph_ids, env.morph_names)
+    points_per_step = int(env.morph.mask.sum())
+    stride = math.ceil(protocol.num_steps * points_per_step / max(1, max_query_points))
+    gate_stats = GateStatistics(env.morph_ids, env.morph_names, stride) if gates else None
+    steps = rollout(env, trained, protocol.num_steps)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, total=protocol.num_steps, desc="eval", unit="step")
+    for step in steps:
+        tracking.add_step(step)
+        if gate_stats is not None:
+            gate_stats.add_step(step)
+    return EvalResult(
+        policy_kind=trained.kind,
+        checkpoint=str(trained.path),
+        protocol=protocol,
+        morphologies=tracking.results(),
+        gates=None if gate_stats is None else gate_stats.record(),
+    )
+
+
+# --- Table III ------------------------------------------------------------------------------------
+def _title(name: str) -> str:
+    return name.replace("_", " ").title()
+
+
+def table_markdown(result: EvalResult) -> str:
+    """Table III's layout (one row, Lin./Ang. per morphology and their average), then the fall
+    rates with the episode counts behind them."""
+    p = result.protocol
+    avg = result.average()
+    head = ["Model"] + [f"{_title(m.name)} {c}" for m in result.morphologies for c in ("Lin.", "Ang.")]
+    head += ["Average Lin.", "Average Ang."]
+    row = [result.policy_kind] + [f"{v:.4f}" for m in result.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
+    row += [f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]
+    lines = [
+        f"# Evaluation of {result.checkpoint}",
+        "",
+        f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
+        f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
+        "",
+        "Average step error (mean absolute error of the xy linear velocity, m/s, and of the yaw rate, rad/s):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        "| " + " | ".join(row) + " |",
+        "",
+        "| Morphology | Fall rate | Falls | Episodes |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {_title(m.name)} | {m.fall_rate:.4f} | {m.falls} | {m.episodes} |" for m in result.morphologies]
+    lines.append(f"| Average | {avg['fall_rate']:.4f} | | |")
+    return "\n".join(lines) + "\n"
+
+
+CSV_COLUMNS = ("model", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate", "falls", "episodes",
+               "env_steps")  # fmt: skip
+
+
+def table_csv(result: EvalResult) -> str:
+    """One row per morphology and an ``average`` row."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, CSV_COLUMNS)
+    writer.writeheader()
+    common = {"model": result.policy_kind, "terrain": result.protocol.terrain}
+    for m in result.morphologies:
+        writer.writerow({**common, "morphology": m.name, **{k: getattr(m, k) for k in CSV_COLUMNS[3:]}})
+    writer.writerow({**common, "morphology": "average", **result.average(),
+                     **{k: sum(getattr(m, k) for m in result.morphologies) for k in CSV_COLUMNS[6:]}})  # fmt: skip
+    return buffer.getvalue()
+
+
+def write_tables(result: EvalResult, out_dir: Path | str) -> tuple[Path, Path]:
+    """``eval_<terrain>.md`` and ``eval_<terrain>.csv`` in ``out_dir``, each written atomically."""
+    out_dir = Path(out_dir)
+    md, csv_path = out_dir / f"eval_{result.protocol.terrain}.md", out_dir / f"eval_{result.protocol.terrain}.csv"
+    atomic_write_text(md, table_markdown(result))
+    atomic_write_text(csv_path, table_csv(result))
+    return md, csv_path
