@@ -19,8 +19,6 @@ import numpy as np
 import torch
 
 from m2oe.core.config import PolicyConfig, from_dict
-from m2oe.core.normalizer import ObservationNormalizer
-from m2oe.core.policies import ActorCritic, build_actor_critic
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
 
@@ -114,21 +112,3 @@ def check_compatible(checkpoint: dict[str, Any], policy_cfg: PolicyConfig, morph
 def load_checkpoint(path: Path | str) -> dict[str, Any]:
     """Read a checkpoint written by the runner (our own files: full unpickling is allowed)."""
     return torch.load(path, map_location="cpu", weights_only=False)
-
-
-def load_policy(path: Path | str, device: str = "cpu") -> tuple[ActorCritic, ObservationNormalizer | None, dict]:
-    """A trained policy and its observation normalizer, rebuilt from a checkpoint alone.
-
-    Returns ``(policy, normalizer, checkpoint)``; the policy is in eval mode, and the checkpoint
-    dict carries ``morph_names``, ``iteration`` and the rest for the caller.
-    """
-    ckpt = load_checkpoint(path)
-    dims = ckpt["dims"]
-    policy = build_actor_critic(from_dict(PolicyConfig, dict(ckpt["policy_config"])), **dims)
-    policy.load_state_dict(ckpt["model"])
-    normalizer = None
-    if ckpt["normalizer"] is not None:
-        normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
-        normalizer.load_state_dict(ckpt["normalizer"])
-        normalizer.to(device)
-    return policy.to(device).eval(), normalizer, ckpt
