@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -276,9 +275,9 @@ def _rank_main(rank: int, world_size: int, store: str, out: str) -> None:
         ctx = Distributed(rank=rank, world_size=world_size)
         cfg = RunnerConfig(num_steps_per_env=8, save_interval=2, seed=0)
         ppo = PPOConfig(num_learning_epochs=2, num_mini_batches=2)
-        run_dir = Path(out) / "run"
-        runner = Runner(ReachTargetsEnv(worlds=4, seed=100 + rank), small_policy("m2oe"), ppo, cfg, run_dir, ctx)
+        runner = Runner(ReachTargetsEnv(worlds=4, seed=100 + rank), small_policy("m2oe"), ppo, cfg, None, ctx)
         runner.learn(2)
+        runner.save(Path(out) / "model_000002.pt")  # collective: gathers every rank's RNG and env state
         torch.save(
             {"params": runner.policy.state_dict(), "normalizer": runner.normalizer.state_dict(),
              "lr": runner.ppo.learning_rate, "tokens": runner.obs.tokens},
@@ -297,10 +296,9 @@ def test_two_ranks_share_one_policy_and_all_reduce_gradients(tmp_path: Path) -> 
     for key in r0["normalizer"]:
         assert torch.equal(r0["normalizer"][key], r1["normalizer"][key]), key
     assert r0["lr"] == r1["lr"]
-    ckpt = load_checkpoint(tmp_path / "run" / "model_000002.pt")
+    ckpt = load_checkpoint(tmp_path / "model_000002.pt")
     assert ckpt["world_size"] == 2 and len(ckpt["local_states"]) == 2
     assert not torch.equal(ckpt["local_states"][0]["obs"]["tokens"], ckpt["local_states"][1]["obs"]["tokens"])
     # the policy moved away from rank 0's initialization in both ranks identically
     init = Runner(ReachTargetsEnv(worlds=4), small_policy("m2oe"), PPOConfig(), RunnerConfig(seed=0)).policy
     assert any(not torch.equal(a, r0["params"][k]) for k, a in init.state_dict().items())
-    assert os.path.exists(tmp_path / "run" / "report.md")

@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from m2oe.core.checkpoint import (
@@ -236,7 +235,7 @@ class Runner:
         self.iteration = 0
         self.extra_config = extra_config or {}
         self.csv = CsvLog(self.run_dir / "progress.csv") if self.run_dir is not None else None
-        self.writer: SummaryWriter | None = None  # opened by learn() on the main rank
+        self.writer: Any = None  # TensorBoard's SummaryWriter, opened by learn() on the main rank
 
     # --- the loop -----------------------------------------------------------------------------
     def _normalized(self, obs: Any, update: bool) -> Any:
@@ -357,6 +356,10 @@ class Runner:
         }
 
     def _open_logs(self) -> None:
+        # Imported here: TensorBoard takes a second to import, and only the main rank with a run
+        # directory writes events.
+        from torch.utils.tensorboard import SummaryWriter
+
         assert self.run_dir is not None and self.csv is not None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.run_dir / "config.json", json.dumps(self.config_dict(), indent=2) + "\n")
