@@ -92,7 +92,9 @@ def check_compatible(checkpoint: dict[str, Any], policy_cfg: PolicyConfig, morph
     """Refuse a checkpoint of another policy kind, policy config or morphology set."""
     theirs_kind, ours_kind = checkpoint["policy_kind"], policy_cfg.kind
     if theirs_kind != ours_kind:
-        raise ValueError(f"checkpoint {path} holds a {theirs_kind!r} policy, but this run trains a {ours_kind!r} policy")
+        raise ValueError(
+            f"checkpoint {path} holds a {theirs_kind!r} policy, but this run trains a {ours_kind!r} policy"
+        )
     if list(checkpoint["morph_names"]) != list(morph_names):
         raise ValueError(
             f"checkpoint {path} was trained on morphologies {list(checkpoint['morph_names'])}, "

@@ -255,8 +255,8 @@ class Runner:
             actions, log_prob, value, mean, out = self.policy.act(obs)
             self.obs, rewards, dones, extras = self.env.step(actions)
             rewards = rewards.to(torch.float32)
-            gates = None if out.gates is None else gate_entropy(out.gates, obs.mask)
-            self.stats.add_step(rewards, gates)
+            entropy = None if out.gates is None else gate_entropy(out.gates, obs.mask)
+            self.stats.add_step(rewards, entropy)
             self.stats.add_finished(extras.get("finished", {}))
             nonfinite += int(extras.get("nonfinite_resets", 0))
             time_outs = extras.get("time_outs")
@@ -333,10 +333,11 @@ class Runner:
     def parameter_summary(self) -> str:
         """The parameter counts of all three actors for this env's M_max (the paper matches them)."""
         with torch.random.fork_rng(devices=[]):  # building the models must not move the run's RNG
-            counts = {
-                kind: build_actor_critic(dataclasses.replace(self.policy_cfg, kind=kind), **self.dims).actor_parameter_count()
+            actors = {
+                kind: build_actor_critic(dataclasses.replace(self.policy_cfg, kind=kind), **self.dims)
                 for kind in POLICY_KINDS
             }
+        counts = {kind: model.actor_parameter_count() for kind, model in actors.items()}
         listed = " | ".join(f"{k} {n:,}" for k, n in counts.items())
         return (
             f"actor parameters (M_max={self.dims['max_modules']}): {listed}; training {self.policy_cfg.kind} "
