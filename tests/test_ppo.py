@@ -6,10 +6,11 @@ import pytest
 import torch
 
 from m2oe.core.config import PolicyConfig, PPOConfig
+from m2oe.core.normalizer import ObservationNormalizer
 from m2oe.core.policies import PolicyEvaluation, build_actor_critic
 from m2oe.core.ppo import PPO, gaussian_kl
 from m2oe.core.storage import Batch, RolloutStorage, generalized_advantages
-from test_policies import random_obs, single_thread  # noqa: F401 (autouse fixture)
+from test_policies import Obs, random_obs, single_thread  # noqa: F401 (autouse fixture)
 
 
 def test_gae_matches_a_hand_computed_rollout() -> None:
@@ -100,6 +101,22 @@ def test_adaptive_learning_rate_follows_rsl_rl_schedule() -> None:
     for _ in range(50):
         ppo.adapt_learning_rate(1.0)
     assert ppo.learning_rate == pytest.approx(1e-5)  # floor
+
+
+def test_normalizer_counts_real_modules_only_and_merges_batches_exactly() -> None:
+    obs = random_obs(batch=40)
+    obs.tokens[~obs.mask] = 1e6  # padding must not move the statistics
+    normalizer = ObservationNormalizer(33, 12)
+    for i in range(0, 40, 10):  # four batches of ten
+        normalizer.update(Obs(obs.tokens[i : i + 10], obs.general[i : i + 10], obs.mask[i : i + 10]))
+    real = obs.tokens[obs.mask].double()
+    torch.testing.assert_close(normalizer.tokens.mean, real.mean(0))
+    torch.testing.assert_close(normalizer.tokens.var, real.var(0, unbiased=False))
+    torch.testing.assert_close(normalizer.general.mean, obs.general.double().mean(0))
+    out = normalizer(obs)
+    assert torch.all(out.tokens[~obs.mask] == 0)
+    torch.testing.assert_close(out.tokens[obs.mask].mean(0), torch.zeros(33), atol=1e-5, rtol=0)
+    torch.testing.assert_close(out.tokens[obs.mask].std(0, unbiased=False), torch.ones(33), atol=1e-4, rtol=0)
 
 
 def test_gaussian_kl_ignores_padded_modules() -> None:
