@@ -66,9 +66,10 @@ class PolicyConfig:
 
     * ``m2oe``: a ``gate_layers``-layer Transformer gate of width ``gate_dim`` and ``num_experts``
       shared expert MLPs of ``expert_hidden`` (Sec. III-B).  The gate's softmax temperature is
-      *learned*, starting at ``gate_init_temperature``: Eq. 6 divides cosine similarities in
-      [-1, 1] by nothing, which for K = 6 keeps every gate within a factor e² of uniform and makes
-      specialization impossible; a learned scale (as in CLIP) lets the gate sharpen when it helps.
+      *learned*, starting at ``gate_init_temperature``: Eq. 6 softmaxes cosine similarities in
+      [-1, 1] unscaled, so no gate can exceed e² times another (for K = 6 no expert gets more than
+      0.6 of a module) and experts cannot specialize fully; a learned scale (as in CLIP) lets the
+      gate sharpen when that helps.
     * ``transformer``: a Body-Transformer-like encoder of ``transformer_layers`` layers over module
       tokens with a per-token action head.
     * ``jointmlp``: an MLP of ``mlp_hidden`` over the padded joint observation.
