@@ -2,7 +2,8 @@
 
 Envs are stepped with :mod:`mujoco.rollout`, which returns states and sensor data only, so every
 quantity of the :class:`~m2oe.backends.base.RobotGroup` contract that is not in the state is a
-sensor: actuator forces (``actuatorfrc``), module base and limb-end positions in the root frame
+sensor: joint torques (``jointactuatorfrc``: the actuator force at the joint after the joint's
+force limit, MuJoCo's ``qfrc_actuator``), module base and limb-end positions in the root frame
 (``framepos`` of body frames relative to the root's), and the net contact force on each body that
 should not touch the ground (a ``contact`` sensor reducing to the net force, which equals the sum of
 ``mj_contactForce`` over that body's contacts; the tests check it).
@@ -49,7 +50,7 @@ def _set_option(option: mujoco.MjOption, name: str, value: Any) -> None:
 class SensorLayout:
     """Where each reading lies in ``sensordata``."""
 
-    torque: np.ndarray  # [M * 9] one per actuator, in action order
+    torque: np.ndarray  # [M * 9] one per actuated joint, in action order
     base_pos: np.ndarray  # [M, 3]
     ee_pos: np.ndarray  # [M, 3]
     contact_force: np.ndarray  # [B_u, 3]
@@ -58,8 +59,8 @@ class SensorLayout:
 def _add_sensors(mj: mujoco.MjSpec, morphology: Morphology) -> None:
     xbody = mujoco.mjtObj.mjOBJ_XBODY  # the body's own frame, not its inertial frame
     for path in morphology.joint_paths:
-        mj.add_sensor(name=f"torque:{path}", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
-                      objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=path)
+        mj.add_sensor(name=f"torque:{path}", type=mujoco.mjtSensor.mjSENS_JOINTACTFRC,
+                      objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=path)
     for kind, bodies in (("base", [m.base_body for m in morphology.modules]),
                          ("ee", [m.ee_body for m in morphology.modules])):
         for body in bodies:

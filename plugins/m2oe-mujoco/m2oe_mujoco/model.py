@@ -11,7 +11,11 @@ MuJoCo simulates the very robot that Newton imports.
   So a MuJoCo joint angle is the USD joint angle, and the standing pose is a state
   (:func:`default_qpos`), not the model's reference configuration.
 * USD angular drive gains are per degree; MuJoCo's per radian.  A drive with stiffness becomes a
-  position actuator (kp, kv), one without a velocity actuator (kv), both clamped to ``maxForce``.
+  position actuator (kp, kv), one without a velocity actuator (kv).  ``maxForce`` clamps the
+  torque at the joint (``actuatorfrcrange``), as Newton's converter does, not the actuator's own
+  ``forcerange``: with the latter, ``implicitfast`` keeps integrating the drive's damping while the
+  force is clamped, and a saturated drive on a light link (arm_joint7, 0.0023 kg·m²) chatters
+  between ±150 N·m and spins up to hundreds of rad/s.
 * Robot geoms collide with the terrain only (contype/conaffinity bits), so a robot never meets
   itself: the Newton backend turns self-collisions off too.
 """
@@ -138,8 +142,9 @@ def _add_actuator(spec: mujoco.MjSpec, joint_prim: Usd.Prim) -> None:
     else:
         actuator.set_to_velocity(kv=kv)
     if max_force is not None and math.isfinite(max_force):
-        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        actuator.forcerange = [-float(max_force), float(max_force)]
+        joint = spec.joint(str(path))
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        joint.actfrcrange = [-float(max_force), float(max_force)]
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,21 @@
 """Sim-to-sim: the Newton backend (MuJoCo-Warp) and this one (MuJoCo C) simulate the same robots alike.
 
 Both backends build the same three presets from the same USD stages, start from the same state and
-get the same open-loop controls for 2 s: env 0 drives every module's wheels forward at 2 rad/s
+get the same open-loop controls for 2 s, on flat ground and on the wave terrain: env 0 drives every module's wheels forward at 2 rad/s
 (forward is the module's own +x, so Tricycle's reversed spoke spins the other way) while every
 arm_joint1 swings ±0.2 rad at 0.5 Hz; env 1 holds its default pose.  The two are different
 implementations (Warp kernels vs the C library, different collision pipelines, different contact
 sets), so trajectories drift apart slowly.  Measured on the CPU (newton 1.8, mujoco 3.17), largest
-gaps over the 2 s: Minimal 1.9 cm / 0.033 rad / 1.8 % of 0.88 m travelled (its limb end drags on
-the ground, so friction decides), Dragon 1.3 mm / 0.002 rad / 0.1 %, Tricycle 3.6 mm / 0.001 rad /
-0.2 %; holding torques within 0.74 N·m of up to 97 N·m.  The tolerances are about three times
-those gaps, and no tighter than 2 cm / 0.02 rad / 2 %.  Newton's kernels take ~20 s to load warm.
+gaps over the 2 s (root position / yaw / difference in distance travelled), flat and wave:
+
+* Minimal 1.9 cm / 0.033 rad / 1.8 % of 0.88 m (its limb end drags on the ground, so friction
+  decides); 2.1 mm / 0.006 rad / 0.3 % on the wave;
+* Dragon 1.3 mm / 0.002 rad / 0.1 %; 3.4 mm / 0.002 rad / 0.1 %;
+* Tricycle 3.6 mm / 0.001 rad / 0.2 %; 3.1 mm / 0.002 rad / 0.3 %;
+* holding torques within 0.74 N·m of loads up to 97 N·m.
+
+The tolerances are about three times the larger of each pair, and no tighter than 2 cm / 0.02 rad /
+2 %.  The two Newton scenes take ~60 s on two cores with a warm kernel cache.
 """
 
 import math
@@ -19,12 +25,13 @@ import pytest
 import torch
 from pxr import Usd, UsdGeom
 
-from m2oe.backends import SceneSpec, load
+from m2oe.backends import SceneSpec, TerrainSpec, load
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
 SECONDS = 2.0
 WHEEL_SPEED, SWING, SWING_HZ = 2.0, 0.2, 0.5
+WAVE_DROP = 0.1  # m: on the wave, robots start this far above their standing height and land first
 
 # name: (root position gap (m), yaw gap (rad), travelled-distance gap (fraction)) over the 2 s run
 TOLERANCE = {"minimal": (0.06, 0.10, 0.06), "dragon": (0.02, 0.02, 0.02), "tricycle": (0.02, 0.02, 0.02)}
@@ -56,8 +63,14 @@ def _yaw(quat_xyzw: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def _run(backend: str) -> dict:
-    scene = load(backend).build(SceneSpec(list(MORPHOLOGIES), num_envs=2))
+def _run(backend: str, terrain: str) -> dict:
+    scene = load(backend).build(SceneSpec(list(MORPHOLOGIES), num_envs=2, terrain=TerrainSpec(kind=terrain)))
+    if terrain == "wave":
+        # The env origin sits on the wave but the wheels, a metre away, would start up to 6 cm
+        # inside it, and how a solver resolves a deep initial overlap is no fair comparison.
+        for g in scene.groups:
+            lifted = torch.as_tensor(g.morphology.default_root_pos, dtype=torch.float32) + torch.tensor([0, 0, WAVE_DROP])
+            g.reset(torch.arange(2), root_pos=lifted.repeat(2, 1))
     steps = round(SECONDS / scene.control_dt)
     traj = {m.name: [] for m in MORPHOLOGIES}
     for k in range(steps):
@@ -99,7 +112,12 @@ def _counts(backend: str, scene) -> tuple[float, int, int]:
 
 @pytest.fixture(scope="module")
 def runs():
-    return {name: _run(name) for name in ("newton", "mujoco")}
+    return {name: _run(name, "flat") for name in ("newton", "mujoco")}
+
+
+@pytest.fixture(scope="module")
+def wave_runs():
+    return {name: _run(name, "wave") for name in ("newton", "mujoco")}
 
 
 def test_models_agree_on_mass_joints_and_dofs(runs):
@@ -118,15 +136,17 @@ def test_joint_order_and_forward_kinematics_agree(runs, name):
     torch.testing.assert_close(ee_m, ee_n, atol=1e-4, rtol=0)
 
 
+@pytest.mark.parametrize("terrain", ["flat", "wave"])
 @pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
-def test_open_loop_root_trajectories_agree_for_two_seconds(runs, name):
+def test_open_loop_root_trajectories_agree_for_two_seconds(request, terrain, name):
+    runs = request.getfixturevalue("runs" if terrain == "flat" else "wave_runs")
     assert not runs["newton"]["nonfinite"] and not runs["mujoco"]["nonfinite"]
     a, b = runs["newton"]["traj"][name], runs["mujoco"]["traj"][name]
     pos_tol, yaw_tol, travel_tol = TOLERANCE[name]
     gap = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
     yaw_gap = np.abs(np.angle(np.exp(1j * (_yaw(a[:, 3:]) - _yaw(b[:, 3:])))))
     travel = np.linalg.norm(a[-1, :2] - a[0, :2]), np.linalg.norm(b[-1, :2] - b[0, :2])
-    print(f"{name}: max root gap {gap.max():.4f} m, max yaw gap {yaw_gap.max():.4f} rad, travel {travel[0]:.3f} / {travel[1]:.3f} m")
+    print(f"{name} on {terrain}: max root gap {gap.max():.4f} m, max yaw gap {yaw_gap.max():.4f} rad, travel {travel[0]:.3f} / {travel[1]:.3f} m")
     assert travel[0] > 0.5  # the run is a real drive, not a robot standing still
     assert gap.max() < pos_tol
     assert yaw_gap.max() < yaw_tol

@@ -67,7 +67,8 @@ def test_joints_limits_and_drives_are_the_stages(built):
         assert model.actuator_gainprm[a, 0] == pytest.approx(kp if kp > 0 else kv, rel=1e-6)
         np.testing.assert_allclose(model.actuator_biasprm[a, :3], [0.0, -kp, -kv], rtol=1e-6)
         limit = drive.GetMaxForceAttr().Get()
-        np.testing.assert_allclose(model.actuator_forcerange[a], [-limit, limit])
+        assert model.jnt_actfrclimited[j] and not model.actuator_forcelimited[a]
+        np.testing.assert_allclose(model.jnt_actfrcrange[j], [-limit, limit])
     arm = np.arange(model.nu) % JOINTS_PER_MODULE < 7
     assert (model.actuator_biasprm[arm, 1] < 0).all() and (model.actuator_biasprm[~arm, 1] == 0).all()
 

@@ -179,3 +179,20 @@ def test_solver_options_reach_the_model():
     with pytest.raises(ValueError, match=r"targets of 'minimal' have shape \(1, 9\); expected \(1, 1, 9\)"):
         scene.groups[0].set_targets(torch.zeros(1, 9))
     scene.close()
+
+
+def test_a_saturated_drive_on_a_light_link_stays_physical(scene):
+    """A 3 rad step on every arm joint saturates the 150 N·m drives; the wrist roll (0.0023 kg·m²)
+    must then turn at about kp·error/kv (60 rad/s), not chatter and spin up."""
+    g = scene.group("minimal")
+    targets = g.joint_pos.clone()
+    targets[..., :7] += 3.0
+    targets[..., 7:] = 0.0
+    g.set_targets(targets)
+    fastest, strongest = 0.0, 0.0
+    for _ in range(25):
+        scene.step()
+        fastest = max(fastest, float(g.joint_vel[..., :7].abs().max()))
+        strongest = max(strongest, float(g.joint_torque[..., :7].abs().max()))
+    assert fastest < 80.0
+    assert 140.0 < strongest <= 150.0 + 1e-3
