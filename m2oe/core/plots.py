@@ -1,0 +1,197 @@
+"""The paper's figures as PNG files: learning curves (Fig. 5), expert utilization (Fig. 6) and the
+t-SNE of gate query features (Fig. 7).
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never through
+pyplot, so plotting needs no display and leaves no global state behind; each PNG is written
+atomically.
+
+Fig. 5 (the paper: "Solid lines show the EMA-smoothed (span = 50) mean performance across three
+seeds, while shaded bands represent the mean ± 1 standard deviation"): each run's per-morphology
+curve is smoothed with an exponential moving average of span 50 first, then the runs of one policy
+kind are averaged over the iterations they all reached, the band being ± one standard deviation
+across them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from m2oe.core.checkpoint import _atomic_write
+from m2oe.core.evaluation import GateRecord
+
+EMA_SPAN = 50
+CURVE_METRICS = {
+    "return": "episodic return",
+    "lin_vel_mae": "lin. vel. error (m/s)",
+    "ang_vel_mae": "ang. vel. error (rad/s)",
+}
+MODULE_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+EXACT_TSNE_POINTS = 500
+
+
+def ema(values: np.ndarray, span: int = EMA_SPAN) -> np.ndarray:
+    """Exponential moving average with ``alpha = 2 / (span + 1)``, started at the first finite
+    value; NaN entries (iterations in which no episode finished) hold the previous average."""
+    if span < 1:
+        raise ValueError(f"EMA span must be >= 1, got {span!r}")
+    alpha = 2.0 / (span + 1.0)
+    out = np.full(len(values), np.nan)
+    average = math.nan
+    for i, x in enumerate(np.asarray(values, dtype=float)):
+        if math.isfinite(x):
+            average = x if math.isnan(average) else alpha * x + (1.0 - alpha) * average
+        out[i] = average
+    return out
+
+
+@dataclass
+class RunCurves:
+    """One training run's per-morphology episode metrics by iteration, from its ``progress.csv``."""
+
+    run_dir: Path
+    policy_kind: str
+    morph_names: list[str]
+    iterations: np.ndarray
+    metrics: dict[str, dict[str, np.ndarray]]  # metric -> morphology -> [iterations]
+
+
+def load_run(run_dir: Path | str) -> RunCurves:
+    """Read a run directory written by ``m2oe train`` (``config.json`` and ``progress.csv``)."""
+    run_dir = Path(run_dir)
+    config_path, progress_path = run_dir / "config.json", run_dir / "progress.csv"
+    for needed in (config_path, progress_path):
+        if not needed.exists():
+            raise ValueError(f"{str(run_dir)!r} is not a run directory of `m2oe train`: it has no {needed.name}")
+    config = json.loads(config_path.read_text())
+    with progress_path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{str(progress_path)!r} holds no iteration yet")
+    morphs = list(config["morph_names"])
+
+    def column(key: str) -> np.ndarray:
+        return np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
+
+    metrics = {metric: {m: column(f"episode/{metric}/{m}") for m in morphs} for metric in CURVE_METRICS}
+    return RunCurves(run_dir, str(config["policy"]["kind"]), morphs, column("iteration"), metrics)
+
+
+def _policy_band(runs: list[RunCurves], metric: str, morph: str, span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Iterations every run reached, and the mean and std across runs of the smoothed curves."""
+    common = sorted(set.intersection(*(set(r.iterations.tolist()) for r in runs)))
+    curves = []
+    for r in runs:
+        smoothed = ema(r.metrics[metric][morph], span)
+        position = {it: i for i, it in enumerate(r.iterations.tolist())}
+        curves.append(smoothed[[position[it] for it in common]])
+    stacked = np.vstack(curves)
+    return np.asarray(common), stacked.mean(axis=0), stacked.std(axis=0)
+
+
+def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN) -> Figure:
+    """Fig. 5: one column per morphology, rows for return and the two tracking errors; one colour
+    per policy kind, mean ± 1 std across its runs (seeds)."""
+    if not runs:
+        raise ValueError("learning curves need at least one run directory")
+    kinds = list(dict.fromkeys(r.policy_kind for r in runs))
+    morphs = list(dict.fromkeys(m for r in runs for m in r.morph_names))
+    colors = {kind: f"C{i}" for i, kind in enumerate(kinds)}
+    fig = Figure(figsize=(4.0 * len(morphs), 2.8 * len(CURVE_METRICS)), layout="constrained")
+    axes = fig.subplots(len(CURVE_METRICS), len(morphs), squeeze=False, sharex=True)
+    for col, morph in enumerate(morphs):
+        axes[0, col].set_title(morph.replace("_", " ").title())
+        for row, (metric, label) in enumerate(CURVE_METRICS.items()):
+            ax = axes[row, col]
+            for kind in kinds:
+                group = [r for r in runs if r.policy_kind == kind and morph in r.morph_names]
+                if not group:
+                    continue
+                x, mean, std = _policy_band(group, metric, morph, span)
+                ax.plot(x, mean, color=colors[kind], label=f"{kind} ({len(group)} run{'s' if len(group) > 1 else ''})")
+                if len(group) > 1:
+                    ax.fill_between(x, mean - std, mean + std, color=colors[kind], alpha=0.25, linewidth=0)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(label)
+            if row == len(CURVE_METRICS) - 1:
+                ax.set_xlabel("iteration")
+    axes[0, 0].legend(loc="best", fontsize="small")
+    fig.suptitle(f"Learning curves (EMA span {span})")
+    return fig
+
+
+def expert_heatmap_figure(record: GateRecord) -> Figure:
+    """Fig. 6: mean gate value per expert (rows) and module (columns), one panel per morphology,
+    on one colour scale."""
+    n_morph, _, n_experts = record.mean_gates.shape
+    modules_of = [int(np.isfinite(record.mean_gates[i, :, 0]).sum()) for i in range(n_morph)]
+    fig = Figure(figsize=(2.5 + 0.5 * n_morph + 0.9 * sum(modules_of), 4.0), layout="constrained")
+    axes = fig.subplots(1, n_morph, squeeze=False, width_ratios=[max(m, 1) for m in modules_of])[0]
+    vmax = float(np.nanmax(record.mean_gates))
+    image = None
+    for i, (ax, name) in enumerate(zip(axes, record.morph_names)):
+        values = record.mean_gates[i, : modules_of[i]].T  # [K, modules]
+        image = ax.imshow(values, cmap="viridis", vmin=0.0, vmax=vmax, aspect="auto")
+        for (k, m), v in np.ndenumerate(values):
+            ax.text(m, k, f"{v:.2f}", ha="center", va="center", fontsize="small",
+                    color="black" if v > 0.6 * vmax else "white")  # fmt: skip
+        ax.set_title(name.replace("_", " ").title())
+        ax.set_xticks(range(modules_of[i]), [f"module {m}" for m in range(modules_of[i])], rotation=45)
+        ax.set_yticks(range(n_experts), [f"expert {k}" for k in range(n_experts)] if i == 0 else [])
+    fig.colorbar(image, ax=list(axes), label="mean gate value")
+    fig.suptitle("Expert utilization over test episodes")
+    return fig
+
+
+def query_embedding(record: GateRecord, seed: int = 0) -> np.ndarray:
+    """2-D t-SNE embedding of the gate query features ``[N, 2]`` (scikit-learn).  Up to
+    ``EXACT_TSNE_POINTS`` points use the exact gradient (O(N²), accurate and quick for small sets),
+    more use Barnes-Hut."""
+    from sklearn.manifold import TSNE
+
+    n = len(record.queries)
+    if n < 3:
+        raise ValueError(f"t-SNE needs at least 3 query features, got {n}")
+    tsne = TSNE(n_components=2, perplexity=min(30.0, (n - 1) / 3.0), init="pca", random_state=seed,
+                method="exact" if n <= EXACT_TSNE_POINTS else "barnes_hut")  # fmt: skip
+    return tsne.fit_transform(record.queries)
+
+
+def query_tsne_figure(record: GateRecord, embedding: np.ndarray) -> Figure:
+    """Fig. 7: the query features' t-SNE embedding, coloured by morphology, marked by module."""
+    fig = Figure(figsize=(6.5, 5.5), layout="constrained")
+    ax = fig.subplots()
+    for i, name in enumerate(record.morph_names):
+        for module in np.unique(record.query_module[record.query_morph == i]):
+            pick = (record.query_morph == i) & (record.query_module == module)
+            ax.scatter(*embedding[pick].T, s=8, alpha=0.6, color=f"C{i}",
+                       marker=MODULE_MARKERS[int(module) % len(MODULE_MARKERS)])  # fmt: skip
+    morph_handles = [Line2D([], [], color=f"C{i}", marker="o", linestyle="", label=n.replace("_", " ").title())
+                     for i, n in enumerate(record.morph_names)]  # fmt: skip
+    modules = sorted(int(m) for m in np.unique(record.query_module))
+    module_handles = [Line2D([], [], color="gray", marker=MODULE_MARKERS[m % len(MODULE_MARKERS)], linestyle="",
+                             label=f"module {m}") for m in modules]  # fmt: skip
+    ax.add_artist(ax.legend(handles=morph_handles, loc="upper left", fontsize="small", title="morphology"))
+    ax.legend(handles=module_handles, loc="lower right", fontsize="small", title="module")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title("t-SNE of gate query features")
+    return fig
+
+
+def save_figure(fig: Figure, path: Path | str, dpi: int = 120) -> Path:
+    """Write ``fig`` as a PNG, atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    path = Path(path)
+    _atomic_write(path, lambda f: f.write(buffer.getvalue()))
+    return path
