@@ -1,0 +1,33 @@
+"""One whole PPO iteration per policy: collect a rollout on the benchmark scene, then update.
+
+``Runner.iterate`` with the training defaults (24 steps per env, 5 epochs of 4 minibatches,
+empirical normalization).  ``update_share`` is the update's part of an iteration, from the
+runner's own clock (both of its phases end on a host read, so they are synchronized).
+"""
+
+from __future__ import annotations
+
+import statistics
+
+import pytest
+
+from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.runner import Runner
+
+ROUNDS = 3
+
+
+@pytest.mark.parametrize("kind", POLICY_KINDS)
+def test_ppo_iteration(benchmark, measure, scene, env, kind) -> None:
+    runner = Runner(env, PolicyConfig(kind=kind), PPOConfig(), RunnerConfig())
+    metrics = []
+    steps = runner.cfg.num_steps_per_env
+    measure(lambda: metrics.append(runner.iterate()), ROUNDS, env_steps=steps * scene.num_envs, robot_steps=steps * env.num_envs)
+    timed = metrics[-ROUNDS:]  # the warm-up round's are dropped
+    benchmark.extra_info.update(
+        policy=kind,
+        worlds=scene.num_envs,
+        steps_per_env=steps,
+        update_share=statistics.median(m["perf/update_s"] / (m["perf/collect_s"] + m["perf/update_s"]) for m in timed),
+        nonfinite_resets=sum(m["env/nonfinite_resets"] for m in timed),
+    )
