@@ -48,7 +48,9 @@ def pytest_benchmark_update_machine_info(config, machine_info: dict) -> None:
 
     machine_info["m2oe"] = {
         "device": DEVICE,
-        "card": torch.cuda.get_device_name(DEVICE) if DEVICE.startswith("cuda") else "cpu",
+        "card": torch.cuda.get_device_name(DEVICE)
+        if DEVICE.startswith("cuda")
+        else f"{machine_info['cpu'].get('brand_raw', 'CPU')}, {os.cpu_count()} cores",
         "newton": __import__("newton").__version__,
         "warp": wp.__version__,
         "mujoco_warp": installed("mujoco-warp"),
