@@ -7,10 +7,10 @@ control step (``decimation`` physics steps) at a time as the scene does:
 * ``rollout(nthread=N)``: one call per control step, C++ thread pool (what the scene uses);
 * ``rollout(nthread=0)``: the same on the calling thread;
 * ``python loop``: ``mj_step(model, data, nstep)`` over one ``MjData`` per env;
-* ``python threads``: that loop split over a thread pool (the bindings hold the GIL in ``mj_step``);
+* ``python threads``: that loop split over a thread pool (the bindings release the GIL in ``mj_step``);
 * ``scene.step()``: the whole :class:`~m2oe_mujoco.scene.MujocoScene` step, readings included.
 
-Run: ``python plugins/m2oe-mujoco/bench/stepping.py [--envs 64] [--steps 50] [--threads N]``.
+Run: ``python plugins/m2oe-mujoco/bench/stepping.py [--envs 64] [--steps 20] [--threads N] [--rounds 5]``.
 Numbers are env control steps per second (×decimation for physics steps).
 """
 
@@ -32,15 +32,20 @@ from m2oe_mujoco import MujocoBackend
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
-def _rate(envs: int, steps: int, fn) -> float:
-    fn()  # warm up
-    start = time.perf_counter()
+def _rates(envs: int, steps: int, fn) -> tuple[float, float]:
+    """Env control steps per wall-clock second and per CPU second (all threads of this process)."""
+    wall, cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
         fn()
-    return envs * steps / (time.perf_counter() - start)
+    return envs * steps / (time.perf_counter() - wall), envs * steps / (time.process_time() - cpu)
 
 
-def bench(name: str, envs: int, steps: int, threads: int, decimation: int = 4) -> dict[str, float]:
+def bench(name: str, envs: int, steps: int, threads: int, rounds: int,
+          decimation: int = 4) -> dict[str, tuple[float, float]]:
+    """Best wall-clock and CPU rates of each way over ``rounds`` interleaved rounds: other work on a
+    shared machine only ever slows a round down, so the best round is the closest to the machine's
+    own speed.  The CPU rate is the cost, which other work barely changes; the wall-clock rate shows
+    what threads gain, where cores are free."""
     scene = MujocoBackend().build(SceneSpec([PRESETS[name]], num_envs=envs, decimation=decimation))
     group = scene.groups[0]
     model, state = group.model, group._state.copy()
@@ -55,16 +60,19 @@ def bench(name: str, envs: int, steps: int, threads: int, decimation: int = 4) -
             mujoco.mj_step(model, data, decimation)
 
     chunks = [datas[i::threads] for i in range(threads)]
-    results = {}
-    with ThreadPoolExecutor(threads) as pool:
-        results["python threads"] = _rate(envs, steps, lambda: list(pool.map(loop, chunks)))
-    results["python loop"] = _rate(envs, steps, loop)
-    for n in (0, threads):
-        with rollout.Rollout(nthread=n) as pool:
-            scratch = [mujoco.MjData(model) for _ in range(max(n, 1))]
-            results[f"rollout(nthread={n})"] = _rate(
-                envs, steps, lambda: pool.rollout(model, scratch, state, ctrl, nstep=decimation))
-    results["scene.step()"] = _rate(envs, steps, scene.step)
+    threads_pool = ThreadPoolExecutor(threads)
+    pools = {n: (rollout.Rollout(nthread=n), [mujoco.MjData(model) for _ in range(max(n, 1))]) for n in (0, threads)}
+    ways = {"python loop": loop, "python threads": lambda: list(threads_pool.map(loop, chunks)),
+            **{f"rollout(nthread={n})": (lambda p=p, d=d: p.rollout(model, d, state, ctrl, nstep=decimation))
+               for n, (p, d) in pools.items()},
+            "scene.step()": scene.step}
+    results = dict.fromkeys(ways, (0.0, 0.0))
+    for _ in range(rounds):
+        for way, fn in ways.items():
+            results[way] = tuple(max(a, b) for a, b in zip(results[way], _rates(envs, steps, fn)))
+    threads_pool.shutdown()
+    for p, _ in pools.values():
+        p.close()
     scene.close()
     return results
 
@@ -72,13 +80,16 @@ def bench(name: str, envs: int, steps: int, threads: int, decimation: int = 4) -
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
-    print(f"mujoco {mujoco.__version__}, {args.envs} envs, {args.threads} threads, env control steps/s (x4 physics)")
+    print(f"mujoco {mujoco.__version__}, {args.envs} envs, {args.threads} threads, best of {args.rounds} rounds; "
+          f"env control steps (x4 physics steps) per second, load average {os.getloadavg()[0]:.1f}")
+    print(f"{'':9s} {'':22s} {'wall':>9s} {'CPU':>9s}")
     for name in PRESETS:
-        for way, rate in bench(name, args.envs, args.steps, args.threads).items():
-            print(f"{name:9s} {way:22s} {rate:9.0f}")
+        for way, (wall, cpu) in bench(name, args.envs, args.steps, args.threads, args.rounds).items():
+            print(f"{name:9s} {way:22s} {wall:9.0f} {cpu:9.0f}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """The MuJoCo scene: for each morphology one compiled model, and every env a row of a state array.
 
 Stepping is :func:`mujoco.rollout`: one call per morphology advances all its envs ``decimation``
-physics steps on a thread pool in C++, so nothing loops over envs in Python and the work spreads
-over every core (the Python bindings hold the GIL in ``mj_step``, so Python threads would not).
-Each env keeps its own ``MjData``-free state row (``mjSTATE_FULLPHYSICS``); the pool's ``MjData``
-are scratch.  Envs never meet: each one is simulated alone on its own copy of the terrain.
+physics steps on a C++ thread pool with one thread per core.  Measured (``bench/stepping.py``), it
+costs the same CPU time per env step as a Python loop of ``mj_step`` over one ``MjData`` per env,
+within noise; it was chosen because it spreads over every core with no per-env Python, and because
+each env's state is then a row of one array (``mjSTATE_FULLPHYSICS``), so reading, resetting and
+health checks are array operations; the pool's ``MjData`` are scratch.  Envs never meet: each is
+simulated alone on its own copy of the terrain.
 
 Readings come from that state (root pose and velocities, joints: exact at the returned state) and
 from sensors (torques, module positions, contact forces), which MuJoCo evaluates at the start of
