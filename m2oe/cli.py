@@ -15,6 +15,9 @@ SUBCOMMAND_MODULES = (
     "m2oe.morph.cli",
     "m2oe.backends.cli",
     "m2oe.core.train_cli",
+    "m2oe.core.eval_cli",
+    "m2oe.core.report_cli",
+    "m2oe.core.play_cli",
 )
 
 

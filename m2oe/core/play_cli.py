@@ -1,0 +1,75 @@
+"""``m2oe play CHECKPOINT``: watch a trained policy, or ship it.
+
+* ``--record out.usd`` rolls the policy out on one env of every morphology under the evaluation
+  command and writes the bodies' poses as a time-sampled USD stage (open it with usdview);
+* ``--export-onnx policy.onnx`` writes the actor, normalizer included, as an ONNX model.
+
+Without ``--record`` the rollout still runs and its tracking errors are printed; with only
+``--export-onnx`` no scene is built.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from m2oe.core.eval_cli import add_protocol_arguments, default_device
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("play", help="roll a checkpoint out (USD recording) or export it to ONNX")
+    p.add_argument("checkpoint", type=Path, help="a model_<iteration>.pt file, or a run directory (its latest)")
+    p.add_argument("--record", type=Path, metavar="OUT.usd", help="write the rollout as time-sampled USD")
+    p.add_argument("--export-onnx", type=Path, metavar="POLICY.onnx", help="write the actor as an ONNX model")
+    p.add_argument("--onnx-modules", type=int, help="module slots of the ONNX model (default: the trained M_max)")
+    p.add_argument("--onnx-batch", type=int, default=1, help="robots per ONNX call (default: 1)")
+    p.add_argument("--steps", type=int, default=500, help="control steps of the rollout (default: 500, 10 s)")
+    p.add_argument("--spacing", type=float, default=3.0, help="metres between morphologies in the recording")
+    add_protocol_arguments(p)
+    p.set_defaults(func=run)
+
+
+def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[Any]:
+    """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to
+    ``recording`` after each step; returns the per-morphology tracking results."""
+    from m2oe.core.evaluation import TrackingStatistics, rollout
+
+    tracking = TrackingStatistics(env.morph_ids, env.morph_names)
+    for step in rollout(env, trained, num_steps):
+        tracking.add_step(step)
+        if recording is not None:
+            recording.add_frame({g.morphology.name: g.body_pose_w[0] for g in env.groups})
+    return tracking.results()
+
+
+def run(args: argparse.Namespace) -> int:
+    from m2oe.core.evaluation import EvalProtocol, build_evaluation_env, load_trained_policy
+
+    from m2oe.core.recording import UsdRecording, check_recording_path
+
+    if args.record is not None:
+        check_recording_path(args.record)  # before a rollout is spent on it
+    device = default_device(args.device)
+    trained = load_trained_policy(args.checkpoint, device)
+    if args.export_onnx is not None:
+        from m2oe.core.onnx_export import export_onnx
+
+        print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
+        if args.record is None:
+            return 0
+    protocol = EvalProtocol(num_envs=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
+    env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
+    try:
+        recording = None
+        if args.record is not None:
+            recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt, args.spacing)
+        results = play(env, trained, protocol.num_steps, recording)
+    finally:
+        env.close()
+    for r in results:
+        print(f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
+              f"{r.falls} fall(s) in {r.episodes} episode(s)")  # fmt: skip
+    if recording is not None:
+        print(f"wrote {recording.save(args.record)} ({recording.frames} frames)")
+    return 0

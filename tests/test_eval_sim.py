@@ -1,0 +1,171 @@
+"""Evaluation, recording and ONNX export of real checkpoints on the small Newton scene.
+
+The checkpoints come from the runner itself (one short iteration on the shared two-env scene), so
+they have exactly the format and run directory `m2oe train` writes.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import asdict
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from pxr import Usd, UsdGeom
+
+from m2oe.cli import main
+from m2oe.core.config import PPOConfig, RunnerConfig
+from m2oe.core.env import MultiMorphEnv
+from m2oe.core.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_task,
+                                  load_trained_policy, write_tables)  # fmt: skip
+from m2oe.core.runner import Runner
+from m2oe.core.task_config import TaskConfig
+from m2oe.morph import morphology_from_string
+from test_eval_metrics import small_policy
+from test_policies import single_thread  # noqa: F401 (autouse fixture)
+
+PROTOCOL = EvalProtocol(num_envs=2, num_steps=12)
+
+
+@pytest.fixture(scope="module")
+def runs(flat_scene, tmp_path_factory):
+    """Run directories of an M2oE and a JointMLP policy trained for one tiny iteration."""
+    task = TaskConfig()
+    env = MultiMorphEnv(flat_scene, task)
+    out = {}
+    for kind in ("m2oe", "jointmlp"):
+        run_dir = tmp_path_factory.mktemp(kind)
+        record = {"train": {"morphs": env.morph_names, "task": asdict(task)}}
+        runner = Runner(env, small_policy(kind), PPOConfig(num_learning_epochs=1, num_mini_batches=1),
+                        RunnerConfig(num_steps_per_env=2, max_iterations=1), run_dir, extra_config=record)  # fmt: skip
+        runner.learn()
+        out[kind] = run_dir
+    return out
+
+
+def eval_env(scene, trained, protocol=PROTOCOL):
+    return MultiMorphEnv(scene, evaluation_task(trained.task, protocol))
+
+
+@pytest.fixture(scope="module")
+def m2oe_result(flat_scene, runs):
+    trained = load_trained_policy(runs["m2oe"])
+    return trained, evaluate(eval_env(flat_scene, trained), trained, PROTOCOL, gates=True, max_query_points=100)
+
+
+def test_evaluation_measures_every_env_step_of_every_morphology(m2oe_result, tmp_path):
+    trained, result = m2oe_result
+    assert trained.task is not None and trained.iteration == 1
+    assert [m.name for m in result.morphologies] == ["minimal", "dragon", "tricycle"]
+    for m in result.morphologies:
+        assert m.env_steps == PROTOCOL.num_envs * PROTOCOL.num_steps
+        assert np.isfinite([m.lin_vel_mae, m.ang_vel_mae, m.fall_rate]).all() and m.lin_vel_mae > 0
+        assert m.episodes >= PROTOCOL.num_envs
+    md, csv_path = write_tables(result, tmp_path)
+    assert "| Model | Minimal Lin. | Minimal Ang. | Dragon Lin." in md.read_text()
+    rows = list(csv.DictReader(csv_path.open()))
+    assert [r["morphology"] for r in rows] == ["minimal", "dragon", "tricycle", "average"]
+
+
+def test_gate_record_covers_real_modules_only(m2oe_result):
+    _, result = m2oe_result
+    gates = result.gates
+    assert gates is not None and gates.mean_gates.shape == (3, 3, 6)
+    for i, modules in enumerate((1, 2, 3)):
+        assert np.allclose(gates.mean_gates[i, :modules].sum(-1), 1.0, atol=1e-5)
+        assert np.isnan(gates.mean_gates[i, modules:]).all()
+    assert len(gates.queries) >= 3 and gates.queries.shape[1] == 16  # the small gate's width
+    assert set(gates.query_morph.tolist()) == {0, 1, 2}
+    assert (gates.query_module < np.array([1, 2, 3])[gates.query_morph]).all()
+
+
+def test_missing_checkpoint_is_refused_clearly(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_trained_policy(tmp_path / "model_000001.pt")
+    with pytest.raises(ValueError, match="no checkpoint"):
+        load_trained_policy(tmp_path)
+    assert main(["eval", str(tmp_path / "nothing.pt"), "--device", "cpu"]) == 2
+
+
+def test_foreign_and_mismatched_checkpoints_are_refused_clearly(runs, tmp_path):
+    torch.save({"state_dict": {}}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match=r"not a checkpoint of `m2oe train`: it lacks \['policy_kind'"):
+        load_trained_policy(tmp_path / "other.pt")
+    ckpt = torch.load(runs["m2oe"] / "model_000001.pt", weights_only=False)
+    ckpt["policy_config"]["gate_dim"] = 32  # the weights are those of a 16-wide gate
+    torch.save(ckpt, tmp_path / "model_000001.pt")
+    with pytest.raises(ValueError, match="weights do not fit a 'm2oe' policy"):
+        load_trained_policy(tmp_path / "model_000001.pt")
+
+
+def test_joint_mlp_refuses_more_modules_than_it_was_trained_for(runs):
+    trained = load_trained_policy(runs["jointmlp"])
+    four = morphology_from_string("arm,arm,arm,arm")
+    with pytest.raises(ValueError, match=r"at most 3 modules.*\(4 modules\)"):
+        check_drivable(trained, [four], 33, 12, 9)
+    with pytest.raises(ValueError, match="module_obs_dim = 33, but the env has 30"):
+        check_drivable(trained, [], 30, 12, 9)
+    with pytest.raises(ValueError, match="at most 3 modules"):  # refused before any scene is built
+        build_evaluation_env(trained, PROTOCOL, ["arm,arm,arm,arm"], "newton", "cpu")
+
+
+def test_joint_mlp_is_evaluated_too(flat_scene, runs):
+    trained = load_trained_policy(runs["jointmlp"])
+    result = evaluate(eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=3)), trained,
+                      EvalProtocol(num_envs=2, num_steps=3))  # fmt: skip
+    assert all(np.isfinite(m.lin_vel_mae) for m in result.morphologies)
+
+
+@pytest.mark.parametrize("kind", ["m2oe", "jointmlp"])
+def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
+    import onnxruntime as ort
+
+    from m2oe.core.onnx_export import export_onnx
+
+    trained = load_trained_policy(runs[kind])
+    path = export_onnx(trained, tmp_path / "policy.onnx", batch=4)
+    gen = torch.Generator().manual_seed(0)
+    tokens, general = torch.randn(4, 3, 33, generator=gen), torch.randn(4, 12, generator=gen)
+    mask = torch.tensor([[True, False, False], [True, True, False], [True, True, True], [True, True, True]])
+    want = trained.act(SimpleNamespace(tokens=tokens, general=general, mask=mask)).mean.numpy()
+    session = ort.InferenceSession(str(path))
+    got = session.run(None, {"tokens": tokens.numpy(), "general": general.numpy(), "mask": mask.numpy()})[0]
+    assert got.shape == (4, 3, 9)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert session.get_modelmeta().custom_metadata_map["policy_kind"] == kind
+
+
+@pytest.mark.skipif(not hasattr(__import__("m2oe.backends.base").backends.base.RobotGroup, "body_pose_w"),
+                    reason="RobotGroup.body_pose_w is not in the backend contract yet")  # fmt: skip
+def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs, tmp_path):
+    from m2oe.core.play_cli import play
+    from m2oe.core.recording import UsdRecording
+
+    trained = load_trained_policy(runs["m2oe"])
+    env = eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=5))
+    recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt)
+    play(env, trained, 5, recording)
+    stage = Usd.Stage.Open(str(recording.save(tmp_path / "rollout.usd")))
+    for g in env.groups:
+        prims = recording.body_prims(g.morphology.name)
+        assert len(prims) == len(g.morphology.body_paths)
+        last = g.body_pose_w[0].numpy()
+        for path, pose in zip(prims, last):
+            translate = stage.GetPrimAtPath(path).GetAttribute("xformOp:translate")
+            assert translate.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0, 4.0]
+            np.testing.assert_allclose(np.array(translate.Get(4.0)), pose[:3], atol=1e-5)
+        # the viewer's world transform of the root body: the sampled pose plus the morphology's offset
+        world = UsdGeom.Xformable(stage.GetPrimAtPath(prims[0])).ComputeLocalToWorldTransform(4.0)
+        assert world.ExtractTranslation()[0] == pytest.approx(float(last[0, 0]), abs=1e-5)
+
+
+def test_eval_cli_runs_an_unseen_morphology_zero_shot(runs, tmp_path, capsys):
+    """`m2oe eval` end to end on its own scene: a 4-module robot the M2oE policy never saw."""
+    code = main(["eval", str(runs["m2oe"]), "--morphs", "arm,arm,arm,arm", "--envs", "2", "--steps", "4",
+                 "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
+    assert rows[0]["morphology"] != "average" and int(rows[0]["env_steps"]) == 8
+    assert "Average Lin." in capsys.readouterr().out
