@@ -36,9 +36,6 @@ ARM_JOINTS = 7  # per module: arm position targets first, then the two wheel vel
 # and its Cholesky factor L) on the solver and overwrites them every step, so a tape of many steps
 # would run every step's adjoint with the last step's matrices.  Each step gets its own set.
 _FEATHERSTONE_MATRICES = ("M", "J", "P", "H", "L")
-# A Featherstone step also rewrites its input state's body poses from its joint coordinates (the
-# same values the step before wrote), and a tape adds the adjoints of both writes.  Between two
-# steps the backward pass therefore clears the poses' gradient once the later write has used it.
 
 
 @dataclass(frozen=True)
@@ -241,8 +238,6 @@ class DiffRollout:
             self.pipeline.collide(self.states[i], contacts)
             for name, array in matrices.items():
                 setattr(self.solver, name, array)
-            if i > 0:
-                tape.record_func(backward=self.states[i].body_q.grad.zero_, arrays=[self.states[i].body_q])
             with tape:
                 self.states[i].clear_forces()
                 self.solver.step(self.states[i], self.states[i + 1], self.controls[i // self.substeps], contacts, self.dt)
