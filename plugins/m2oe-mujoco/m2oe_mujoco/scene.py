@@ -6,7 +6,7 @@ costs the same CPU time per env step as a Python loop of ``mj_step`` over one ``
 within noise; it was chosen because it spreads over every core with no per-env Python, and because
 each env's state is then a row of one array (``mjSTATE_FULLPHYSICS``), so reading, resetting and
 health checks are array operations; the pool's ``MjData`` are scratch.  Envs never meet: each is
-simulated alone on its own copy of the terrain.
+simulated alone on its own copy of the terrain.  Results do not depend on the thread count.
 
 Readings come from that state (root pose and velocities, joints: exact at the returned state) and
 from sensors (torques, module positions, contact forces), which MuJoCo evaluates at the start of
@@ -56,7 +56,8 @@ class MujocoRobotGroup(RobotGroup):
         self._pool = pool
         self._decimation = spec.decimation
         self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
-        self.origins = torch.from_numpy(env_origins(spec.terrain, spec.num_envs))
+        self._origins = env_origins(spec.terrain, spec.num_envs)
+        self.origins = torch.from_numpy(self._origins.astype(np.float32))
         """Each env's origin in this model's world, ``[E, 3]`` (m)."""
 
         m = self.model
@@ -128,7 +129,7 @@ class MujocoRobotGroup(RobotGroup):
             "joint_torque": self._torque.reshape(e, -1, JOINTS_PER_MODULE),
             "module_base_pos_b": d[:, self._sensors.base_pos],
             "ee_pos_b": d[:, self._sensors.ee_pos],
-            "root_pos_w": s[:, self._root_q[:3]] - self.origins.numpy(),
+            "root_pos_w": s[:, self._root_q[:3]] - self._origins,
             "root_quat_w": quat[:, [1, 2, 3, 0]],
             "root_lin_vel_w": lin_w,
             "root_ang_vel_w": _rotate(quat, ang_b),
@@ -185,7 +186,7 @@ class MujocoRobotGroup(RobotGroup):
                 raise ValueError(f"reset {name} of {m.name!r} has shape {value.shape}; expected {shape}")
             return value
 
-        pos = given(root_pos, m.default_root_pos, "root_pos") + self.origins.numpy()[ids]
+        pos = given(root_pos, m.default_root_pos, "root_pos") + self._origins[ids]
         quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
         q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
         qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
@@ -207,8 +208,7 @@ class MujocoScene(Scene):
         if torch.device(spec.device).type != "cpu":
             raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
         if spec.differentiable:
-            raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False "
-                             "(use the newton backend's Featherstone or SemiImplicit solver)")
+            raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False")
         self.spec = spec
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

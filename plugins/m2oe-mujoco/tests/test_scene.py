@@ -10,6 +10,7 @@ import torch
 from m2oe.backends.base import SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe_mujoco import MujocoBackend
+from m2oe_mujoco.scene import MujocoScene
 
 E = 3
 
@@ -196,3 +197,19 @@ def test_a_saturated_drive_on_a_light_link_stays_physical(scene):
         strongest = max(strongest, float(g.joint_torque[..., :7].abs().max()))
     assert fastest < 80.0
     assert 140.0 < strongest <= 150.0 + 1e-3
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    finals = []
+    for nthread in (0, 2):
+        scene = MujocoScene(SceneSpec([MINIMAL, TRICYCLE], num_envs=4), nthread=nthread)
+        generator = torch.Generator().manual_seed(0)
+        for _ in range(10):
+            for g in scene.groups:
+                noise = 0.3 * torch.randn(4, g.num_modules, 9, generator=generator)
+                g.set_targets(torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32) + noise)
+            scene.step()
+        finals.append([torch.cat([g.root_pos_w, g.joint_pos.flatten(1)], dim=1) for g in scene.groups])
+        scene.close()
+    for a, b in zip(*finals):
+        assert torch.equal(a, b)
