@@ -13,9 +13,10 @@ MuJoCo simulates the very robot that Newton imports.
 * USD angular drive gains are per degree; MuJoCo's per radian.  A drive with stiffness becomes a
   position actuator (kp, kv), one without a velocity actuator (kv).  ``maxForce`` clamps the
   torque at the joint (``actuatorfrcrange``), as Newton's converter does, not the actuator's own
-  ``forcerange``: with the latter, ``implicitfast`` keeps integrating the drive's damping while the
-  force is clamped, and a saturated drive on a light link (arm_joint7, 0.0023 kg·m²) chatters
-  between ±150 N·m and spins up to hundreds of rad/s.
+  ``forcerange``: with the latter, a saturated drive on a light link (arm_joint7, 0.0023 kg·m²)
+  chattered between ±150 N·m from step to step and spun up to 430 rad/s under ``implicitfast``
+  (measured; the implicit damping term seems to stay on while the force is clamped); at the joint
+  it turns at the ~60 rad/s that kp·error/kv allows (``tests/test_scene.py`` checks it).
 * Robot geoms collide with the terrain only (contype/conaffinity bits), so a robot never meets
   itself: the Newton backend turns self-collisions off too.
 """
