@@ -169,3 +169,29 @@ def test_eval_cli_runs_an_unseen_morphology_zero_shot(runs, tmp_path, capsys):
     rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
     assert rows[0]["morphology"] != "average" and int(rows[0]["env_steps"]) == 8
     assert "Average Lin." in capsys.readouterr().out
+
+
+def test_eval_cli_runs_the_wave_terrain_test(runs, tmp_path):
+    code = main(["eval", str(runs["m2oe"] / "model_000001.pt"), "--terrain", "wave", "--morphs", "minimal",
+                 "--envs", "2", "--steps", "4", "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((tmp_path / "eval_wave.csv").open()))
+    assert [(r["morphology"], r["terrain"]) for r in rows] == [("minimal", "wave"), ("average", "wave")]
+    assert "wave terrain" in (tmp_path / "eval_wave.md").read_text()
+
+
+def test_report_cli_draws_all_three_figures_from_an_m2oe_run(runs, tmp_path):
+    code = main(["report", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "6",
+                 "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    for name in ("learning_curves.png", "expert_utilization.png", "gate_queries_tsne.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+
+
+def test_play_cli_exports_onnx_without_a_scene(runs, tmp_path):
+    import onnx
+
+    assert main(["play", str(runs["jointmlp"]), "--export-onnx", str(tmp_path / "p.onnx"), "--device", "cpu"]) == 0
+    model = onnx.load(str(tmp_path / "p.onnx"))
+    assert [i.name for i in model.graph.input] == ["tokens", "general", "mask"]
+    assert main(["play", str(runs["jointmlp"]), "--record", str(tmp_path / "x.abc"), "--device", "cpu"]) == 2
