@@ -16,7 +16,7 @@ MuJoCo simulates the very robot that Newton imports.
   ``forcerange``: with the latter, a saturated drive on a light link (arm_joint7, 0.0023 kg·m²)
   chattered between ±150 N·m from step to step and spun up to 430 rad/s under ``implicitfast``
   (measured; the implicit damping term seems to stay on while the force is clamped); at the joint
-  it turns at the ~60 rad/s that kp·error/kv allows (``tests/test_scene.py`` checks it).
+  it turns at the ~60 rad/s that kp·error/kv allows (``tests/test_mujoco_scene.py`` checks it).
 * Robot geoms collide with the terrain only (contype/conaffinity bits), so a robot never meets
   itself: the Newton backend turns self-collisions off too.
 """

@@ -31,6 +31,7 @@ from m2oe_mujoco.terrain import env_origins
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _ARM = JOINTS_PER_MODULE - 2  # the last two joints of a module are wheels
+_MAX_VALUE = 1e10  # MuJoCo's mjMAXVAL: larger positions, velocities or accelerations mean a blow-up
 
 
 def _rotate_inverse(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -91,7 +92,8 @@ class MujocoRobotGroup(RobotGroup):
         self._state[:] = states[:, -1]
         self._sensordata[:] = sensordata[:, -1]
         self._torque[:] = sensordata[:, :, self._sensors.torque].mean(axis=1)
-        broken = ~(np.isfinite(states).all(axis=(1, 2)) & np.isfinite(sensordata).all(axis=(1, 2)))
+        # Finite but beyond mjMAXVAL is what MuJoCo itself calls unstable: as broken as a NaN.
+        broken = ~((np.abs(states) < _MAX_VALUE).all(axis=(1, 2)) & (np.abs(sensordata) < _MAX_VALUE).all(axis=(1, 2)))
         self._nonfinite |= broken
         # A broken env idles at the default state until it is reset; its readings stay zero.
         self._state[self._nonfinite] = self._default_state

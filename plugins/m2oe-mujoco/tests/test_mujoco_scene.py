@@ -106,7 +106,8 @@ def test_reset_touches_only_the_given_envs_and_takes_the_given_state(scene):
         g.reset(torch.tensor([3]))
 
 
-def test_a_nonfinite_env_reads_zeros_until_reset_and_spares_the_others(scene):
+def test_a_nonfinite_env_reads_zeros_until_reset_and_spares_the_others(scene, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its instability warning to ./MUJOCO_LOG.TXT
     g = scene.group("tricycle")
     bad_vel = torch.zeros(1, 3, 9)
     bad_vel[0, 0, 0] = math.nan
