@@ -29,4 +29,5 @@ done
 
 if grep -i "overflow" "$log"; then echo "=== MuJoCo-Warp overflow messages above: constraints were dropped"
 else echo "=== no overflow messages in the log"; fi
-ls "$out"/bench-*.json >/dev/null 2>&1 && python3 bench/summarize.py "$out"/bench-*.json | tee "$out/RESULTS.md"
+runs=$(find "$out" -name 'bench-*.json' -size +0c | sort)  # a failed run leaves an empty file
+[ -n "$runs" ] && python3 bench/summarize.py $runs | tee "$out/RESULTS.md"
