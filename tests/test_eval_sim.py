@@ -195,3 +195,8 @@ def test_play_cli_exports_onnx_without_a_scene(runs, tmp_path):
     model = onnx.load(str(tmp_path / "p.onnx"))
     assert [i.name for i in model.graph.input] == ["tokens", "general", "mask"]
     assert main(["play", str(runs["jointmlp"]), "--record", str(tmp_path / "x.abc"), "--device", "cpu"]) == 2
+
+
+def test_report_refuses_gate_figures_of_a_baseline(runs, tmp_path, capsys):
+    code = main(["report", str(runs["jointmlp"]), "--checkpoint", str(runs["jointmlp"]), "--out", str(tmp_path)])
+    assert code == 2 and "need an M2oE checkpoint" in capsys.readouterr().err

@@ -47,6 +47,9 @@ def run(args: argparse.Namespace) -> int:
         protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
         device = default_device(args.device)
         trained = load_trained_policy(checkpoint, device)
+        if trained.kind != "m2oe":  # before a scene is built for nothing
+            raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
+                             "figures need an M2oE checkpoint")  # fmt: skip
         env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
         try:
             record = evaluate(env, trained, protocol, gates=True, progress=True).gates
