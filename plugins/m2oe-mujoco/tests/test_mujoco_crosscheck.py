@@ -15,7 +15,7 @@ gaps over the 2 s (root position / yaw / difference in distance travelled), flat
 * holding torques within 0.74 N·m of loads up to 97 N·m.
 
 The tolerances are about three times the larger of each pair, and no tighter than 2 cm / 0.02 rad /
-2 %.  The two Newton scenes take ~60 s on two cores with a warm kernel cache.
+2 %.  Last, the locomotion task itself runs on both and must observe the same robots.  The two Newton scenes take ~60 s on two cores with a warm kernel cache.
 """
 
 import math
@@ -26,6 +26,8 @@ import torch
 from pxr import Usd, UsdGeom
 
 from m2oe.backends import SceneSpec, TerrainSpec, load
+from m2oe.core.task_config import TaskConfig
+from m2oe.core.train_cli import build_env
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
@@ -158,3 +160,31 @@ def test_holding_torques_agree(runs, name):
     a, b = runs["newton"]["still_torque"][name], runs["mujoco"]["still_torque"][name]
     print(f"{name}: max holding-torque gap {(a - b).abs().max():.2f} N·m of {a.abs().max():.1f}")
     torch.testing.assert_close(b, a, atol=STILL_TORQUE_TOL, rtol=0)
+
+
+@pytest.fixture(scope="module")
+def task_observations():
+    """The locomotion task, unchanged, on both backends: observations at reset and after 0.5 s of
+    zero actions (holding the standing pose), same seed, so the same reset noise and commands."""
+    out = {}
+    for backend in ("newton", "mujoco"):
+        env = build_env([m.name for m in MORPHOLOGIES], 2, backend, "cpu", TaskConfig(seed=0))
+        first = env.reset()
+        zeros = torch.zeros(env.num_envs, env.max_modules, env.module_action_dim)
+        for _ in range(25):
+            obs, reward, _, _ = env.step(zeros)
+        out[backend] = (first, obs, reward)
+        env.close()
+    return out
+
+
+def test_the_task_sees_the_same_robots_on_both_backends(task_observations):
+    """Measured: identical at reset (3e-6); after 0.5 s, module tokens within 0.013 and the general
+    observation within 0.002 (the largest gaps were 0.086 / 0.066 in the first control step, while
+    the robots settle onto their wheels)."""
+    (first_n, obs_n, reward_n), (first_m, obs_m, reward_m) = task_observations["newton"], task_observations["mujoco"]
+    torch.testing.assert_close(first_m.tokens, first_n.tokens, atol=1e-4, rtol=0)
+    torch.testing.assert_close(first_m.general, first_n.general, atol=1e-4, rtol=0)
+    assert torch.isfinite(obs_m.tokens).all() and torch.isfinite(reward_m).all()
+    torch.testing.assert_close(obs_m.tokens, obs_n.tokens, atol=0.04, rtol=0)
+    torch.testing.assert_close(obs_m.general, obs_n.general, atol=0.01, rtol=0)
