@@ -1,6 +1,7 @@
 """GPU check of the Newton backend: 2048 worlds x the three presets, random targets, CUDA graph.
 
-Run on a CUDA machine:  python bench/gpu_scene_check.py [--num-envs 2048] [--steps 1000]
+Run on a CUDA machine:  python bench/gpu_scene_check.py [--num-envs 2048] [--steps 1000] [--terrain wave]
+(m2oe must be installed there, ``pip install --no-deps -e .``, so that the entry point exists.)
 
 Prints build time, env-steps/s (control steps of one env, each holding all three robots, per
 second), GPU memory in use, non-finite envs (reset as a task would), peak contact and constraint
@@ -41,19 +42,22 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--terrain", choices=["flat", "wave"], default="flat")
     args = parser.parse_args()
 
     import warp as wp
 
-    from m2oe.backends import SceneSpec, load
+    from m2oe.backends import SceneSpec, TerrainSpec, load
     from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
     t0 = time.perf_counter()
-    scene = load("newton").build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=args.num_envs, device=args.device))
+    spec = SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=args.num_envs, device=args.device,
+                     terrain=TerrainSpec(kind=args.terrain))
+    scene = load("newton").build(spec)
     wp.synchronize_device(args.device)
     build_s = time.perf_counter() - t0
     d = scene.solver.mjw_data
-    print(f"device: {wp.get_device(args.device).name}; built {args.num_envs} envs in {build_s:.1f} s; "
+    print(f"device: {wp.get_device(args.device).name}; {args.terrain} terrain; built {args.num_envs} envs in {build_s:.1f} s; "
           f"graph captured: {scene.graph is not None}; nconmax/world={d.naconmax // args.num_envs} njmax={d.njmax}")
 
     gen = torch.Generator(device=scene.torch_device).manual_seed(args.seed)

@@ -205,3 +205,5 @@ def test_wave_terrain_changes_root_height(wave_scene):
     surface = scene.terrain.height((xs + origin[:, 0]).numpy(), origin[:, 1].numpy()[None, :])
     corr = np.corrcoef(heights[:, 0].numpy(), surface[:, 0])[0, 1]
     assert corr > 0.5, f"root height correlates {corr:.2f} with the terrain below it"
+    scene.check_overflow()
+    assert not scene.overflow_seen.any()

@@ -121,7 +121,8 @@ class RobotGroup(abc.ABC):
     @property
     @abc.abstractmethod
     def joint_torque(self) -> torch.Tensor:
-        """Actuator torque applied at each joint over the last control step (N·m), ``[E, M, 9]``."""
+        """Actuator torque applied at each joint in the last physics substep of the control step
+        (N·m), ``[E, M, 9]``: the drive law after effort clipping, as the simulator applied it."""
 
     # --- module bodies, root frame, [E, M, 3] ------------------------------------------------
     @property

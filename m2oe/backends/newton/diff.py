@@ -23,6 +23,7 @@ where gradients through contact come from.  ``docs/differentiable.md`` gives the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import newton
 import numpy as np
@@ -31,11 +32,31 @@ import warp as wp
 
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
+
+
+@wp.kernel
+def _restore_public_body_force(
+    body_q_com: wp.array[wp.transform],
+    body_solve_origin: wp.array[wp.vec3],
+    body_f_ext: wp.array[wp.spatial_vector],
+):
+    # Inverse of the in-place conversion in Featherstone's eval_rigid_tau:
+    # f_ext = -(force, torque + x_com_s × force), with x_com_s = com - solve origin.
+    tid = wp.tid()
+    f_ext = body_f_ext[tid]
+    x = wp.transform_get_translation(body_q_com[tid]) - body_solve_origin[tid]
+    force = -wp.spatial_top(f_ext)
+    body_f_ext[tid] = wp.spatial_vector(force, -wp.spatial_bottom(f_ext) - wp.cross(x, force))
+
+
 ARM_JOINTS = 7  # per module: arm position targets first, then the two wheel velocity targets
 # Featherstone keeps its system matrices (6D mass M, Jacobian J, J·M product P, joint-space mass H
 # and its Cholesky factor L) on the solver and overwrites them every step, so a tape of many steps
 # would run every step's adjoint with the last step's matrices.  Each step gets its own set.
 _FEATHERSTONE_MATRICES = ("M", "J", "P", "H", "L")
+# Featherstone's eval_rigid_tau also converts the external body wrenches (contact forces) in place,
+# so the tape would replay that kernel's adjoint from the converted values.  Before each step's
+# adjoint runs, _restore_public_body_force puts the values the kernel read back.
 
 
 @dataclass(frozen=True)
@@ -241,6 +262,7 @@ class DiffRollout:
             with tape:
                 self.states[i].clear_forces()
                 self.solver.step(self.states[i], self.states[i + 1], self.controls[i // self.substeps], contacts, self.dt)
+            tape.record_func(backward=partial(self._restore_public_body_force, self.states[i + 1]), arrays=[])
         self._tape = tape
         self._generation += 1
 
@@ -252,6 +274,10 @@ class DiffRollout:
                 f"rollout went non-finite by control step {step} (dt={self.dt}, substeps={self.substeps}); "
                 "expected finite states: lower dt, or the actions or parameters are out of range")
         return body_q, np.stack([s.joint_q.numpy() for s in recorded]), np.stack([s.joint_qd.numpy() for s in recorded])
+
+    def _restore_public_body_force(self, aux: newton.State) -> None:
+        wp.launch(_restore_public_body_force, self.model.body_count, device=self.model.device,
+                  inputs=[aux.body_q_com, aux.body_solve_origin, aux.body_f_ext])
 
     def _backward(self, generation: int, g_body_q: np.ndarray, g_joint_q: np.ndarray,
                   g_joint_qd: np.ndarray) -> tuple[np.ndarray, ...]:

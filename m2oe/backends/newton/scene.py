@@ -44,7 +44,7 @@ class NewtonScene(Scene):
 
         self.model, world_indices, counts = self._build_model()
         self._check_layout(counts)
-        self.solver = make_solver(self.model, e, spec.solver)
+        self.solver = make_solver(self.model, e, spec.solver, self.terrain.heightfield_cell)
         kinds = self.solver.ObservableKind
         self.collision = self._make_collision_pipeline()
         self.contacts = self.collision.contacts() if self.collision is not None else newton.Contacts(

@@ -15,10 +15,7 @@ fits 32 mask bits; for three robots per world it falls back to a graph colouring
 different groups collide (measured: the minimal robot and the dragon dropped onto it touched).
 
 Buffer sizing: MuJoCo-Warp's automatic ``nconmax``/``njmax`` overflow for multi-module robots and
-then drop constraints silently.  :func:`buffer_sizes` bounds them from what can touch: every
-collision shape of every robot resting on its terrain with the most contact points its geometry
-type produces against a box or heightfield, plus the same again for contacts between a robot's own
-links.  ``njmax`` then holds every row those contacts can create, plus joint limits.  The run-time
+then drop constraints silently.  :func:`buffer_sizes` bounds them from what can touch.  The run-time
 check is :class:`OverflowMonitor`, which ORs MuJoCo-Warp's per-world overflow bits over every
 substep inside the (graph-captured) control step.
 """
@@ -31,39 +28,55 @@ import newton
 import numpy as np
 import warp as wp
 
-# Most contact points MuJoCo produces for one geom against a box or heightfield cell, by Newton
-# geometry type (multi-CCD off): a box face-to-face gives 4 (8 in box-box edge cases), a cylinder
-# rim up to 4, a capsule lying flat 2, a sphere 1.  Unknown convex types get the box's bound.
+# Most contact points Newton's collision pipeline produced for one robot shape against a box, by
+# geometry type (measured, three presets, robots upright and upside down: sphere 1, capsule 3,
+# cylinder 5, box 5; box-box can reach 8).  Unknown convex types get the box's bound.
 _CONTACTS_PER_SHAPE = {
     newton.GeoType.SPHERE: 1,
-    newton.GeoType.CAPSULE: 2,
-    newton.GeoType.CYLINDER: 4,
+    newton.GeoType.CAPSULE: 3,
+    newton.GeoType.CYLINDER: 8,
     newton.GeoType.BOX: 8,
 }
 _DEFAULT_CONTACTS_PER_SHAPE = 8
+# Against a heightfield the pipeline emits points per triangle under the shape: at most 15 per
+# shape were measured with cells of 0.1875 m; the bound scales with the cell count under a shape.
+_HFIELD_CONTACTS_PER_SHAPE = 16
+_HFIELD_REFERENCE_CELL = 0.1875
 # Rows per contact in the constraint system: a pyramidal cone of condim 3 has 2 * (3 - 1) facets.
 _ROWS_PER_CONTACT = 4
 
 
-def buffer_sizes(model: newton.Model) -> tuple[int, int]:
-    """``(nconmax, njmax)`` per world for ``model``, an upper bound from its shapes and limits."""
+def buffer_sizes(model: newton.Model, heightfield_cell: float | None = None) -> tuple[int, int]:
+    """``(nconmax, njmax)`` per world for ``model``, bounded from its shapes and DoFs.
+
+    Contacts: every robot shape lying on the terrain (its per-type bound on a box, or the
+    heightfield bound when the terrain is a heightfield of ``heightfield_cell`` metres), plus every
+    shape touching one other link with its box bound.  Rows: the box bounds of both again, four
+    rows each; a heightfield's extra points are near-duplicates of which MuJoCo keeps few active
+    (measured: 160 rows for 328 points), so they are not counted twice.
+    """
     world = model.shape_world.numpy()
     body = model.shape_body.numpy()
-    types = model.shape_type.numpy()
     groups = model.shape_collision_group.numpy()
-    in_world0 = (world == 0) & (body >= 0) & (groups != 0)
-    per_shape = np.array([_CONTACTS_PER_SHAPE.get(newton.GeoType(t), _DEFAULT_CONTACTS_PER_SHAPE) for t in types[in_world0]])
-    ground = int(per_shape.sum())
-    self_contacts = ground  # links touching links: as many points again, a generous allowance
+    types = model.shape_type.numpy()[(world == 0) & (body >= 0) & (groups != 0)]
+    on_box = np.array([_CONTACTS_PER_SHAPE.get(newton.GeoType(t), _DEFAULT_CONTACTS_PER_SHAPE) for t in types])
+    if heightfield_cell is None:
+        ground = int(on_box.sum())
+    else:
+        scale = max(1.0, (_HFIELD_REFERENCE_CELL / heightfield_cell) ** 2)
+        ground = int(np.ceil(_HFIELD_CONTACTS_PER_SHAPE * scale)) * len(types)
+    self_contacts = int(on_box.sum())
     nconmax = ground + self_contacts
 
     # Each DoF adds at most one active limit row and one friction-loss row.
     dofs_per_world = model.joint_dof_count // model.world_count
-    njmax = _ROWS_PER_CONTACT * nconmax + 2 * dofs_per_world
+    njmax = _ROWS_PER_CONTACT * 2 * int(on_box.sum()) + 2 * dofs_per_world
     return nconmax, njmax
 
 
-def make_solver(model: newton.Model, num_envs: int, options: dict[str, Any]) -> newton.solvers.SolverMuJoCo:
+def make_solver(
+    model: newton.Model, num_envs: int, options: dict[str, Any], heightfield_cell: float | None = None
+) -> newton.solvers.SolverMuJoCo:
     """Build the MuJoCo solver for ``model``; ``options`` are passed to :class:`SolverMuJoCo` unchanged.
 
     ``njmax``/``nconmax`` default to :func:`buffer_sizes`; pass them in ``options`` to override.
@@ -76,7 +89,7 @@ def make_solver(model: newton.Model, num_envs: int, options: dict[str, Any]) -> 
             f"solver option use_mujoco_cpu=True simulates only world 0 of a multi-world model; "
             f"got num_envs={num_envs}, expected 1 (or leave use_mujoco_cpu unset for MuJoCo-Warp)"
         )
-    nconmax, njmax = buffer_sizes(model)
+    nconmax, njmax = buffer_sizes(model, heightfield_cell)
     options.setdefault("nconmax", nconmax)
     options.setdefault("njmax", njmax)
     options.setdefault("jacobian", "sparse")

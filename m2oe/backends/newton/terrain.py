@@ -81,6 +81,11 @@ class TerrainLayers:
         hy = (rows - 1) / 2.0 * self.spec.env_spacing + self.spec.border
         return hx, hy
 
+    @property
+    def heightfield_cell(self) -> float | None:
+        """Heightfield sample spacing (m), or ``None`` for flat layers (boxes)."""
+        return self.spec.wavelength / _SAMPLES_PER_WAVELENGTH if self.spec.kind == "wave" else None
+
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Surface height above the layer base at ``(x, y)`` (m), the analytic field the layer samples."""
         x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
@@ -123,7 +128,7 @@ class TerrainLayers:
 
     def _heightfield(self, hx: float, hy: float) -> newton.Heightfield:
         """Sample the wave on a regular grid; rows run along y and columns along x."""
-        step = self.spec.wavelength / _SAMPLES_PER_WAVELENGTH
+        step = self.heightfield_cell
         ncol = int(math.ceil(2.0 * hx / step)) + 1
         nrow = int(math.ceil(2.0 * hy / step)) + 1
         xs = np.linspace(-hx, hx, ncol)
