@@ -54,26 +54,40 @@ def test_tracking_metrics_equal_hand_computed_values():
     assert (b.falls, b.episodes, b.fall_rate) == (1, 3, pytest.approx(1 / 3))
 
 
-def make_result(values: list[tuple[float, float, float]]) -> EvalResult:
+def make_result(values: list[tuple[float, float, float]], kind: str = "m2oe", run: str = "run") -> EvalResult:
     morphs = [MorphologyResult(f"m{i}", lin, ang, fall, falls=i, episodes=10, env_steps=100)
               for i, (lin, ang, fall) in enumerate(values)]  # fmt: skip
-    return EvalResult("m2oe", "ckpt.pt", EvalProtocol(num_envs=4, num_steps=25), morphs)
+    return EvalResult(kind, f"{run}/model_000001.pt", EvalProtocol(num_envs=4, num_steps=25), morphs)
 
 
 def test_table_average_is_the_mean_over_morphologies():
-    """Table III's "Average" row, on the paper's own JointMLP numbers."""
-    result = make_result([(0.1938, 0.5897, 0.0), (0.4276, 0.6457, 0.1), (0.9454, 0.6281, 0.5)])
-    avg = result.average()
+    """Table III's "Average" column, on the paper's own JointMLP and M2oE numbers, one row each."""
+    mlp = make_result([(0.1938, 0.5897, 0.0), (0.4276, 0.6457, 0.1), (0.9454, 0.6281, 0.5)], "jointmlp")
+    ours = make_result([(0.1464, 0.1977, 0.0), (0.0989, 0.2100, 0.0), (0.1257, 0.1445, 0.0)])
+    avg = mlp.average()
     assert avg["lin_vel_mae"] == pytest.approx(0.5223, abs=1e-4)
     assert avg["ang_vel_mae"] == pytest.approx(0.6212, abs=1e-4)
     assert avg["fall_rate"] == pytest.approx(0.2)
-    md = table_markdown(result)
-    assert "| m2oe | 0.1938 | 0.5897 | 0.4276 | 0.6457 | 0.9454 | 0.6281 | 0.5223 | 0.6212 |" in md
+    assert ours.average()["lin_vel_mae"] == pytest.approx(0.1237, abs=1e-4)
+    assert ours.average()["ang_vel_mae"] == pytest.approx(0.1841, abs=1e-4)
+    md = table_markdown([mlp, ours])
+    assert "| jointmlp | 0.1938 | 0.5897 | 0.4276 | 0.6457 | 0.9454 | 0.6281 | 0.5223 | 0.6212 |" in md
+    assert "| m2oe | 0.1464 | 0.1977 | 0.0989 | 0.2100 | 0.1257 | 0.1445 | 0.1237 | 0.1841 |" in md
+    assert "| jointmlp | 0.0000 (0/10) | 0.1000 (1/10) | 0.5000 (2/10) | 0.2000 |" in md
     assert "4 envs per morphology, 25 control steps" in md
-    rows = list(csv.DictReader(io.StringIO(table_csv(result))))
-    assert [r["morphology"] for r in rows] == ["m0", "m1", "m2", "average"]
-    assert float(rows[-1]["lin_vel_mae"]) == pytest.approx(avg["lin_vel_mae"])
-    assert (rows[-1]["falls"], rows[-1]["episodes"], rows[-1]["env_steps"]) == ("3", "30", "300")
+    rows = list(csv.DictReader(io.StringIO(table_csv([mlp, ours]))))
+    assert [(r["model"], r["morphology"]) for r in rows[:4]] == [("jointmlp", m) for m in ("m0", "m1", "m2", "average")]
+    assert float(rows[3]["lin_vel_mae"]) == pytest.approx(avg["lin_vel_mae"])
+    assert (rows[3]["falls"], rows[3]["episodes"], rows[3]["env_steps"]) == ("3", "30", "300")
+    assert len(rows) == 8
+
+
+def test_tables_label_repeated_kinds_by_run_and_refuse_mixed_results():
+    a, b = make_result([(0.1, 0.2, 0.0)], run="seed0"), make_result([(0.3, 0.4, 0.0)], run="seed1")
+    md = table_markdown([a, b])
+    assert "| m2oe (seed0) | 0.1000" in md and "| m2oe (seed1) | 0.3000" in md
+    with pytest.raises(ValueError, match="same morphologies and protocol"):
+        table_markdown([a, make_result([(0.1, 0.2, 0.0), (0.1, 0.2, 0.0)])])
 
 
 def test_to_module_order_inverts_the_token_permutation():

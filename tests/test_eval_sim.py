@@ -18,7 +18,7 @@ from pxr import Usd, UsdGeom
 from m2oe.cli import main
 from m2oe.core.config import PPOConfig, RunnerConfig
 from m2oe.core.env import MultiMorphEnv
-from m2oe.core.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_task,
+from m2oe.core.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_env,
                                   load_trained_policy, write_tables)  # fmt: skip
 from m2oe.core.runner import Runner
 from m2oe.core.task_config import TaskConfig
@@ -46,7 +46,7 @@ def runs(flat_scene, tmp_path_factory):
 
 
 def eval_env(scene, trained, protocol=PROTOCOL):
-    return MultiMorphEnv(scene, evaluation_task(trained.task, protocol))
+    return evaluation_env(scene, trained, protocol)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def test_evaluation_measures_every_env_step_of_every_morphology(m2oe_result, tmp
         assert m.env_steps == PROTOCOL.num_envs * PROTOCOL.num_steps
         assert np.isfinite([m.lin_vel_mae, m.ang_vel_mae, m.fall_rate]).all() and m.lin_vel_mae > 0
         assert m.episodes >= PROTOCOL.num_envs
-    md, csv_path = write_tables(result, tmp_path)
+    md, csv_path = write_tables([result], tmp_path)
     assert "| Model | Minimal Lin. | Minimal Ang. | Dragon Lin." in md.read_text()
     rows = list(csv.DictReader(csv_path.open()))
     assert [r["morphology"] for r in rows] == ["minimal", "dragon", "tricycle", "average"]
@@ -200,3 +200,12 @@ def test_play_cli_exports_onnx_without_a_scene(runs, tmp_path):
 def test_report_refuses_gate_figures_of_a_baseline(runs, tmp_path, capsys):
     code = main(["report", str(runs["jointmlp"]), "--checkpoint", str(runs["jointmlp"]), "--out", str(tmp_path)])
     assert code == 2 and "need an M2oE checkpoint" in capsys.readouterr().err
+
+
+def test_eval_cli_tabulates_several_checkpoints_on_one_scene(runs, tmp_path):
+    code = main(["eval", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "3", "--device", "cpu",
+                 "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
+    assert [r["model"] for r in rows] == ["m2oe"] * 4 + ["jointmlp"] * 4
+    assert all(int(r["env_steps"]) == 6 for r in rows if r["morphology"] != "average")

@@ -1,4 +1,5 @@
-"""``m2oe eval CHECKPOINT``: the paper's test protocol on a trained policy, Table III as output.
+"""``m2oe eval CHECKPOINT [CHECKPOINT …]``: the paper's test protocol on trained policies, Table III
+as output, one row per checkpoint (all evaluated on one scene, each from the same initial state).
 
 ``--terrain wave`` is the zero-shot wave-terrain test of Fig. 8; ``--morphs`` evaluates other
 morphologies (an unseen module count, zero-shot); ``--envs``/``--steps`` shrink the protocol for a
@@ -34,29 +35,31 @@ def default_device(device: str | None) -> str:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("eval", help="evaluate a checkpoint with the paper's protocol (Table III)")
-    p.add_argument("checkpoint", type=Path, help="a model_<iteration>.pt file, or a run directory (its latest)")
+    p = subparsers.add_parser("eval", help="evaluate checkpoints with the paper's protocol (Table III)")
+    p.add_argument("checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
+                   help="model_<iteration>.pt files, or run directories (their latest)")  # fmt: skip
     add_protocol_arguments(p)
     p.add_argument("--envs", type=int, default=DEFAULTS.num_envs,
                    help=f"envs per morphology (default: the paper's {DEFAULTS.num_envs})")  # fmt: skip
     p.add_argument("--steps", type=int, default=DEFAULTS.num_steps,
                    help=f"control steps (default: the paper's {DEFAULTS.num_steps})")  # fmt: skip
-    p.add_argument("--out", type=Path, help="directory for the tables (default: the checkpoint's directory)")
+    p.add_argument("--out", type=Path, help="directory for the tables (default: the first checkpoint's directory)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.evaluation import build_evaluation_env, evaluate, load_trained_policy, table_markdown, write_tables
+    from m2oe.core.evaluation import (evaluate, evaluation_env, evaluation_scene, load_trained_policy, table_markdown,
+                                      write_tables)  # fmt: skip
 
     protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     device = default_device(args.device)
-    trained = load_trained_policy(args.checkpoint, device)
-    env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
+    trained = [load_trained_policy(c, device) for c in args.checkpoints]
+    scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device)
     try:
-        result = evaluate(env, trained, protocol, progress=True)
+        results = [evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=True) for t in trained]
     finally:
-        env.close()
-    print(table_markdown(result))
-    for path in write_tables(result, args.out or trained.path.parent):
+        scene.close()
+    print(table_markdown(results))
+    for path in write_tables(results, args.out or trained[0].path.parent):
         print(f"wrote {path}")
     return 0

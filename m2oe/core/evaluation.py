@@ -221,24 +221,46 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
     )
 
 
+def evaluation_scene(
+    trained: list[TrainedPolicy], protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str
+) -> Any:
+    """One scene of ``morphs`` (default: the morphologies the policies were trained on, which must
+    then agree) under the protocol, on ``backend``, for every policy of ``trained`` in turn.
+    Refused before it is built if one of the policies cannot drive one of the morphologies."""
+    # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
+    from m2oe.backends import SceneSpec, TerrainSpec, load
+    from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, morphology_from_string
+
+    if morphs is None:
+        trained_on = {tuple(t.train_morphs) for t in trained}
+        if len(trained_on) > 1:
+            raise ValueError(f"the checkpoints were trained on different morphologies {sorted(trained_on)}; "
+                             "name the ones to evaluate with --morphs")  # fmt: skip
+        morphs = trained[0].train_morphs
+    morphologies = [morphology_from_string(m) for m in morphs]
+    for t in trained:
+        check_drivable(t, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
+    spec = SceneSpec(morphologies, num_envs=protocol.num_envs, terrain=TerrainSpec(kind=protocol.terrain),
+                     device=device, seed=protocol.seed)  # fmt: skip
+    return load(backend).build(spec)
+
+
+def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -> Any:
+    """A fresh :class:`~m2oe.core.env.MultiMorphEnv` on ``scene`` with the policy's training task
+    under the protocol; every policy evaluated on one scene starts from the same random streams."""
+    from m2oe.core.env import MultiMorphEnv
+
+    if trained.task is None:
+        print(f"note: no config.json beside {trained.path}; evaluating with the default task configuration")
+    return MultiMorphEnv(scene, evaluation_task(trained.task, protocol))
+
+
 def build_evaluation_env(
     trained: TrainedPolicy, protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str
 ) -> Any:
-    """A :class:`~m2oe.core.env.MultiMorphEnv` of ``morphs`` (default: the training morphologies)
-    under the protocol, on ``backend``; refused before any scene is built if the policy cannot
-    drive one of the morphologies."""
-    # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
-    from m2oe.backends import SceneSpec, TerrainSpec, load
-    from m2oe.core.env import MultiMorphEnv
-    from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, morphology_from_string
-
-    morphologies = [morphology_from_string(m) for m in (morphs or trained.train_morphs)]
-    check_drivable(trained, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
-    if trained.task is None:
-        print(f"note: no config.json beside {trained.path}; evaluating with the default task configuration")
-    spec = SceneSpec(morphologies, num_envs=protocol.num_envs, terrain=TerrainSpec(kind=protocol.terrain),
-                     device=device, seed=protocol.seed)  # fmt: skip
-    return MultiMorphEnv(load(backend).build(spec), evaluation_task(trained.task, protocol))
+    """The env to evaluate one policy on: :func:`evaluation_scene` wrapped by :func:`evaluation_env`
+    (closing the env closes its scene)."""
+    return evaluation_env(evaluation_scene([trained], protocol, morphs, backend, device), trained, protocol)
 
 
 # --- the rollout ----------------------------------------------------------------------------------
@@ -457,17 +479,31 @@ def _title(name: str) -> str:
     return name.replace("_", " ").title()
 
 
-def table_markdown(result: EvalResult) -> str:
-    """Table III's layout (one row, Lin./Ang. per morphology and their average), then the fall
-    rates with the episode counts behind them."""
-    p = result.protocol
-    avg = result.average()
-    head = ["Model"] + [f"{_title(m.name)} {c}" for m in result.morphologies for c in ("Lin.", "Ang.")]
-    head += ["Average Lin.", "Average Ang."]
-    row = [result.policy_kind] + [f"{v:.4f}" for m in result.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
-    row += [f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]
+def model_labels(results: list[EvalResult]) -> list[str]:
+    """Each result's row label: its policy kind, with its run directory where kinds repeat."""
+    kinds = [r.policy_kind for r in results]
+    return [k if kinds.count(k) == 1 else f"{k} ({Path(r.checkpoint).parent.name})" for k, r in zip(kinds, results)]
+
+
+def _check_comparable(results: list[EvalResult]) -> None:
+    if not results:
+        raise ValueError("a table needs at least one evaluation result")
+    names = [[m.name for m in r.morphologies] for r in results]
+    protocols = {r.protocol for r in results}
+    if any(n != names[0] for n in names) or len(protocols) > 1:
+        raise ValueError(f"results to tabulate together need the same morphologies and protocol; got {names} "
+                         f"under {len(protocols)} protocols")  # fmt: skip
+
+
+def table_markdown(results: list[EvalResult]) -> str:
+    """Table III's layout (one row per model, Lin./Ang. per morphology and their average), then
+    the fall rates with the episode counts behind them."""
+    _check_comparable(results)
+    p, morphs = results[0].protocol, [m.name for m in results[0].morphologies]
+    head = ["Model"] + [f"{_title(m)} {c}" for m in morphs for c in ("Lin.", "Ang.")] + ["Average Lin.", "Average Ang."]
+    fall_head = ["Model"] + [f"{_title(m)} fall rate (falls/episodes)" for m in morphs] + ["Average fall rate"]
     lines = [
-        f"# Evaluation of {result.checkpoint}",
+        "# Evaluation",
         "",
         f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
         f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
@@ -476,37 +512,44 @@ def table_markdown(result: EvalResult) -> str:
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
-        "| " + " | ".join(row) + " |",
-        "",
-        "| Morphology | Fall rate | Falls | Episodes |",
-        "|---|---|---|---|",
     ]
-    lines += [f"| {_title(m.name)} | {m.fall_rate:.4f} | {m.falls} | {m.episodes} |" for m in result.morphologies]
-    lines.append(f"| Average | {avg['fall_rate']:.4f} | | |")
+    labels = model_labels(results)
+    for label, r in zip(labels, results):
+        avg = r.average()
+        cells = [f"{v:.4f}" for m in r.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
+        lines.append("| " + " | ".join([label, *cells, f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]) + " |")
+    lines += ["", "| " + " | ".join(fall_head) + " |", "|" + "---|" * len(fall_head)]
+    for label, r in zip(labels, results):
+        cells = [f"{m.fall_rate:.4f} ({m.falls}/{m.episodes})" for m in r.morphologies]
+        lines.append("| " + " | ".join([label, *cells, f"{r.average()['fall_rate']:.4f}"]) + " |")
+    lines += ["", "Checkpoints:", ""] + [f"- {label}: `{r.checkpoint}`" for label, r in zip(labels, results)]
     return "\n".join(lines) + "\n"
 
 
-CSV_COLUMNS = ("model", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate", "falls", "episodes",
-               "env_steps")  # fmt: skip
+CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate", "falls",
+               "episodes", "env_steps")  # fmt: skip
 
 
-def table_csv(result: EvalResult) -> str:
-    """One row per morphology and an ``average`` row."""
+def table_csv(results: list[EvalResult]) -> str:
+    """Per model, one row per morphology and an ``average`` row (counts summed)."""
+    _check_comparable(results)
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, CSV_COLUMNS)
     writer.writeheader()
-    common = {"model": result.policy_kind, "terrain": result.protocol.terrain}
-    for m in result.morphologies:
-        writer.writerow({**common, "morphology": m.name, **{k: getattr(m, k) for k in CSV_COLUMNS[3:]}})
-    writer.writerow({**common, "morphology": "average", **result.average(),
-                     **{k: sum(getattr(m, k) for m in result.morphologies) for k in CSV_COLUMNS[6:]}})  # fmt: skip
+    for label, r in zip(model_labels(results), results):
+        common = {"model": label, "checkpoint": r.checkpoint, "terrain": r.protocol.terrain}
+        for m in r.morphologies:
+            writer.writerow({**common, "morphology": m.name, **{k: getattr(m, k) for k in CSV_COLUMNS[4:]}})
+        counts = {k: sum(getattr(m, k) for m in r.morphologies) for k in ("falls", "episodes", "env_steps")}
+        writer.writerow({**common, "morphology": "average", **r.average(), **counts})
     return buffer.getvalue()
 
 
-def write_tables(result: EvalResult, out_dir: Path | str) -> tuple[Path, Path]:
+def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
     """``eval_<terrain>.md`` and ``eval_<terrain>.csv`` in ``out_dir``, each written atomically."""
-    out_dir = Path(out_dir)
-    md, csv_path = out_dir / f"eval_{result.protocol.terrain}.md", out_dir / f"eval_{result.protocol.terrain}.csv"
-    atomic_write_text(md, table_markdown(result))
-    atomic_write_text(csv_path, table_csv(result))
+    _check_comparable(results)
+    out_dir, terrain = Path(out_dir), results[0].protocol.terrain
+    md, csv_path = out_dir / f"eval_{terrain}.md", out_dir / f"eval_{terrain}.csv"
+    atomic_write_text(md, table_markdown(results))
+    atomic_write_text(csv_path, table_csv(results))
     return md, csv_path
