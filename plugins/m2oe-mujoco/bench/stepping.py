@@ -61,17 +61,22 @@ def bench(name: str, envs: int, steps: int, threads: int, rounds: int,
 
     chunks = [datas[i::threads] for i in range(threads)]
     threads_pool = ThreadPoolExecutor(threads)
-    pools = {n: (rollout.Rollout(nthread=n), [mujoco.MjData(model) for _ in range(max(n, 1))]) for n in (0, threads)}
+    pools = {n: (rollout.Rollout(nthread=n), [mujoco.MjData(model) for _ in range(max(n, 1))], state.copy())
+             for n in (0, threads)}
+
+    def roll(pool: rollout.Rollout, scratch: list, rows: np.ndarray) -> None:
+        """One control step, carried forward like every other way (a settled robot is cheaper)."""
+        rows[:] = pool.rollout(model, scratch, rows, ctrl, nstep=decimation)[0][:, -1]
+
     ways = {"python loop": loop, "python threads": lambda: list(threads_pool.map(loop, chunks)),
-            **{f"rollout(nthread={n})": (lambda p=p, d=d: p.rollout(model, d, state, ctrl, nstep=decimation))
-               for n, (p, d) in pools.items()},
+            **{f"rollout(nthread={n})": (lambda p=p, d=d, r=r: roll(p, d, r)) for n, (p, d, r) in pools.items()},
             "scene.step()": scene.step}
     results = dict.fromkeys(ways, (0.0, 0.0))
     for _ in range(rounds):
         for way, fn in ways.items():
             results[way] = tuple(max(a, b) for a, b in zip(results[way], _rates(envs, steps, fn)))
     threads_pool.shutdown()
-    for p, _ in pools.values():
+    for p, _, _ in pools.values():
         p.close()
     scene.close()
     return results
