@@ -101,7 +101,7 @@ class MujocoRobotGroup(RobotGroup):
 
     def mjdata(self, env: int) -> mujoco.MjData:
         """A fresh ``MjData`` holding env ``env``'s state and controls, forward-evaluated: for looking
-        at one env with MuJoCo's own tools (``mj_contactForce``, a viewer, ``mj_saveLastXML``)."""
+        at one env with MuJoCo's own tools (``mj_contactForce``, ``mujoco.viewer``)."""
         data = mujoco.MjData(self.model)
         self._load(data, env)
         return data
