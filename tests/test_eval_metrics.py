@@ -120,7 +120,8 @@ def test_gate_statistics_are_per_module_whatever_the_token_order():
 def small_policy(kind: str) -> PolicyConfig:
     return PolicyConfig(kind=kind, gate_dim=16, gate_heads=2, gate_ff_dim=32, expert_hidden=(16,),
                         transformer_dim=16, transformer_layers=1, transformer_heads=2, transformer_ff_dim=32,
-                        mlp_hidden=(32,), critic_dim=16, critic_heads=2, critic_ff_dim=32, critic_hidden=(32,))  # fmt: skip
+                        mlp_hidden=(32,), critic_dim=16, critic_heads=2, critic_ff_dim=32,
+                        critic_hidden=(32,))  # fmt: skip
 
 
 def test_inference_actor_normalizes_and_pads_the_joint_mlp():

@@ -18,14 +18,14 @@ from m2oe.core.evaluation import EvalProtocol
 DEFAULTS = EvalProtocol()
 
 
-def add_protocol_arguments(p: argparse.ArgumentParser, backend_default: str = "newton") -> None:
+def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
     """The options every sub-command that runs the protocol takes (``eval``, ``report``, ``play``)."""
     p.add_argument("--morphs", nargs="+", metavar="MORPH",
                    help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm,arm "
                         "(default: the morphologies the policy was trained on)")  # fmt: skip
     p.add_argument("--terrain", choices=("flat", "wave"), default=DEFAULTS.terrain,
                    help="flat, or the unseen wave terrain of the zero-shot test (default: flat)")  # fmt: skip
-    p.add_argument("--backend", default=backend_default, help="simulation backend, see `m2oe backends` (default: newton)")
+    p.add_argument("--backend", default="newton", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available)")
     p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="seed of the task's random streams (default: 0)")
 

@@ -135,7 +135,9 @@ def _resolve_checkpoint(path: Path | str) -> Path:
     if path.is_dir():
         return latest_checkpoint(path)
     if not path.exists():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist; expected a model_<iteration>.pt file or a run directory")
+        raise ValueError(
+            f"checkpoint {str(path)!r} does not exist; expected a model_<iteration>.pt file or a run directory"
+        )
     return path
 
 
@@ -164,12 +166,16 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
     dims = dict(ckpt["dims"])
     cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
     if cfg.kind != ckpt["policy_kind"]:
-        raise ValueError(f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}")
+        raise ValueError(
+            f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}"
+        )
     policy = build_actor_critic(cfg, **dims)
     try:
         policy.load_state_dict(ckpt["model"])
     except RuntimeError as exc:
-        raise ValueError(f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}") from exc
+        raise ValueError(
+            f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}"
+        ) from exc
     normalizer = None
     if ckpt["normalizer"] is not None:
         normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
@@ -347,8 +353,8 @@ class TrackingStatistics:
         self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed)
 
     def results(self) -> list[MorphologyResult]:
-        running = torch.zeros_like(self.finished).index_add_(0, self.morph_ids, (self.running_length > 0).to(torch.float64))
-        episodes = self.finished + running
+        running = (self.running_length > 0).to(torch.float64)
+        episodes = self.finished + torch.zeros_like(self.finished).index_add_(0, self.morph_ids, running)
         mae = self.error_sums / self.valid_steps.clamp_min(1.0)
         out = []
         for i, name in enumerate(self.morph_names):
@@ -517,7 +523,8 @@ def table_markdown(results: list[EvalResult]) -> str:
     for label, r in zip(labels, results):
         avg = r.average()
         cells = [f"{v:.4f}" for m in r.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
-        lines.append("| " + " | ".join([label, *cells, f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]) + " |")
+        cells += [f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]
+        lines.append("| " + " | ".join([label, *cells]) + " |")
     lines += ["", "| " + " | ".join(fall_head) + " |", "|" + "---|" * len(fall_head)]
     for label, r in zip(labels, results):
         cells = [f"{m.fall_rate:.4f} ({m.falls}/{m.episodes})" for m in r.morphologies]

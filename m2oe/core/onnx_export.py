@@ -64,11 +64,18 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter: see the module docstring
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # shape-dependent padding: shapes are fixed here
-        torch.onnx.export(graph, example_inputs(trained, num_modules, batch), buffer, dynamo=False,
-                          input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), opset_version=OPSET)  # fmt: skip
+        torch.onnx.export(
+            graph, example_inputs(trained, num_modules, batch), buffer, dynamo=False,
+            input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), opset_version=OPSET,
+        )  # fmt: skip
     model = onnx.load_from_string(buffer.getvalue())
-    metadata = {"policy_kind": trained.kind, "num_modules": str(num_modules), "batch": str(batch),
-                "morph_names": ",".join(trained.morph_names), "checkpoint_iteration": str(trained.iteration)}  # fmt: skip
+    metadata = {
+        "policy_kind": trained.kind,
+        "num_modules": str(num_modules),
+        "batch": str(batch),
+        "morph_names": ",".join(trained.morph_names),
+        "checkpoint_iteration": str(trained.iteration),
+    }
     for key, value in metadata.items():
         model.metadata_props.add(key=key, value=value)
     onnx.checker.check_model(model)

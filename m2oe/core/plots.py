@@ -85,7 +85,9 @@ def load_run(run_dir: Path | str) -> RunCurves:
     return RunCurves(run_dir, str(config["policy"]["kind"]), morphs, column("iteration"), metrics)
 
 
-def _policy_band(runs: list[RunCurves], metric: str, morph: str, span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _policy_band(
+    runs: list[RunCurves], metric: str, morph: str, span: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Iterations every run reached, and the mean and std across runs of the smoothed curves."""
     common = sorted(set.intersection(*(set(r.iterations.tolist()) for r in runs)))
     curves = []

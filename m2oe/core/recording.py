@@ -55,7 +55,8 @@ class UsdRecording:
             if not Sdf.CopySpec(morph.stage.Flatten(), morph.root_prim, layer, root):
                 raise ValueError(f"could not copy morphology {morph.name!r} ({morph.root_prim}) into the recording")
             UsdGeom.Xformable(self.stage.GetPrimAtPath(root)).AddTranslateOp().Set(Gf.Vec3d(0.0, i * spacing, 0.0))
-            self._bodies[morph.name] = [self._pose_attributes(root + body[len(morph.root_prim):]) for body in morph.body_paths]
+            bodies = [root + body[len(morph.root_prim) :] for body in morph.body_paths]
+            self._bodies[morph.name] = [self._pose_attributes(body) for body in bodies]
 
     def _pose_attributes(self, path: str) -> tuple[Usd.Attribute, Usd.Attribute]:
         ops = {op.GetOpName(): op for op in UsdGeom.Xformable(self.stage.GetPrimAtPath(path)).GetOrderedXformOps()}

@@ -20,7 +20,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run directories of `m2oe train`")
     p.add_argument("--out", type=Path, default=Path("figures"), help="directory for the PNG files (default: figures)")
     p.add_argument("--span", type=int, default=50, help="EMA span of the learning curves (default: the paper's 50)")
-    p.add_argument("--checkpoint", type=Path, help="M2oE checkpoint for Fig. 6 and 7 (default: first M2oE run's latest)")
+    p.add_argument("--checkpoint", type=Path,
+                   help="M2oE checkpoint for Fig. 6 and 7 (default: the first M2oE run's latest)")  # fmt: skip
     p.add_argument("--no-gates", action="store_true", help="only the learning curves (no test episodes)")
     add_protocol_arguments(p)
     p.add_argument("--envs", type=int, default=DEFAULTS.num_envs,
