@@ -50,9 +50,11 @@ class NewtonScene(Scene):
         self.contacts = self.collision.contacts() if self.collision is not None else newton.Contacts(
             self.solver.get_max_contact_count(), 0, device=self.wp_device
         )
-        self._obs_substep = self.solver.observables(kinds={kinds.OVERFLOW})
+        # MuJoCo C (use_mujoco_cpu) has no overflow bits: its arena grows instead of dropping rows.
+        overflow = {kinds.OVERFLOW} & self.solver.supported_observables
+        self._obs_substep = self.solver.observables(kinds=overflow)
         self._obs_last = self.solver.observables(
-            contacts=self.contacts, kinds={kinds.OVERFLOW, kinds.QFRC_ACTUATOR, kinds.CONTACT_F}
+            contacts=self.contacts, kinds=overflow | {kinds.QFRC_ACTUATOR, kinds.CONTACT_F}
         )
         self.overflow = OverflowMonitor(e, self.wp_device)
         self.overflow_seen = np.zeros(e, dtype=np.int32)  # OR of every check since the build
@@ -164,7 +166,8 @@ class NewtonScene(Scene):
             self.solver.step(
                 src, dst, self.control, self.contacts if last or self.collision else None, self.spec.dt, observables=obs
             )
-            self.overflow.collect(obs.overflow)
+            if obs.overflow is not None:
+                self.overflow.collect(obs.overflow)
         if n % 2 == 1:
             self.states[0].assign(self.states[1])
         for sensor in self._sensors:

@@ -5,8 +5,12 @@ of a multi-world model (Newton 1.8: "only the template world is simulated when s
 so its speed on a multi-env scene is the speed of simulating one env and dropping the rest.  The
 alternative, all envs in one MuJoCo world, needs a different layout and collision filtering per env
 and took minutes to compile for 64 three-module robots.  MuJoCo-Warp on the CPU device runs the
-same code path as on CUDA, so CPU tests check what the GPU trains on.  ``use_mujoco_cpu=True`` is
-accepted for a single env, where it is correct.
+same code path as on CUDA, so CPU tests check what the GPU trains on.  Measured on this 2-core
+machine (three presets per world, 4 substeps per control step, loaded by other jobs): MuJoCo-Warp
+11-18 control steps/s at 4 envs (44-74 env-steps/s), 13 at 1 env; MuJoCo C 53 at 1 env.  Its cost
+is mostly kernel launches, so it grows slowly with envs and passes MuJoCo C beyond about 4 envs.
+``use_mujoco_cpu=True`` is accepted for a single env, where it is correct; it then uses MuJoCo's
+own contacts (Newton's pipeline feeds MuJoCo-Warp only), whose layer filtering is inexact (below).
 
 Contacts come from Newton's collision pipeline (``use_mujoco_contacts=False``), not from MuJoCo's
 own collision detection: Newton's collision groups are what keep a robot off the other layers, and
@@ -93,7 +97,7 @@ def make_solver(
     options.setdefault("nconmax", nconmax)
     options.setdefault("njmax", njmax)
     options.setdefault("jacobian", "sparse")
-    options.setdefault("use_mujoco_contacts", False)
+    options.setdefault("use_mujoco_contacts", bool(options.get("use_mujoco_cpu", False)))
     return newton.solvers.SolverMuJoCo(model, **options)
 
 
