@@ -15,6 +15,7 @@ import pytest
 import torch
 from pxr import Usd, UsdGeom
 
+from m2oe.backends.base import RobotGroup
 from m2oe.cli import main
 from m2oe.core.config import PPOConfig, RunnerConfig
 from m2oe.core.env import MultiMorphEnv
@@ -137,8 +138,11 @@ def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
     assert session.get_modelmeta().custom_metadata_map["policy_kind"] == kind
 
 
-@pytest.mark.skipif(not hasattr(__import__("m2oe.backends.base").backends.base.RobotGroup, "body_pose_w"),
-                    reason="RobotGroup.body_pose_w is not in the backend contract yet")  # fmt: skip
+needs_body_poses = pytest.mark.skipif(not hasattr(RobotGroup, "body_pose_w"),
+                                      reason="RobotGroup.body_pose_w is not in the backend contract yet")  # fmt: skip
+
+
+@needs_body_poses
 def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs, tmp_path):
     from m2oe.core.play_cli import play
     from m2oe.core.recording import UsdRecording
@@ -209,3 +213,15 @@ def test_eval_cli_tabulates_several_checkpoints_on_one_scene(runs, tmp_path):
     rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
     assert [r["model"] for r in rows] == ["m2oe"] * 4 + ["jointmlp"] * 4
     assert all(int(r["env_steps"]) == 6 for r in rows if r["morphology"] != "average")
+
+
+@needs_body_poses
+def test_play_cli_records_every_morphology(runs, tmp_path, capsys):
+    out = tmp_path / "rollout.usd"
+    assert main(["play", str(runs["m2oe"]), "--record", str(out), "--steps", "3", "--device", "cpu"]) == 0
+    stage = Usd.Stage.Open(str(out))
+    roots = [p.GetName() for p in stage.GetDefaultPrim().GetChildren()]
+    assert roots == ["Minimal", "Dragon", "Tricycle"]
+    bodies = [p for p in stage.Traverse() if p.HasAttribute("xformOp:orient") and
+              p.GetAttribute("xformOp:orient").GetNumTimeSamples() > 0]  # fmt: skip
+    assert len(bodies) == 10 + 20 + 31 and "(3 frames)" in capsys.readouterr().out
