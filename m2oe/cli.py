@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     "m2oe.core.eval_cli",
     "m2oe.core.report_cli",
     "m2oe.core.play_cli",
+    "m2oe.calibrate",
 )
 
 
