@@ -33,7 +33,6 @@ import warp as wp
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
 
-
 @wp.kernel
 def _restore_public_body_force(
     body_q_com: wp.array[wp.transform],
