@@ -3,9 +3,8 @@ ground contact, on the CPU.
 
 The rollout starts from a state settled while driving (wheels at 2 rad/s, the limb end sliding), so
 every contact is in a smooth regime: rolling wheels in the viscous friction branch, the limb end in
-the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0–11 % on
-the pairs below; the tolerance is 15 %.  Horizons of 0.2 s drift to 10–50 % on inputs at the start
-(see docs/differentiable.md).
+the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0.4–3.2 %
+on the pairs below; the tolerance is 5 %.  docs/differentiable.md gives longer horizons.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
 
 HORIZON = 5
-RTOL = 0.15
+RTOL = 0.05
 FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1}
 
 
