@@ -134,5 +134,6 @@ class TerrainLayers:
         xs = np.linspace(-hx, hx, ncol)
         ys = np.linspace(-hy, hy, nrow)
         data = self.height(xs[None, :], ys[:, None]).astype(np.float32)
-        a = self.spec.amplitude
-        return newton.Heightfield(data=data, nrow=nrow, ncol=ncol, hx=hx, hy=hy, min_z=-a, max_z=a)
+        # No explicit min_z/max_z: Newton normalises the samples by their own range and maps that
+        # range back, so explicit +-amplitude would stretch a grid that misses the exact peaks.
+        return newton.Heightfield(data=data, nrow=nrow, ncol=ncol, hx=hx, hy=hy)
