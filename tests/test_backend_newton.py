@@ -42,7 +42,8 @@ def run(scene, steps: int, wheel_speed: float = 0.0) -> None:
 
 
 def snapshot(group, env: int) -> dict[str, torch.Tensor]:
-    names = ["joint_pos", "joint_vel", "joint_torque", "module_base_pos_b", "ee_pos_b", "root_pos_w", "root_quat_w",
+    names = ["joint_pos", "joint_vel", "joint_torque", "module_base_pos_b", "ee_pos_b", "body_pose_w", "root_pos_w",
+             "root_quat_w",
              "root_lin_vel_w", "root_ang_vel_w", "projected_gravity_b", "undesired_contact_force"]
     return {n: getattr(group, n)[env].clone() for n in names}
 
@@ -59,6 +60,9 @@ def test_counts_match_layouts(flat_scene, presets):
         assert g.module_base_pos_b.shape == g.ee_pos_b.shape == (e, m.num_modules, 3)
         assert g.undesired_contact_force.shape == (e, len(m.undesired_contact_bodies))
         assert g.root_quat_w.shape == (e, 4) and g.nonfinite.shape == (e,)
+        assert g.body_pose_w.shape == (e, len(m.body_paths), 7)
+        root = m.body_paths.index(m.root_body)
+        assert torch.equal(g.body_pose_w[:, root, :3], g.root_pos_w)
     # every layer is its own height; every env origin is on the grid of its layer
     z = scene.env_origins[:, :, 2]
     assert torch.allclose(z[1:] - z[:-1], torch.tensor(scene.spec.terrain.layer_spacing))

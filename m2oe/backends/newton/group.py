@@ -77,6 +77,7 @@ class NewtonRobotGroup(RobotGroup):
         self._root_body = int(indices.root_body)
         self._base_bodies = t(indices.base_bodies)
         self._ee_bodies = t(indices.ee_bodies)
+        self._bodies = t(indices.bodies)
 
         f32 = dict(dtype=torch.float32, device=self.device)
         self._default_root_pos = torch.as_tensor(morphology.default_root_pos, **f32)
@@ -89,6 +90,7 @@ class NewtonRobotGroup(RobotGroup):
         self._joint_torque = torch.zeros(e, m, 9, **f32)
         self._base_pos_b = torch.zeros(e, m, 3, **f32)
         self._ee_pos_b = torch.zeros(e, m, 3, **f32)
+        self._body_pose_w = torch.zeros(e, len(indices.bodies), 7, **f32)
         self._root_pos_w = torch.zeros(e, 3, **f32)
         self._root_quat_w = torch.zeros(e, 4, **f32)
         self._root_lin_vel_w = torch.zeros(e, 3, **f32)
@@ -122,6 +124,8 @@ class NewtonRobotGroup(RobotGroup):
         put(self._base_pos_b, quat_rotate_inverse(quat_m, v.body_q[:, self._base_bodies, :3] - root_pos[:, None]))
         put(self._ee_pos_b, quat_rotate_inverse(quat_m, v.body_q[:, self._ee_bodies, :3] - root_pos[:, None]))
         put(self._root_pos_w, root_pos - self.origins)
+        poses = v.body_q[:, self._bodies]
+        put(self._body_pose_w, torch.cat([poses[..., :3] - self.origins[:, None], poses[..., 3:]], dim=-1))
         put(self._root_quat_w, root_quat)
         put(self._root_lin_vel_w, root_vel[:, :3])
         put(self._root_ang_vel_w, root_vel[:, 3:])
@@ -139,6 +143,7 @@ class NewtonRobotGroup(RobotGroup):
     )
     module_base_pos_b = property(lambda self: self._base_pos_b, doc=RobotGroup.module_base_pos_b.__doc__)
     ee_pos_b = property(lambda self: self._ee_pos_b, doc=RobotGroup.ee_pos_b.__doc__)
+    body_pose_w = property(lambda self: self._body_pose_w, doc=RobotGroup.body_pose_w.__doc__)
     root_pos_w = property(lambda self: self._root_pos_w, doc=RobotGroup.root_pos_w.__doc__)
     root_quat_w = property(lambda self: self._root_quat_w, doc=RobotGroup.root_quat_w.__doc__)
     root_lin_vel_w = property(

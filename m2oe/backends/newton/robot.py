@@ -29,6 +29,7 @@ class RobotIndices:
     base_bodies: np.ndarray  # [M]
     ee_bodies: np.ndarray  # [M]
     undesired_bodies: np.ndarray  # [B_u]
+    bodies: np.ndarray  # [B] every body, in the morphology's body_paths order
 
     def shifted(self, coords: int, dofs: int, bodies: int) -> RobotIndices:
         """The same robot placed after ``coords`` coordinates, ``dofs`` DoFs and ``bodies`` bodies."""
@@ -41,6 +42,7 @@ class RobotIndices:
             base_bodies=self.base_bodies + bodies,
             ee_bodies=self.ee_bodies + bodies,
             undesired_bodies=self.undesired_bodies + bodies,
+            bodies=self.bodies + bodies,
         )
 
 
@@ -101,6 +103,7 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
         base_bodies=body_ids(tuple(m.base_body for m in morphology.modules), "module base body"),
         ee_bodies=body_ids(tuple(m.ee_body for m in morphology.modules), "end-effector body"),
         undesired_bodies=body_ids(morphology.undesired_contact_bodies, "body"),
+        bodies=body_ids(morphology.body_paths, "body"),
     )
     for coord, value in zip(indices.joint_coords.ravel(), morphology.default_joint_pos.ravel()):
         builder.joint_q[coord] = float(value)
