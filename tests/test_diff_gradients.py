@@ -3,8 +3,8 @@ ground contact, on the CPU.
 
 The rollout starts from a state settled while driving (wheels at 2 rad/s, the limb end sliding), so
 every contact is in a smooth regime: rolling wheels in the viscous friction branch, the limb end in
-the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0.4–3.2 %
-on the pairs below; the tolerance is 5 %.  docs/differentiable.md gives longer horizons.
+the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0.4–4.5 %
+on the pairs below; the tolerance is 7 %.  docs/differentiable.md gives longer horizons.
 """
 
 from __future__ import annotations
@@ -12,12 +12,13 @@ from __future__ import annotations
 import pytest
 import torch
 
+from m2oe.backends.base import SceneSpec, TerrainSpec
 from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
 
 HORIZON = 5
-RTOL = 0.05
-FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1}
+RTOL = 0.07
+FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1, "joint_damping": 1.0, "wheel_friction": 0.02}
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,35 @@ def setup() -> tuple[DiffRollout, dict[str, torch.Tensor]]:
         for _ in range(4):  # 0.4 s: settle onto the ground and get rolling
             tr = sim(actions, q, qd)
             q, qd = tr.joint_q[-1].clone(), tr.joint_qd[-1].clone()
-    return sim, {"actions": actions, "joint_q0": q, "joint_qd0": qd, "body_mass": sim.default_parameters()["body_mass"]}
+    params = sim.default_parameters()
+    return sim, {"actions": actions, "joint_q0": q, "joint_qd0": qd, "body_mass": params["body_mass"],
+                 "joint_damping": params["joint_damping"], "wheel_friction": params["wheel_friction"]}
+
+
+def _central_difference(sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index: tuple[int, ...]) -> list[float]:
+    eps = FD_EPS[name]
+    with torch.no_grad():
+        plus = {n: v.clone() for n, v in base.items()}
+        minus = {n: v.clone() for n, v in base.items()}
+        plus[name][index] += eps
+        minus[name][index] -= eps
+        return ((_measures(sim, plus) - _measures(sim, minus)) / (2 * eps)).tolist()
+
+
+def _analytic(sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index: tuple[int, ...]) -> list[float]:
+    grads = []
+    for k in range(2):
+        inputs = {n: v.clone() for n, v in base.items()}
+        inputs[name].requires_grad_(True)
+        _measures(sim, inputs)[k].backward()
+        grads.append(float(inputs[name].grad[index]))
+    return grads
+
+
+def _assert_close(analytic: list[float], numeric: list[float], name: str, index: tuple[int, ...],
+                  rtol: float = RTOL) -> None:
+    for what, a, n in zip(("end-effector x", "root displacement x"), analytic, numeric):
+        assert a == pytest.approx(n, rel=rtol), f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
 
 
 def _measures(sim: DiffRollout, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -46,27 +75,26 @@ CASES = [
     ("actions", (0, 0, 3)),  # an elbow position target at the start
     ("body_mass", (0,)),  # the wheel-module body
     ("body_mass", (7,)),  # the limb end
+    ("joint_damping", (0, 7)),  # the left wheel drive's kd
 ]
 
 
 @pytest.mark.parametrize("name,index", CASES, ids=[f"{n}{list(i)}" for n, i in CASES])
 def test_gradient_matches_central_differences(setup, name: str, index: tuple[int, ...]) -> None:
     sim, base = setup
-    analytic = []
-    for k in range(2):  # end-effector x, root displacement x
-        inputs = {n: v.clone() for n, v in base.items()}
-        inputs[name].requires_grad_(True)
-        _measures(sim, inputs)[k].backward()
-        analytic.append(float(inputs[name].grad[index]))
-    eps = FD_EPS[name]
-    with torch.no_grad():
-        plus = {n: v.clone() for n, v in base.items()}
-        minus = {n: v.clone() for n, v in base.items()}
-        plus[name][index] += eps
-        minus[name][index] -= eps
-        numeric = ((_measures(sim, plus) - _measures(sim, minus)) / (2 * eps)).tolist()
-    for what, a, n in zip(("end-effector x", "root displacement x"), analytic, numeric):
-        assert a == pytest.approx(n, rel=RTOL), f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
+    _assert_close(_analytic(sim, base, name, index), _central_difference(sim, base, name, index), name, index)
+
+
+def test_wheel_friction_gradient_while_slipping(setup) -> None:
+    """Rolling wheels sit in the viscous friction branch, where ``mu`` has no effect; commanded far
+    faster than they can follow, they slip and the traction force is ``mu`` times the load.  The
+    rollout crosses from rolling into slip, so agreement is looser: measured 8.7 % and 13 %."""
+    sim, rolling = setup
+    actions = rolling["actions"].clone()
+    actions[:, 0, 7:] = 12.0
+    base = {**rolling, "actions": actions}
+    _assert_close(_analytic(sim, base, "wheel_friction", (0, 0)),
+                  _central_difference(sim, base, "wheel_friction", (0, 0)), "wheel_friction", (0, 0), rtol=0.2)
 
 
 def test_stale_backward_raises(setup) -> None:
@@ -82,3 +110,17 @@ def test_bad_shape_names_the_input(setup) -> None:
     sim, _ = setup
     with pytest.raises(ValueError, match=r"actions has shape \(3, 1, 9\); expected \(5, 1, 9\)"):
         sim(torch.zeros(3, 1, 9))
+
+
+def test_from_spec_builds_the_described_scene() -> None:
+    spec = SceneSpec([MINIMAL], dt=2e-3, decimation=5, differentiable=True, terrain=TerrainSpec(friction=0.8))
+    sim = DiffRollout.from_spec(spec, horizon=2)
+    assert (sim.dt, sim.substeps, sim.horizon) == (2e-3, 5, 2)
+    assert float(sim.model.shape_material_mu.numpy()[-1]) == pytest.approx(0.8)
+    assert sim().body_q.shape == (3, sim.model.body_count, 7)
+
+
+def test_from_spec_names_what_does_not_fit() -> None:
+    spec = SceneSpec([MINIMAL], num_envs=4, terrain=TerrainSpec(kind="wave"), differentiable=True)
+    with pytest.raises(ValueError, match=r"num_envs 4 \(expected 1\); terrain kind 'wave' \(expected 'flat'\)"):
+        DiffRollout.from_spec(spec, horizon=2)

@@ -15,13 +15,17 @@ state of a rollout alive, records the physics on a tape, and exposes the whole r
 The solver is Featherstone, measured on this robot: it stays stable with ground contact at physics
 steps up to 2 ms once the joints carry rotor armature (``armature``), while SemiImplicit needed
 steps of 2e-5 s, a hundred times more states to keep for the backward pass.  Contacts are found
-before every physics step, outside the tape: the collision pipeline's kernels have no adjoint, and the
-contact force, computed from body-frame contact points through the differentiable body poses, is
-where gradients through contact come from.  ``docs/differentiable.md`` gives the measured limits.
+before every physics step, outside the tape: the collision pipeline's kernels have no adjoint, and
+the contact force, computed from body-frame contact points through the differentiable body poses, is
+where gradients through contact come from.  Two places where Newton 1.8's Featherstone step is not
+tape-safe over many steps are worked around below (per-step system matrices, and the in-place
+wrench conversion).  ``docs/differentiable.md`` gives the measured agreement and limits;
+:meth:`DiffRollout.from_spec` builds this scene from a ``SceneSpec(differentiable=True)``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import partial
 
@@ -30,6 +34,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from m2oe.backends.base import SceneSpec
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
 
@@ -108,6 +113,7 @@ class DiffRollout:
         horizon: int = 10,
         device: str = "cpu",
         armature: float = 0.1,
+        ground_friction: float = 1.0,
         rigid_contact_max: int = 64,
     ) -> None:
         if not 0 < dt <= 2e-3:
@@ -117,13 +123,15 @@ class DiffRollout:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if armature < 0:
             raise ValueError(f"armature must be >= 0 kg·m², got {armature!r}")
+        if ground_friction < 0:
+            raise ValueError(f"ground_friction must be >= 0, got {ground_friction!r}")
         self.morphology = morphology
         self.dt, self.substeps, self.horizon = dt, substeps, horizon
         self.device = torch.device(device)
 
         builder = newton.ModelBuilder()
         builder.add_usd(morphology.stage, enable_self_collisions=False)
-        builder.add_ground_plane()
+        builder.add_ground_plane(cfg=dataclasses.replace(builder.default_shape_cfg, mu=ground_friction))
         joint_labels = list(builder.joint_label)
         joint_ids = [_index(joint_labels, p, "joint") for p in morphology.joint_paths]
         for j in joint_ids:  # rotor inertia: Featherstone integrates the drives explicitly (see module doc)
@@ -169,6 +177,26 @@ class DiffRollout:
         self.contacts = [self.pipeline.contacts() for _ in range(horizon * substeps)]
         self._tape: wp.Tape | None = None
         self._generation = 0
+
+    @classmethod
+    def from_spec(cls, spec: SceneSpec, horizon: int) -> DiffRollout:
+        """The differentiable scene a ``SceneSpec(differentiable=True)`` describes: one env of one
+        morphology on flat ground, ``spec.dt`` per physics step, ``spec.decimation`` per action."""
+        problems = [
+            f"{name} {value!r} (expected {want})"
+            for name, value, ok, want in (
+                ("differentiable", spec.differentiable, spec.differentiable, "True"),
+                ("morphologies", [m.name for m in spec.morphologies], len(spec.morphologies) == 1, "exactly one"),
+                ("num_envs", spec.num_envs, spec.num_envs == 1, "1"),
+                ("terrain kind", spec.terrain.kind, spec.terrain.kind == "flat", "'flat'"),
+                ("solver options", spec.solver, not spec.solver, "none: the solver is Featherstone"),
+            )
+            if not ok
+        ]
+        if problems:
+            raise ValueError("SceneSpec cannot be built as a differentiable rollout: " + "; ".join(problems))
+        return cls(spec.morphologies[0], dt=spec.dt, substeps=spec.decimation, horizon=horizon, device=spec.device,
+                   ground_friction=spec.terrain.friction)
 
     # --- defaults -------------------------------------------------------------------------------
     @property
