@@ -15,7 +15,6 @@ import pytest
 import torch
 from pxr import Usd, UsdGeom
 
-from m2oe.backends.base import RobotGroup
 from m2oe.cli import main
 from m2oe.core.config import PPOConfig, RunnerConfig
 from m2oe.core.env import MultiMorphEnv
@@ -138,11 +137,6 @@ def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
     assert session.get_modelmeta().custom_metadata_map["policy_kind"] == kind
 
 
-needs_body_poses = pytest.mark.skipif(not hasattr(RobotGroup, "body_pose_w"),
-                                      reason="RobotGroup.body_pose_w is not in the backend contract yet")  # fmt: skip
-
-
-@needs_body_poses
 def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs, tmp_path):
     from m2oe.core.play_cli import play
     from m2oe.core.recording import UsdRecording
@@ -215,7 +209,6 @@ def test_eval_cli_tabulates_several_checkpoints_on_one_scene(runs, tmp_path):
     assert all(int(r["env_steps"]) == 6 for r in rows if r["morphology"] != "average")
 
 
-@needs_body_poses
 def test_play_cli_records_every_morphology(runs, tmp_path, capsys):
     out = tmp_path / "rollout.usd"
     assert main(["play", str(runs["m2oe"]), "--record", str(out), "--steps", "3", "--device", "cpu"]) == 0

@@ -30,6 +30,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def first_env_poses(env: Any) -> dict[str, Any]:
+    """Body poses ``[B, 7]`` of env 0 of every group, by morphology name."""
+    try:
+        return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
+    except NotImplementedError as exc:  # the contract lets a backend decline
+        raise ValueError(f"a recording needs the bodies' poses, which this backend does not report: {exc}") from exc
+
+
 def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[Any]:
     """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to
     ``recording`` after each step; returns the per-morphology tracking results."""
@@ -39,13 +47,12 @@ def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[
     for step in rollout(env, trained, num_steps):
         tracking.add_step(step)
         if recording is not None:
-            recording.add_frame({g.morphology.name: g.body_pose_w[0] for g in env.groups})
+            recording.add_frame(first_env_poses(env))
     return tracking.results()
 
 
 def run(args: argparse.Namespace) -> int:
     from m2oe.core.evaluation import EvalProtocol, build_evaluation_env, load_trained_policy
-
     from m2oe.core.recording import UsdRecording, check_recording_path
 
     if args.record is not None:
