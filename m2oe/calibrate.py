@@ -20,12 +20,15 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL, morphology_from_string
+
+if TYPE_CHECKING:  # newton and warp load only when a calibration runs, not for ``m2oe --help``
+    from m2oe.backends.newton.diff import DiffRollout
 
 PARAMETERS = ("wheel_friction", "body_mass")
 
@@ -157,6 +160,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from m2oe.backends.newton.diff import DiffRollout
+
     morphology = morphology_from_string(args.morphology)
     sim = DiffRollout(morphology, horizon=args.horizon)
     body = args.body or morphology.modules[0].base_body
