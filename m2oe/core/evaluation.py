@@ -3,8 +3,8 @@
 Protocol: 64 envs of every morphology, 3000 control steps, every env commanded (0.8, 0.0) m/s in
 its root frame with the heading target along world X (so the heading controller generates the
 yaw-rate command), no observation noise, deterministic actions (the policy's mean).  Envs that
-finish an episode restart from the trained reset distribution and keep being measured, as in an
-Isaac Lab test run.
+finish an episode restart from the trained reset distribution (standing pose, random yaw, so
+they first turn to the heading) and keep being measured, as in an Isaac Lab test run.
 
 Metrics, per morphology (the paper's "average step error"):
 
@@ -16,8 +16,8 @@ Metrics, per morphology (the paper's "average step error"):
   running at the end of the test count as episodes that did not fail.
 
 Env-steps whose simulator state went non-finite carry no measurement (the env zeroes them) and
-are left out of the errors.  The "Average" row is the unweighted mean over morphologies, as in
-Table III.
+are left out of the errors.  The "Average" columns are the unweighted mean over morphologies, as
+in Table III; several checkpoints make one table, a row each.
 
 The evaluation is a plain loop over :func:`rollout`, which ``m2oe play`` shares; the gate values
 and gate query features of an M2oE policy are gathered on the way for Fig. 6 and Fig. 7.
@@ -434,7 +434,7 @@ class GateStatistics:
 
 @dataclass
 class EvalResult:
-    """One evaluation: Table III's rows, and the gate record of an M2oE policy if gathered."""
+    """One policy's evaluation (a row of Table III), and its gate record if gathered (M2oE)."""
 
     policy_kind: str
     checkpoint: str
