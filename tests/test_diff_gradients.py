@@ -3,8 +3,8 @@ ground contact, on the CPU.
 
 The rollout starts from a state settled while driving (wheels at 2 rad/s, the limb end sliding), so
 every contact is in a smooth regime: rolling wheels in the viscous friction branch, the limb end in
-the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0.4–4.5 %
-on the pairs below; the tolerance is 7 %.  docs/differentiable.md gives longer horizons.
+the Coulomb branch.  Measured agreement over 0.1 s (50 Featherstone steps of 2 ms) is 0.0–1.5 %
+on the pairs below; the tolerance is 3 %.  docs/differentiable.md gives longer horizons.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
 
 HORIZON = 5
-RTOL = 0.07
+RTOL = 0.03
 FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1, "joint_damping": 1.0, "wheel_friction": 0.02}
 
 
@@ -56,10 +56,9 @@ def _analytic(sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index:
     return grads
 
 
-def _assert_close(analytic: list[float], numeric: list[float], name: str, index: tuple[int, ...],
-                  rtol: float = RTOL) -> None:
+def _assert_close(analytic: list[float], numeric: list[float], name: str, index: tuple[int, ...]) -> None:
     for what, a, n in zip(("end-effector x", "root displacement x"), analytic, numeric):
-        assert a == pytest.approx(n, rel=rtol), f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
+        assert a == pytest.approx(n, rel=RTOL), f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
 
 
 def _measures(sim: DiffRollout, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -87,14 +86,14 @@ def test_gradient_matches_central_differences(setup, name: str, index: tuple[int
 
 def test_wheel_friction_gradient_while_slipping(setup) -> None:
     """Rolling wheels sit in the viscous friction branch, where ``mu`` has no effect; commanded far
-    faster than they can follow, they slip and the traction force is ``mu`` times the load.  The
-    rollout crosses from rolling into slip, so agreement is looser: measured 8.7 % and 13 %."""
+    faster than they can follow, they slip and the traction force is ``mu`` times the load (the
+    rollout crosses from rolling into slip; measured agreement 0.3 % and 0.0 %)."""
     sim, rolling = setup
     actions = rolling["actions"].clone()
     actions[:, 0, 7:] = 12.0
     base = {**rolling, "actions": actions}
     _assert_close(_analytic(sim, base, "wheel_friction", (0, 0)),
-                  _central_difference(sim, base, "wheel_friction", (0, 0)), "wheel_friction", (0, 0), rtol=0.2)
+                  _central_difference(sim, base, "wheel_friction", (0, 0)), "wheel_friction", (0, 0))
 
 
 def test_stale_backward_raises(setup) -> None:
