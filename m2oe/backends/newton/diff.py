@@ -17,10 +17,12 @@ steps up to 2 ms once the joints carry rotor armature (``armature``), while Semi
 steps of 2e-5 s, a hundred times more states to keep for the backward pass.  Contacts are found
 before every physics step, outside the tape: the collision pipeline's kernels have no adjoint, and
 the contact force, computed from body-frame contact points through the differentiable body poses, is
-where gradients through contact come from.  Two places where Newton 1.8's Featherstone step is not
-tape-safe over many steps are worked around below (per-step system matrices, and the in-place
-wrench conversion).  ``docs/differentiable.md`` gives the measured agreement and limits;
-:meth:`DiffRollout.from_spec` builds this scene from a ``SceneSpec(differentiable=True)``.
+where gradients through contact come from.  Three things are done here so that those gradients
+match finite differences over many steps: each step gets its own Featherstone system matrices, the
+wrenches Featherstone converts in place are put back before its adjoint replays, and a wheel's rim
+contact is re-expressed so that it stays under the axle as the wheel turns.
+``docs/differentiable.md`` gives the measured agreement and limits; :meth:`DiffRollout.from_spec`
+builds this scene from a ``SceneSpec(differentiable=True)``.
 """
 
 from __future__ import annotations
