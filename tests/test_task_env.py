@@ -208,15 +208,13 @@ def test_state_dict_restores_the_random_streams(scene) -> None:
     assert torch.equal(env.module_order, order) and torch.equal(env.commands.command, command)
 
 
-@pytest.mark.xfail(reason="the Newton backend's undesired_contact_force reads zero although links lie on the ground "
-                          "(its SensorContact totals stay zero while the solver's contact_f is not)", strict=False)
 def test_a_robot_on_its_side_reports_the_undesired_contact_its_reward_term_counts(scene) -> None:
     env = MultiMorphEnv(scene, TaskConfig(terminations=TerminationsConfig(max_tilt=math.pi, min_height_fraction=0.0),
                                           resets=DETERMINISTIC))  # fmt: skip
     env.reset()
     on_its_side = torch.tensor([[math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]])
     scene.group("minimal").reset(torch.tensor([1]), root_quat=on_its_side)
-    for _ in range(10):
+    for _ in range(40):  # it lands on its side within about 0.4 s
         env.step(zeros(env))
     assert scene.group("minimal").undesired_contact_force[1].max() > 1.0
     assert scene.group("minimal").undesired_contact_force[0].max() <= 1.0  # the standing one: only its feet touch
