@@ -64,17 +64,3 @@ def test_bad_frames_and_paths_are_refused(presets, tmp_path):
         recording.add_frame({"other": np.zeros((10, 7))})
     with pytest.raises(ValueError, match="must end in .usd or .usda"):
         recording.save(tmp_path / "rollout.abc")
-
-
-def test_a_backend_without_body_poses_is_named_clearly(presets):
-    from types import SimpleNamespace
-
-    from m2oe.backends.base import RobotGroup
-    from m2oe.core.play_cli import first_env_poses
-
-    class NoPoses:  # the contract's default body_pose_w, which declines
-        morphology = presets[0]
-        body_pose_w = RobotGroup.body_pose_w
-
-    with pytest.raises(ValueError, match="does not report body_pose_w"):
-        first_env_poses(SimpleNamespace(groups=[NoPoses()]))

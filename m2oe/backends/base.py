@@ -136,11 +136,11 @@ class RobotGroup(abc.ABC):
         """Each module's limb-end (end-effector) position in the root frame (m), ``[E, M, 3]``."""
 
     @property
+    @abc.abstractmethod
     def body_pose_w(self) -> torch.Tensor:
         """Pose of every body of ``morphology.body_paths``, in that order, ``[E, B, 7]``: position
         relative to the env origin (m), then quaternion ``(x, y, z, w)``.  For recording and
-        inspection; backends that cannot report it raise ``NotImplementedError``."""
-        raise NotImplementedError(f"{type(self).__name__} does not report body_pose_w")
+        inspection."""
 
     # --- root ---------------------------------------------------------------------------------
     @property

@@ -32,10 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def first_env_poses(env: Any) -> dict[str, Any]:
     """Body poses ``[B, 7]`` of env 0 of every group, by morphology name."""
-    try:
-        return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
-    except NotImplementedError as exc:  # the contract lets a backend decline
-        raise ValueError(f"a recording needs the bodies' poses, which this backend does not report: {exc}") from exc
+    return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
 
 
 def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[Any]:

@@ -4,7 +4,8 @@ Envs are stepped with :mod:`mujoco.rollout`, which returns states and sensor dat
 quantity of the :class:`~m2oe.backends.base.RobotGroup` contract that is not in the state is a
 sensor: joint torques (``jointactuatorfrc``: the actuator force at the joint after the joint's
 force limit, MuJoCo's ``qfrc_actuator``), module base and limb-end positions in the root frame
-(``framepos`` of body frames relative to the root's), and the net contact force on each body that
+(``framepos`` of body frames relative to the root's), every body's world pose (``framepos`` and
+``framequat``, for ``body_pose_w``), and the net contact force on each body that
 should not touch the ground (a ``contact`` sensor reducing to the net force, which equals the sum of
 ``mj_contactForce`` over that body's contacts; the tests check it).
 """
@@ -54,6 +55,8 @@ class SensorLayout:
     base_pos: np.ndarray  # [M, 3]
     ee_pos: np.ndarray  # [M, 3]
     contact_force: np.ndarray  # [B_u, 3]
+    body_pos: np.ndarray  # [B, 3] world position of every body of morphology.body_paths
+    body_quat: np.ndarray  # [B, 4] its world orientation, w x y z
 
 
 def _add_sensors(mj: mujoco.MjSpec, morphology: Morphology) -> None:
@@ -66,6 +69,9 @@ def _add_sensors(mj: mujoco.MjSpec, morphology: Morphology) -> None:
         for body in bodies:
             mj.add_sensor(name=f"{kind}:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=xbody, objname=body,
                           reftype=xbody, refname=morphology.root_body)
+    for body in morphology.body_paths:
+        mj.add_sensor(name=f"pos:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=xbody, objname=body)
+        mj.add_sensor(name=f"quat:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=xbody, objname=body)
     for body in morphology.undesired_contact_bodies:
         mj.add_sensor(name=f"contact:{body}", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_BODY,
                       objname=body, intprm=_CONTACT_NET_FORCE)
@@ -84,6 +90,8 @@ def _sensor_slices(model: mujoco.MjModel, morphology: Morphology) -> SensorLayou
         ee_pos=np.stack([adr(f"ee:{m.ee_body}", 3) for m in morphology.modules]),
         contact_force=np.array([adr(f"contact:{b}", 3) for b in morphology.undesired_contact_bodies],
                                dtype=np.int64).reshape(-1, 3),
+        body_pos=np.stack([adr(f"pos:{b}", 3) for b in morphology.body_paths]),
+        body_quat=np.stack([adr(f"quat:{b}", 4) for b in morphology.body_paths]),
     )
 
 

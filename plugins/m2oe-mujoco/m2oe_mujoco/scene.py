@@ -9,7 +9,7 @@ pool's ``MjData`` are scratch.  Envs never meet: each is
 simulated alone on its own copy of the terrain.  Results do not depend on the thread count.
 
 Readings come from that state (root pose and velocities, joints: exact at the returned state) and
-from sensors (torques, module positions, contact forces), which MuJoCo evaluates at the start of
+from sensors (torques, module positions, body poses, contact forces), which MuJoCo evaluates at the start of
 each physics step, so the latter describe the state one physics step (``dt``) before the returned
 one, as they do in any ``mj_step`` loop.  Joint torques are averaged over the control step.
 """
@@ -139,6 +139,8 @@ class MujocoRobotGroup(RobotGroup):
             "root_ang_vel_b": ang_b,
             "projected_gravity_b": _rotate_inverse(quat, gravity),
             "undesired_contact_force": np.linalg.norm(d[:, self._sensors.contact_force], axis=-1),
+            "body_pose_w": np.concatenate([d[:, self._sensors.body_pos] - self._origins[:, None],
+                                           d[:, self._sensors.body_quat][..., [1, 2, 3, 0]]], axis=-1),
         }
         self._readings = {}
         for name, value in readings.items():
@@ -160,6 +162,7 @@ class MujocoRobotGroup(RobotGroup):
     root_ang_vel_b = property(lambda self: self._readings["root_ang_vel_b"])
     projected_gravity_b = property(lambda self: self._readings["projected_gravity_b"])
     undesired_contact_force = property(lambda self: self._readings["undesired_contact_force"])
+    body_pose_w = property(lambda self: self._readings["body_pose_w"])
 
     @property
     def nonfinite(self) -> torch.Tensor:

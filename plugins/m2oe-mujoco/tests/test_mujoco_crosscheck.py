@@ -90,7 +90,8 @@ def _run(backend: str, terrain: str) -> dict:
         offsets = 0.05 * torch.arange(1, 10, dtype=torch.float32) * torch.tensor([1, -1, 1, -1, 1, -1, 1, 0, 0])
         q = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32) + offsets
         g.reset(torch.tensor([1]), joint_pos=q[None])
-        fk[g.morphology.name] = (g.joint_pos[1].clone(), g.module_base_pos_b[1].clone(), g.ee_pos_b[1].clone())
+        fk[g.morphology.name] = (g.joint_pos[1].clone(), g.module_base_pos_b[1].clone(), g.ee_pos_b[1].clone(),
+                                 g.body_pose_w[1].clone())
     result["fk"] = fk
     result["counts"] = _counts(backend, scene)
     scene.close()
@@ -132,10 +133,14 @@ def test_models_agree_on_mass_joints_and_dofs(runs):
 
 @pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
 def test_joint_order_and_forward_kinematics_agree(runs, name):
-    (q_n, base_n, ee_n), (q_m, base_m, ee_m) = runs["newton"]["fk"][name], runs["mujoco"]["fk"][name]
+    (q_n, base_n, ee_n, pose_n), (q_m, base_m, ee_m, pose_m) = runs["newton"]["fk"][name], runs["mujoco"]["fk"][name]
     torch.testing.assert_close(q_m, q_n, atol=1e-5, rtol=0)
     torch.testing.assert_close(base_m, base_n, atol=1e-4, rtol=0)
     torch.testing.assert_close(ee_m, ee_n, atol=1e-4, rtol=0)
+    # every body's pose (q and -q are one rotation)
+    torch.testing.assert_close(pose_m[:, :3], pose_n[:, :3], atol=1e-4, rtol=0)
+    sign = torch.sign((pose_m[:, 3:] * pose_n[:, 3:]).sum(-1, keepdim=True))
+    torch.testing.assert_close(pose_m[:, 3:] * sign, pose_n[:, 3:], atol=1e-4, rtol=0)
 
 
 @pytest.mark.parametrize("terrain", ["flat", "wave"])
