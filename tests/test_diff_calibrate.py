@@ -1,8 +1,8 @@
 """Calibration through the differentiable simulator recovers wheel friction and a body mass.
 
 Measured (horizon 10 × 20 ms, from mu 0.6 / +30 % mass, and from mu 1.4 / -25 % mass): the error
-falls by more than six orders of magnitude within 12 rollouts and both parameters come back within
-0.1 %; the tolerance is 2 %.
+falls by about ten orders of magnitude within 12 rollouts and both parameters come back within
+0.001 %; the tolerance is 0.5 %.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from m2oe.calibrate import Physical, calibrate
 from m2oe.cli import main
 from m2oe.morph import MINIMAL
 
-RTOL = 0.02
+RTOL = 0.005
 BODY = MINIMAL.modules[0].base_body
 
 
