@@ -1,7 +1,7 @@
 """The trajectory-optimization example drives Minimal towards a target displacement.
 
 Measured (horizon 15 × 20 ms, target 0.2 m ahead and 0.05 m left, 12 Adam steps of 0.1): the loss
-falls from 4.1e-2 to 7.4e-4 m² and the root stops 1.2 cm from the target; the test asks for
+falls from 4.1e-2 to 9.3e-4 m² and the root stops 1.4 cm from the target; the test asks for
 a tenfold fall of the loss and a 5 cm miss.
 """
 
