@@ -8,9 +8,9 @@ to a speed the drive torque cannot reach without slipping, so the traction force
 limit (``mu`` times the wheel load), and the limb swings, so the wheel-module body's mass changes
 both the wheel load and how the body moves under the limb's reaction.  Parameters are optimized in
 log space (they are positive and of different scales) by L-BFGS with a strong-Wolfe line search,
-which needs nothing but the loss and its gradient (Adam, tried first, orbited the optimum at 3–4 %
-error: the two parameters are coupled).  The loss is the mean squared distance between simulated
-and recorded body positions over every control step.
+which needs nothing but the loss and its gradient and copes with the two parameters' coupling.
+The loss is the mean squared distance between simulated and recorded body positions over every
+control step.
 """
 
 from __future__ import annotations
@@ -52,6 +52,8 @@ class Physical:
 
 @dataclass
 class CalibrationResult:
+    """Every evaluated parameter set with its trajectory error (m²), in evaluation order."""
+
     truth: Physical
     initial: Physical
     body: str
@@ -102,8 +104,8 @@ def settle(sim: DiffRollout, rollouts: int = 2) -> tuple[torch.Tensor, torch.Ten
 
 def _parameters(sim: DiffRollout, body_index: int, friction: torch.Tensor, mass: torch.Tensor) -> dict[str, torch.Tensor]:
     defaults = sim.default_parameters()
-    masses = defaults["body_mass"].clone()
-    masses = torch.cat([masses[:body_index], mass.reshape(1), masses[body_index + 1:]])
+    stage = defaults["body_mass"]
+    masses = torch.cat([stage[:body_index], mass.reshape(1), stage[body_index + 1:]])  # keeps mass on the graph
     return {"wheel_friction": friction.expand_as(defaults["wheel_friction"]), "body_mass": masses}
 
 
