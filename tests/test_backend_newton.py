@@ -194,6 +194,9 @@ def test_wave_terrain_changes_root_height(wave_scene):
     scene = wave_scene
     reset_all(scene)
     g = scene.groups[0]
+    g.set_targets(hold(g, 0.0))
+    for _ in range(25):  # robots start TerrainSpec.spawn_clearance above the wave: let them land
+        scene.step()
     g.set_targets(hold(g, WHEEL_SPEED))
     heights, xs = [], []
     for _ in range(DRIVE_STEPS):

@@ -58,6 +58,13 @@ class TerrainSpec:
         if self.friction < 0:
             raise ValueError(f"terrain friction must be >= 0, got {self.friction!r}")
 
+    @property
+    def spawn_clearance(self) -> float:
+        """How far above its standing height a robot starts by default (m), so that no wheel
+        starts inside the terrain: env origins lie on the surface, but a robot's wheels a metre
+        away may stand up to the wave's peak-to-trough ``2·amplitude`` higher.  0 on flat ground."""
+        return 2.0 * self.amplitude if self.kind == "wave" else 0.0
+
 
 @dataclass
 class SceneSpec:
@@ -215,7 +222,7 @@ class RobotGroup(abc.ABC):
 
         ``root_pos`` ``[n, 3]`` is relative to the env origin; ``root_quat`` ``[n, 4]`` is
         ``(x, y, z, w)``; ``joint_pos``/``joint_vel`` are ``[n, M, 9]``.  Anything left ``None`` takes
-        the morphology's default standing state.  Drive targets of these envs are set to hold the
+        the morphology's default standing state, the root raised by ``TerrainSpec.spawn_clearance``.  Drive targets of these envs are set to hold the
         new joint positions with wheels still.  Other envs are not touched.
         """
 

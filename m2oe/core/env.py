@@ -73,7 +73,7 @@ class MultiMorphEnv:
         self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)
 
         self.morph = self._morphology_batch()
-        self._default_root_pos, self._default_root_quat = self._default_root_poses()
+        self._default_root_quat = self._default_root_quats()
         self._generators = {}
         for k, stream in enumerate(_RANDOM_STREAMS):
             self._generators[stream] = torch.Generator(device=self.device)
@@ -102,13 +102,11 @@ class MultiMorphEnv:
             radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=self.device)
         return MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=height, wheel_radius=radius)
 
-    def _default_root_poses(self) -> tuple[torch.Tensor, torch.Tensor]:
-        pos = torch.zeros(self.num_envs, 3, device=self.device)
+    def _default_root_quats(self) -> torch.Tensor:
         quat = torch.zeros(self.num_envs, 4, device=self.device)
         for g, rows in zip(self.groups, self._rows):
-            pos[rows] = torch.as_tensor(g.morphology.default_root_pos, dtype=torch.float32, device=self.device)
             quat[rows] = torch.as_tensor(g.morphology.default_root_quat, dtype=torch.float32, device=self.device)
-        return pos, quat
+        return quat
 
     # --- the interface the trainer uses -------------------------------------------------------
     def reset(self) -> Observations:
@@ -311,8 +309,7 @@ class MultiMorphEnv:
             mine = group_of == i
             if mine.any():
                 m = g.num_modules
-                g.reset(env_ids[mine] - rows.start, self._default_root_pos[env_ids[mine]], root_quat[mine],
-                        joint_pos[mine, :m], None)  # fmt: skip
+                g.reset(env_ids[mine] - rows.start, None, root_quat[mine], joint_pos[mine, :m], None)
 
         self.module_order[env_ids] = self._draw_module_order(env_ids)
         self.action[env_ids] = 0.0

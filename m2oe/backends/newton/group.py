@@ -47,13 +47,15 @@ class NewtonRobotGroup(RobotGroup):
         morphology: Morphology,
         indices: RobotIndices,
         origins: torch.Tensor,
+        spawn_clearance: float,
         views: StateViews,
         contact_force: torch.Tensor,
         sync_reset: Callable[[torch.Tensor, int], None],
         group_index: int,
     ):
         """``indices`` are world-local; ``origins`` ``[E, 3]`` are the env origins on this group's
-        layer; ``contact_force`` ``[E, B_u, 3]`` views the contact sensor's totals; ``sync_reset``
+        layer; ``spawn_clearance`` raises the default root above its standing height (m);
+        ``contact_force`` ``[E, B_u, 3]`` views the contact sensor's totals; ``sync_reset``
         brings the solver and body poses in line after :meth:`reset` wrote joint state."""
         self.morphology = morphology
         self.num_envs = origins.shape[0]
@@ -80,7 +82,7 @@ class NewtonRobotGroup(RobotGroup):
         self._bodies = t(indices.bodies)
 
         f32 = dict(dtype=torch.float32, device=self.device)
-        self._default_root_pos = torch.as_tensor(morphology.default_root_pos, **f32)
+        self._default_root_pos = torch.as_tensor(morphology.default_root_pos + [0.0, 0.0, spawn_clearance], **f32)
         self._default_root_quat = torch.as_tensor(morphology.default_root_quat, **f32)
         self._default_joint_pos = torch.as_tensor(morphology.default_joint_pos, **f32)
 

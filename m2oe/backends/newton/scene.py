@@ -79,6 +79,7 @@ class NewtonScene(Scene):
                 morphology=m,
                 indices=idx,
                 origins=origins[k],
+                spawn_clearance=spec.terrain.spawn_clearance,
                 views=self._views,
                 contact_force=wp.to_torch(self._sensors[k].total_force).view(e, len(idx.undesired_bodies), 3),
                 sync_reset=self._sync_reset,

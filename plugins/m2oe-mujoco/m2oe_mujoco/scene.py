@@ -58,6 +58,7 @@ class MujocoRobotGroup(RobotGroup):
         self._decimation = spec.decimation
         self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
         self._origins = env_origins(spec.terrain, spec.num_envs)
+        self._default_root_pos = morphology.default_root_pos + [0.0, 0.0, spec.terrain.spawn_clearance]
         self.origins = torch.from_numpy(self._origins.astype(np.float32))
         """Each env's origin in this model's world, ``[E, 3]`` (m)."""
 
@@ -191,7 +192,7 @@ class MujocoRobotGroup(RobotGroup):
                 raise ValueError(f"reset {name} of {m.name!r} has shape {value.shape}; expected {shape}")
             return value
 
-        pos = given(root_pos, m.default_root_pos, "root_pos") + self._origins[ids]
+        pos = given(root_pos, self._default_root_pos, "root_pos") + self._origins[ids]
         quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
         q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
         qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
