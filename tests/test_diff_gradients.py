@@ -9,6 +9,8 @@ on the pairs below; the tolerance is 3 %.  docs/differentiable.md gives longer h
 
 from __future__ import annotations
 
+from typing import Callable
+
 import pytest
 import torch
 
@@ -66,21 +68,27 @@ def _measures(sim: DiffRollout, inputs: dict[str, torch.Tensor]) -> torch.Tensor
     return torch.stack([tr.ee_pos[-1, 0, 0], tr.root_pos[-1, 0] - tr.root_pos[0, 0]])
 
 
-WHEEL_RIGHT_DOF = 14  # the generalized velocity of wheel_right_joint (6 root DoFs, 7 arm joints, 2 wheels)
-CASES = [
-    ("joint_qd0", (0,)),  # root forward velocity
-    ("joint_qd0", (WHEEL_RIGHT_DOF,)),
-    ("actions", (2, 0, 7)),  # a left-wheel velocity target mid-horizon
-    ("actions", (0, 0, 3)),  # an elbow position target at the start
-    ("body_mass", (0,)),  # the wheel-module body
-    ("body_mass", (7,)),  # the limb end
-    ("joint_damping", (0, 7)),  # the left wheel drive's kd
-]
+def _body(sim: DiffRollout, path: str) -> int:
+    return sim.body_labels.index(path)
 
 
-@pytest.mark.parametrize("name,index", CASES, ids=[f"{n}{list(i)}" for n, i in CASES])
-def test_gradient_matches_central_differences(setup, name: str, index: tuple[int, ...]) -> None:
+# id: (input, its index given the rollout); indices are looked up by label, not hard-coded
+CASES: dict[str, tuple[str, Callable[[DiffRollout], tuple[int, ...]]]] = {
+    "root forward velocity": ("joint_qd0", lambda sim: (int(sim.root_dofs[0]),)),
+    "right wheel speed": ("joint_qd0", lambda sim: (int(sim.joint_dofs[0, 8]),)),
+    "left wheel target mid-horizon": ("actions", lambda sim: (HORIZON // 2, 0, 7)),
+    "elbow target at the start": ("actions", lambda sim: (0, 0, 3)),
+    "wheel-module body mass": ("body_mass", lambda sim: (_body(sim, MINIMAL.modules[0].base_body),)),
+    "limb end mass": ("body_mass", lambda sim: (_body(sim, MINIMAL.modules[0].ee_body),)),
+    "left wheel drive damping": ("joint_damping", lambda sim: (0, 7)),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_gradient_matches_central_differences(setup, case: str) -> None:
     sim, base = setup
+    name, index_of = CASES[case]
+    index = index_of(sim)
     _assert_close(_analytic(sim, base, name, index), _central_difference(sim, base, name, index), name, index)
 
 

@@ -220,7 +220,9 @@ class DiffRollout:
         free = np.flatnonzero(model.joint_type.numpy() == int(newton.JointType.FREE))
         if len(free) != 1:
             raise ValueError(f"morphology {morphology.name!r} imported with {len(free)} free joints; expected 1")
-        self.root_coords = np.arange(model.joint_q_start.numpy()[free[0]], model.joint_q_start.numpy()[free[0]] + 7)
+        q_start, qd_start = model.joint_q_start.numpy()[free[0]], model.joint_qd_start.numpy()[free[0]]
+        self.root_coords = np.arange(q_start, q_start + 7)  # position, quaternion xyzw
+        self.root_dofs = np.arange(qd_start, qd_start + 6)  # linear, then angular velocity
 
         self._default_q = model.joint_q.numpy()
         self._default_q[self.joint_coords] = morphology.default_joint_pos
