@@ -32,7 +32,7 @@ WORLDS = [int(w) for w in os.environ.get("M2OE_BENCH_WORLDS", "4" if DEVICE == "
 WARMUP_ROUNDS = 1
 WARMUP_STEPS = 3  # control steps run after building a scene, so that every kernel is compiled
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no line per loaded kernel module
 if DEVICE == "cpu":
     torch.set_num_threads(1)
 
@@ -97,19 +97,27 @@ def device() -> str:
     return DEVICE
 
 
-@pytest.fixture(scope="session")
-def scene(worlds, device):
-    """A Newton scene of ``worlds`` worlds, each holding the three presets, warmed up.  The backend class is imported directly rather than through the
-    entry-point registry, so the suite also runs from a source tree that is not pip-installed.
+def build_scene(worlds: int):
+    """A Newton scene of ``worlds`` worlds, each holding the three presets, warmed up.
+
+    The backend class is imported directly rather than through the entry-point registry, so the
+    suite also runs from a source tree that is not pip-installed.
     """
     from m2oe.backends import SceneSpec
     from m2oe.backends.newton import NewtonBackend
     from m2oe.morph import PRESETS
 
-    built = NewtonBackend().build(SceneSpec(list(PRESETS.values()), num_envs=worlds, device=device))
+    built = NewtonBackend().build(SceneSpec(list(PRESETS.values()), num_envs=worlds, device=DEVICE))
     for _ in range(WARMUP_STEPS):
         built.step()
     synchronize()
+    return built
+
+
+@pytest.fixture(scope="session")
+def scene(worlds):
+    """The benchmark scene of this size, built once per session (see :func:`build_scene`)."""
+    built = build_scene(worlds)
     yield built
     built.close()
 
