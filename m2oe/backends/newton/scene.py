@@ -33,8 +33,9 @@ class NewtonScene(Scene):
     def __init__(self, spec: SceneSpec):
         if spec.differentiable:
             raise ValueError(
-                "differentiable=True is not supported by the Newton backend's MuJoCo-Warp solver; "
-                "expected differentiable=False"
+                "differentiable=True: the training scene's MuJoCo-Warp solver has no gradients; expected "
+                "differentiable=False here, and m2oe.backends.newton.diff.DiffRollout.from_spec(spec, horizon) "
+                "for a differentiable (Featherstone) rollout"
             )
         self.spec = spec
         self.wp_device = wp.get_device(spec.device)
