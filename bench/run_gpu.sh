@@ -15,13 +15,14 @@ cd "$(dirname "$0")/.."
 out=${OUT:?OUT must name the folder the results go to}
 export M2OE_BENCH_DEVICE=${M2OE_BENCH_DEVICE:-cuda:0} PYTHONUNBUFFERED=1
 export PYTHONPATH=${PYTHONPATH:+$PYTHONPATH:}$PWD
-deadline=$((SECONDS + ${BENCH_BUDGET_S:-500}))
+deadline=$((SECONDS + ${BENCH_BUDGET_S:-480}))
 log=$out/log.txt
 
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 | tee "$log"
 for worlds in ${BENCH_WORLDS:-2048 1024 4096}; do
   left=$((deadline - SECONDS))
-  if [ "$left" -lt 60 ]; then echo "skipped $worlds worlds: ${left}s of the budget left" | tee -a "$log"; continue; fi
+  # a size takes a minute or two (building, capturing, the timed calls), the first one more
+  if [ "$left" -lt 120 ]; then echo "skipped $worlds worlds: ${left}s of the budget left" | tee -a "$log"; continue; fi
   echo "=== $worlds worlds, ${left}s left" | tee -a "$log"
   M2OE_BENCH_WORLDS=$worlds timeout "$left" python3 -m pytest bench/ -s -q -p no:cacheprovider \
     --benchmark-json="$out/bench-$worlds.json" --benchmark-columns=min,median,rounds 2>&1 | tee -a "$log"
