@@ -20,6 +20,7 @@ outside the timed part; each timed call synchronizes the device before it return
 
 from __future__ import annotations
 
+import math
 import os
 from importlib.metadata import PackageNotFoundError, version
 
@@ -69,7 +70,8 @@ def synchronize() -> None:
 def measure(benchmark):
     """``measure(fn, rounds, **counts)``: time ``fn`` for ``rounds`` rounds after a warm-up round,
     each call synchronized, and record ``<name>_per_s`` = count / median seconds in
-    ``extra_info`` for every ``name=count`` given.  Returns the median seconds of one call."""
+    ``extra_info`` for every ``name=count`` given.  Returns the median seconds of one call (NaN
+    under ``--benchmark-disable``)."""
 
     def run(fn, rounds: int, **counts: float) -> float:
         def call() -> None:
@@ -77,6 +79,8 @@ def measure(benchmark):
             synchronize()
 
         benchmark.pedantic(call, rounds=rounds, warmup_rounds=WARMUP_ROUNDS, iterations=1)
+        if benchmark.disabled:  # --benchmark-disable: every benchmark ran once, as a smoke test
+            return math.nan
         seconds = benchmark.stats.stats.median
         for name, count in counts.items():
             benchmark.extra_info[f"{name}_per_s"] = count / seconds

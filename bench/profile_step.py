@@ -66,7 +66,8 @@ def profile_ops(fn, calls: int, label: str, per: int = 1):
     top = [e for e in events if is_top_level_op(e) and e.name not in VIEWS]
     ops = Counter(caller(e) for e in top)
     syncs = Counter(caller(e) for e in events if e.name in SYNCS)
-    print(f"\n{label}: {len(top) / steps:.0f} non-view torch ops and {sum(syncs.values()) / steps:.1f} host syncs per step")
+    per_step = f"{len(top) / steps:.0f} non-view torch ops and {sum(syncs.values()) / steps:.1f} host syncs per step"
+    print(f"\n{label}: {per_step}")
     for where, n in ops.most_common(25):
         print(f"  {n / steps:6.1f} ops {syncs[where] / steps:4.1f} syncs  {where}")
     return prof
@@ -94,7 +95,8 @@ def main(steps: int) -> None:
 
     profile_ops(scene.step, steps, "raw scene.step")
     prof = profile_ops(env_step, steps, "env.step")
-    runner = Runner(env, PolicyConfig(), PPOConfig(), RunnerConfig(num_steps_per_env=4))  # the profile's memory grows fast
+    # A short rollout: the profile of 24 steps with Python stacks outgrew 23 GB of memory.
+    runner = Runner(env, PolicyConfig(), PPOConfig(), RunnerConfig(num_steps_per_env=4))
 
     def rollout() -> None:
         runner.collect()

@@ -65,7 +65,8 @@ def targets(benches: list[dict]) -> list[str]:
     for b in at:
         x = b["extra_info"]
         if kind(b) == "env_step" and "ratio_to_raw" in x:
-            lines.append(f"- env step / raw stepping = {x['ratio_to_raw']:.2f} (≥ 0.85: {check(x['ratio_to_raw'] >= 0.85)})")
+            ratio = x["ratio_to_raw"]
+            lines.append(f"- env step / raw stepping = {ratio:.2f} (≥ 0.85: {check(ratio >= 0.85)})")
         if kind(b) == "ppo_iteration":
             share, rate = x["update_share"], x["robot_steps_per_s"]
             lines.append(

@@ -20,10 +20,10 @@ ROUNDS = 3
 @pytest.mark.parametrize("kind", POLICY_KINDS)
 def test_ppo_iteration(benchmark, measure, scene, env, kind) -> None:
     runner = Runner(env, PolicyConfig(kind=kind), PPOConfig(), RunnerConfig())
-    metrics = []
-    steps = runner.cfg.num_steps_per_env
-    measure(lambda: metrics.append(runner.iterate()), ROUNDS, env_steps=steps * scene.num_envs, robot_steps=steps * env.num_envs)
-    timed = metrics[-ROUNDS:]  # the warm-up round's are dropped
+    metrics, steps = [], runner.cfg.num_steps_per_env
+    counts = dict(env_steps=steps * scene.num_envs, robot_steps=steps * env.num_envs)
+    measure(lambda: metrics.append(runner.iterate()), ROUNDS, **counts)
+    timed = metrics[-ROUNDS:]  # without the warm-up round
     benchmark.extra_info.update(
         policy=kind,
         worlds=scene.num_envs,

@@ -59,7 +59,8 @@ def test_raw_step(benchmark, measure, scene) -> None:
 
 def test_env_step(benchmark, measure, scene, env) -> None:
     worlds = scene.num_envs
-    actions, i = random_actions(env.num_envs, env.max_modules, env.module_action_dim, device=env.device), itertools.count()
+    actions = random_actions(env.num_envs, env.max_modules, env.module_action_dim, device=env.device)
+    i = itertools.count()
     seconds = measure(lambda: env.step(actions[next(i) % BANK]), ROUNDS, env_steps=worlds, robot_steps=env.num_envs)
     if worlds in _raw_seconds:  # absent when the raw benchmark was deselected
         benchmark.extra_info["ratio_to_raw"] = _raw_seconds[worlds] / seconds
