@@ -28,6 +28,8 @@ PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
 # options a resumed run takes from its config.json's "train" section unless given, with their defaults
 RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0}
+# `m2oe train` on a CPU, with no sizes given: a short real run that ends within minutes (the main job).
+CPU_NUM_ENVS, CPU_ITERATIONS = 8, 60
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -36,8 +38,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--morphs", nargs="+", metavar="MORPH",
                    help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm "
                         "or arm,arm,arm,arm:chain (default: minimal dragon tricycle)")  # fmt: skip
-    p.add_argument("--envs", type=int, help=f"worlds, each holding every morphology (default: {PAPER_NUM_ENVS})")
-    p.add_argument("--iterations", type=int, help="train until this iteration (default: the paper's 10000)")
+    p.add_argument("--envs", type=int, help="worlds, each holding every morphology "
+                   f"(default: the paper's {PAPER_NUM_ENVS} on a GPU, {CPU_NUM_ENVS} on a CPU)")
+    p.add_argument("--iterations", type=int, help="train until this iteration "
+                   f"(default: the paper's 10000 on a GPU, {CPU_ITERATIONS} on a CPU)")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available)")
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
@@ -85,8 +89,16 @@ def run(args: argparse.Namespace) -> int:
         if not config_path.exists():
             raise ValueError(f"--resume {str(args.resume)!r} is not a run directory (no config.json)")
         saved = json.loads(config_path.read_text())
-    opts = _resolve(args, saved)
     device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    on_cpu = torch.device(device).type == "cpu"
+    if on_cpu and not saved:
+        args.envs = CPU_NUM_ENVS if args.envs is None else args.envs
+        args.iterations = CPU_ITERATIONS if args.iterations is None else args.iterations
+    if on_cpu:
+        # The simulator steps on one thread; torch's intra-op threads then fight it and each other
+        # (one thread updated the policy 5-10x faster than two on the 2-core CI machine).
+        torch.set_num_threads(1)
+    opts = _resolve(args, saved)
     dist = from_environment(device)
     device = rank_device(device, dist)
 
