@@ -29,7 +29,10 @@ PAPER_NUM_ENVS = 2048
 # options a resumed run takes from its config.json's "train" section unless given, with their defaults
 RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0}
 # `m2oe train` on a CPU, with no sizes given: a short real run that ends within minutes (the main job).
-CPU_NUM_ENVS, CPU_ITERATIONS = 8, 60
+# It starts with action noise std 0.3 instead of rsl_rl's 1.0: random ±0.5 rad arm targets every
+# 20 ms make the joint-acceleration and -velocity penalties dwarf the tracking terms, and a short
+# run cannot shed them (tests/test_learning.py measures what 30 iterations learn from 0.3).
+CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 8, 60, 0.3
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -42,7 +45,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    f"(default: the paper's {PAPER_NUM_ENVS} on a GPU, {CPU_NUM_ENVS} on a CPU)")
     p.add_argument("--iterations", type=int, help="train until this iteration "
                    f"(default: the paper's 10000 on a GPU, {CPU_ITERATIONS} on a CPU)")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available)")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
+                   f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)")
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
@@ -103,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
     device = rank_device(device, dist)
 
     policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
+    if on_cpu and not saved:
+        policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
     ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
     runner_fields = dict(saved["runner"]) if saved else {}
     runner_fields["seed"] = opts["seed"]
