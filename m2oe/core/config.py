@@ -19,29 +19,29 @@ PolicyKind = Literal["m2oe", "jointmlp", "transformer"]
 POLICY_KINDS: tuple[str, ...] = ("m2oe", "jointmlp", "transformer")
 
 
-def _check(owner: str, name: str, value: Any, ok: bool, expected: str) -> None:
+def check(owner: str, name: str, value: Any, ok: bool, expected: str) -> None:
     if not ok:
         raise ValueError(f"{owner}.{name} = {value!r} is invalid; expected {expected}")
 
 
-def _positive_int(owner: str, name: str, value: Any) -> None:
+def positive_int(owner: str, name: str, value: Any) -> None:
     ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
-    _check(owner, name, value, ok, "a positive integer")
+    check(owner, name, value, ok, "a positive integer")
 
 
-def _positive(owner: str, name: str, value: Any) -> None:
+def positive(owner: str, name: str, value: Any) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
-    _check(owner, name, value, ok, "a number > 0")
+    check(owner, name, value, ok, "a number > 0")
 
 
-def _non_negative(owner: str, name: str, value: Any) -> None:
+def non_negative(owner: str, name: str, value: Any) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0
-    _check(owner, name, value, ok, "a number >= 0")
+    check(owner, name, value, ok, "a number >= 0")
 
 
-def _unit_interval(owner: str, name: str, value: Any) -> None:
+def unit_interval(owner: str, name: str, value: Any) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value <= 1
-    _check(owner, name, value, ok, "a number in [0, 1]")
+    check(owner, name, value, ok, "a number in [0, 1]")
 
 
 def _layer_sizes(owner: str, name: str, value: Any) -> None:
@@ -50,11 +50,11 @@ def _layer_sizes(owner: str, name: str, value: Any) -> None:
         and len(value) >= 1
         and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
     )
-    _check(owner, name, value, ok, "a non-empty tuple of positive integers")
+    check(owner, name, value, ok, "a non-empty tuple of positive integers")
 
 
 def _divides(owner: str, dim_name: str, dim: int, heads_name: str, heads: int) -> None:
-    _check(owner, dim_name, dim, dim % heads == 0, f"a multiple of {heads_name} = {heads}")
+    check(owner, dim_name, dim, dim % heads == 0, f"a multiple of {heads_name} = {heads}")
 
 
 @dataclass
@@ -112,15 +112,15 @@ class PolicyConfig:
                 value = tuple(value)
                 setattr(self, name, value)
             _layer_sizes(o, name, value)
-        _check(o, "kind", self.kind, self.kind in POLICY_KINDS, f"one of {POLICY_KINDS}")
-        _positive(o, "init_noise_std", self.init_noise_std)
-        _positive(o, "gate_init_temperature", self.gate_init_temperature)
+        check(o, "kind", self.kind, self.kind in POLICY_KINDS, f"one of {POLICY_KINDS}")
+        positive(o, "init_noise_std", self.init_noise_std)
+        positive(o, "gate_init_temperature", self.gate_init_temperature)
         for name in (
             "num_experts", "gate_dim", "gate_layers", "gate_heads", "gate_ff_dim",
             "transformer_dim", "transformer_layers", "transformer_heads", "transformer_ff_dim",
             "critic_dim", "critic_layers", "critic_heads", "critic_ff_dim",
         ):  # fmt: skip
-            _positive_int(o, name, getattr(self, name))
+            positive_int(o, name, getattr(self, name))
         _divides(o, "gate_dim", self.gate_dim, "gate_heads", self.gate_heads)
         _divides(o, "transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads)
         _divides(o, "critic_dim", self.critic_dim, "critic_heads", self.critic_heads)
@@ -152,22 +152,22 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         o = "PPOConfig"
-        _positive_int(o, "num_learning_epochs", self.num_learning_epochs)
-        _positive_int(o, "num_mini_batches", self.num_mini_batches)
-        _positive(o, "clip_param", self.clip_param)
-        _unit_interval(o, "gamma", self.gamma)
-        _unit_interval(o, "lam", self.lam)
-        _non_negative(o, "value_loss_coef", self.value_loss_coef)
-        _non_negative(o, "entropy_coef", self.entropy_coef)
-        _non_negative(o, "load_balance_coef", self.load_balance_coef)
-        _positive(o, "learning_rate", self.learning_rate)
-        _positive(o, "max_grad_norm", self.max_grad_norm)
-        _check(o, "use_clipped_value_loss", self.use_clipped_value_loss,
+        positive_int(o, "num_learning_epochs", self.num_learning_epochs)
+        positive_int(o, "num_mini_batches", self.num_mini_batches)
+        positive(o, "clip_param", self.clip_param)
+        unit_interval(o, "gamma", self.gamma)
+        unit_interval(o, "lam", self.lam)
+        non_negative(o, "value_loss_coef", self.value_loss_coef)
+        non_negative(o, "entropy_coef", self.entropy_coef)
+        non_negative(o, "load_balance_coef", self.load_balance_coef)
+        positive(o, "learning_rate", self.learning_rate)
+        positive(o, "max_grad_norm", self.max_grad_norm)
+        check(o, "use_clipped_value_loss", self.use_clipped_value_loss,
                isinstance(self.use_clipped_value_loss, bool), "True or False")  # fmt: skip
-        _check(o, "schedule", self.schedule, self.schedule in ("adaptive", "fixed"), "'adaptive' or 'fixed'")
-        _positive(o, "desired_kl", self.desired_kl)
-        _positive(o, "min_learning_rate", self.min_learning_rate)
-        _check(o, "max_learning_rate", self.max_learning_rate,
+        check(o, "schedule", self.schedule, self.schedule in ("adaptive", "fixed"), "'adaptive' or 'fixed'")
+        positive(o, "desired_kl", self.desired_kl)
+        positive(o, "min_learning_rate", self.min_learning_rate)
+        check(o, "max_learning_rate", self.max_learning_rate,
                isinstance(self.max_learning_rate, (int, float)) and self.max_learning_rate >= self.min_learning_rate,
                f"a number >= min_learning_rate = {self.min_learning_rate}")  # fmt: skip
 
@@ -190,13 +190,13 @@ class RunnerConfig:
 
     def __post_init__(self) -> None:
         o = "RunnerConfig"
-        _positive_int(o, "num_steps_per_env", self.num_steps_per_env)
-        _positive_int(o, "max_iterations", self.max_iterations)
-        _positive_int(o, "save_interval", self.save_interval)
-        _check(o, "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")
-        _check(o, "empirical_normalization", self.empirical_normalization,
+        positive_int(o, "num_steps_per_env", self.num_steps_per_env)
+        positive_int(o, "max_iterations", self.max_iterations)
+        positive_int(o, "save_interval", self.save_interval)
+        check(o, "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")
+        check(o, "empirical_normalization", self.empirical_normalization,
                isinstance(self.empirical_normalization, bool), "True or False")  # fmt: skip
-        _positive_int(o, "episode_window", self.episode_window)
+        positive_int(o, "episode_window", self.episode_window)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

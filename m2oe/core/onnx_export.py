@@ -20,7 +20,7 @@ from pathlib import Path
 import onnx
 import torch
 
-from m2oe.core.checkpoint import _atomic_write
+from m2oe.core.checkpoint import atomic_write
 from m2oe.core.evaluation import InferenceActor, TrainedPolicy
 
 INPUT_NAMES = ("tokens", "general", "mask")
@@ -80,5 +80,5 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
         model.metadata_props.add(key=key, value=value)
     onnx.checker.check_model(model)
     path = Path(path)
-    _atomic_write(path, lambda f: f.write(model.SerializeToString()))
+    atomic_write(path, lambda f: f.write(model.SerializeToString()))
     return path

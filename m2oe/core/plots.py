@@ -25,7 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from m2oe.core.checkpoint import _atomic_write
+from m2oe.core.checkpoint import atomic_write
 from m2oe.core.evaluation import GateRecord
 
 EMA_SPAN = 50
@@ -195,5 +195,5 @@ def save_figure(fig: Figure, path: Path | str, dpi: int = 120) -> Path:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
     path = Path(path)
-    _atomic_write(path, lambda f: f.write(buffer.getvalue()))
+    atomic_write(path, lambda f: f.write(buffer.getvalue()))
     return path

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from m2oe.core.config import _check, _non_negative, _positive, _unit_interval
+from m2oe.core.config import check, non_negative, positive, unit_interval
 from m2oe.morph import JOINTS_PER_MODULE
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(7))
@@ -37,12 +37,12 @@ def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[f
         and (not positive or value[0] > 0)
     )
     expected = "a (low, high) pair of finite numbers with low <= high" + (", low > 0" if positive else "")
-    _check(owner, name, value, ok, expected)
+    check(owner, name, value, ok, expected)
     return (float(value[0]), float(value[1]))
 
 
 def _bool(owner: str, name: str, value: Any) -> None:
-    _check(owner, name, value, isinstance(value, bool), "True or False")
+    check(owner, name, value, isinstance(value, bool), "True or False")
 
 
 def _sub(cls: type, value: Any) -> Any:
@@ -87,14 +87,14 @@ class CommandsConfig:
         for name in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "heading"):
             setattr(self, name, _range(o, name, getattr(self, name)))
         self.resampling_time_s = _range(o, "resampling_time_s", self.resampling_time_s, positive=True)
-        _unit_interval(o, "rel_heading_envs", self.rel_heading_envs)
-        _unit_interval(o, "rel_standing_envs", self.rel_standing_envs)
-        _non_negative(o, "heading_stiffness", self.heading_stiffness)
+        unit_interval(o, "rel_heading_envs", self.rel_heading_envs)
+        unit_interval(o, "rel_standing_envs", self.rel_standing_envs)
+        non_negative(o, "heading_stiffness", self.heading_stiffness)
         if self.fixed_command is not None:
             value = tuple(self.fixed_command) if isinstance(self.fixed_command, list) else self.fixed_command
             ok = isinstance(value, tuple) and len(value) == 3 and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-            _check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
+            check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
             self.fixed_command = tuple(float(v) for v in value)
 
 
@@ -113,7 +113,7 @@ class ObservationNoiseConfig:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _non_negative("ObservationNoiseConfig", f.name, getattr(self, f.name))
+            non_negative("ObservationNoiseConfig", f.name, getattr(self, f.name))
 
 
 @dataclass
@@ -157,7 +157,7 @@ class RewardWeights:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-            _check("RewardWeights", f.name, value, ok, "a finite number")
+            check("RewardWeights", f.name, value, ok, "a finite number")
 
 
 @dataclass
@@ -190,8 +190,8 @@ class RewardsConfig:
         o = "RewardsConfig"
         self.weights = _sub(RewardWeights, self.weights)
         for name in ("lin_vel_sigma", "ang_vel_sigma", "pose_scale"):
-            _positive(o, name, getattr(self, name))
-        _non_negative(o, "contact_threshold", self.contact_threshold)
+            positive(o, name, getattr(self, name))
+        non_negative(o, "contact_threshold", self.contact_threshold)
         if isinstance(self.leg_joints, list):
             self.leg_joints = tuple(self.leg_joints)
         ok = (
@@ -201,9 +201,9 @@ class RewardsConfig:
             and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE
                     for j in self.leg_joints)
         )
-        _check(o, "leg_joints", self.leg_joints, ok,
+        check(o, "leg_joints", self.leg_joints, ok,
                f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")  # fmt: skip
-        _check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
+        check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
         _bool(o, "joint_power_abs", self.joint_power_abs)
 
 
@@ -227,13 +227,13 @@ class TerminationsConfig:
 
     def __post_init__(self) -> None:
         o = "TerminationsConfig"
-        _positive(o, "episode_length_s", self.episode_length_s)
+        positive(o, "episode_length_s", self.episode_length_s)
         tilt = self.max_tilt
         ok = isinstance(tilt, (int, float)) and not isinstance(tilt, bool) and 0 < tilt <= math.pi
-        _check(o, "max_tilt", tilt, ok, "a number in (0, π] rad")
-        _unit_interval(o, "min_height_fraction", self.min_height_fraction)
+        check(o, "max_tilt", tilt, ok, "a number in (0, π] rad")
+        unit_interval(o, "min_height_fraction", self.min_height_fraction)
         _bool(o, "terminate_on_undesired_contact", self.terminate_on_undesired_contact)
-        _non_negative(o, "undesired_contact_force", self.undesired_contact_force)
+        non_negative(o, "undesired_contact_force", self.undesired_contact_force)
 
 
 @dataclass
@@ -252,7 +252,7 @@ class ResetsConfig:
 
     def __post_init__(self) -> None:
         o = "ResetsConfig"
-        _non_negative(o, "joint_pos_noise", self.joint_pos_noise)
+        non_negative(o, "joint_pos_noise", self.joint_pos_noise)
         self.yaw_range = _range(o, "yaw_range", self.yaw_range)
         _bool(o, "random_initial_episode_length", self.random_initial_episode_length)
 
@@ -266,8 +266,8 @@ class ActionsConfig:
     wheel_scale: float = 5.0
 
     def __post_init__(self) -> None:
-        _positive("ActionsConfig", "arm_scale", self.arm_scale)
-        _positive("ActionsConfig", "wheel_scale", self.wheel_scale)
+        positive("ActionsConfig", "arm_scale", self.arm_scale)
+        positive("ActionsConfig", "wheel_scale", self.wheel_scale)
 
 
 @dataclass
@@ -292,4 +292,4 @@ class TaskConfig:
             setattr(self, name, _sub(cls, getattr(self, name)))
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
         ok = isinstance(self.seed, int) and not isinstance(self.seed, bool)
-        _check("TaskConfig", "seed", self.seed, ok, "an integer")
+        check("TaskConfig", "seed", self.seed, ok, "an integer")

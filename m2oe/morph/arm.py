@@ -96,7 +96,7 @@ class ArmSpec:
 ARM = ArmSpec()
 
 
-def _box_inertia(mass: float, size: tuple[float, float, float]) -> Gf.Vec3f:
+def box_inertia(mass: float, size: tuple[float, float, float]) -> Gf.Vec3f:
     x, y, z = size
     return Gf.Vec3f(mass / 12 * (y * y + z * z), mass / 12 * (x * x + z * z), mass / 12 * (x * x + y * y))
 
@@ -108,7 +108,7 @@ def _rod_inertia(mass: float, radius: float, length: float, axis: str) -> Gf.Vec
     return Gf.Vec3f(*(along if a == axis else across for a in "XYZ"))
 
 
-def _define_body(stage: Usd.Stage, path: str, pos: tuple[float, float, float], mass: float,
+def define_body(stage: Usd.Stage, path: str, pos: tuple[float, float, float], mass: float,
                  inertia: Gf.Vec3f, com: tuple[float, float, float]) -> Usd.Prim:
     xform = UsdGeom.Xform.Define(stage, path)
     xform.AddTranslateOp().Set(Gf.Vec3d(*pos))
@@ -123,7 +123,7 @@ def _define_body(stage: Usd.Stage, path: str, pos: tuple[float, float, float], m
     return prim
 
 
-def _collide(gprim: UsdGeom.Gprim, friction_material: Sdf.Path) -> None:
+def collide(gprim: UsdGeom.Gprim, friction_material: Sdf.Path) -> None:
     prim = gprim.GetPrim()
     UsdPhysics.CollisionAPI.Apply(prim)
     from pxr import UsdShade
@@ -146,7 +146,7 @@ def port_rotation(outward: tuple[float, float, float]) -> Gf.Quatf:
     return Gf.Quatf(matrix.ExtractRotation().GetQuat())
 
 
-def _define_port(stage: Usd.Stage, path: str, pos: tuple[float, float, float], rot: Gf.Quatf) -> None:
+def define_port(stage: Usd.Stage, path: str, pos: tuple[float, float, float], rot: Gf.Quatf) -> None:
     """A docking frame: its +z points out of the body it belongs to."""
     port = UsdGeom.Xform.Define(stage, path)
     port.AddTranslateOp().Set(Gf.Vec3d(*pos))
@@ -198,12 +198,12 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     mat_api.CreateRestitutionAttr(0.0)
 
     # wheel module: body and two wheels
-    _define_body(stage, "/Arm/wheel_body", (0, 0, 0), spec.body_mass, _box_inertia(spec.body_mass, spec.body_size), (0, 0, 0))
+    define_body(stage, "/Arm/wheel_body", (0, 0, 0), spec.body_mass, box_inertia(spec.body_mass, spec.body_size), (0, 0, 0))
     box = UsdGeom.Cube.Define(stage, "/Arm/wheel_body/collision")
     box.CreateSizeAttr(1.0)
     box.AddScaleOp().Set(Gf.Vec3f(*spec.body_size))
-    _collide(box, material.GetPath())
-    _define_port(stage, f"/Arm/wheel_body/{PORT_OUT}", (-spec.body_size[0] / 2, 0, 0), port_rotation((-1.0, 0.0, 0.0)))
+    collide(box, material.GetPath())
+    define_port(stage, f"/Arm/wheel_body/{PORT_OUT}", (-spec.body_size[0] / 2, 0, 0), port_rotation((-1.0, 0.0, 0.0)))
 
     wheel_inertia = _rod_inertia(spec.wheel_mass, spec.wheel_radius, spec.wheel_width, "Y")
     joints = "/Arm/joints"
@@ -211,12 +211,12 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     for side, sign in (("left", 1), ("right", -1)):
         path = f"/Arm/wheel_{side}"
         y = sign * spec.wheel_offset
-        _define_body(stage, path, (0, y, 0), spec.wheel_mass, wheel_inertia, (0, 0, 0))
+        define_body(stage, path, (0, y, 0), spec.wheel_mass, wheel_inertia, (0, 0, 0))
         cyl = UsdGeom.Cylinder.Define(stage, f"{path}/collision")
         cyl.CreateRadiusAttr(spec.wheel_radius)
         cyl.CreateHeightAttr(spec.wheel_width)
         cyl.CreateAxisAttr("Y")
-        _collide(cyl, material.GetPath())
+        collide(cyl, material.GetPath())
         joint = _revolute(stage, f"{joints}/wheel_{side}_joint", "/Arm/wheel_body", path, (0, y, 0), (0, 0, 0),
                           Gf.Quatf(1.0), "Y", None)
         _drive(joint, 0.0, spec.wheel_damping, spec.wheel_effort_limit)
@@ -226,7 +226,7 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     for i, link in enumerate(spec.links):
         path = f"/Arm/{link.name}"
         com = (0, 0, link.length / 2)
-        _define_body(stage, path, (0, 0, z[i]), link.mass, _rod_inertia(link.mass, link.radius, link.length, "Z"), com)
+        define_body(stage, path, (0, 0, z[i]), link.mass, _rod_inertia(link.mass, link.radius, link.length, "Z"), com)
         if link.length > 2 * link.radius:
             shape = UsdGeom.Capsule.Define(stage, f"{path}/collision")
             shape.CreateRadiusAttr(link.radius)
@@ -236,8 +236,8 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
             shape = UsdGeom.Sphere.Define(stage, f"{path}/collision")
             shape.CreateRadiusAttr(link.length / 2)
         shape.AddTranslateOp().Set(Gf.Vec3d(*com))
-        _collide(shape, material.GetPath())
-    _define_port(stage, f"/Arm/{spec.links[-1].name}/{PORT_LIMB_END}", (0, 0, spec.links[-1].length), Gf.Quatf(1.0))
+        collide(shape, material.GetPath())
+    define_port(stage, f"/Arm/{spec.links[-1].name}/{PORT_LIMB_END}", (0, 0, spec.links[-1].length), Gf.Quatf(1.0))
 
     # arm joints, once per direction
     vset = root.GetVariantSets().AddVariantSet("jointDirection")

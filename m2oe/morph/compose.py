@@ -28,8 +28,8 @@ from typing import Sequence
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
-from m2oe.morph.arm import (BASE_TO_TIP, JOINT_NAMES, PORT_LIMB_END, PORT_OUT, TIP_TO_BASE, ArmSpec, _box_inertia,
-                            _collide, _define_body, _define_port, port_rotation)
+from m2oe.morph.arm import (BASE_TO_TIP, JOINT_NAMES, PORT_LIMB_END, PORT_OUT, TIP_TO_BASE, ArmSpec, box_inertia,
+                            collide, define_body, define_port, port_rotation)
 from m2oe.morph.kinematics import joint_tree_poses, matrix_to_quat, transform
 from m2oe.morph.modules import module_type
 
@@ -229,17 +229,17 @@ def _roles(topology: str, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, 
 def _define_hub(stage: Usd.Stage, path: str, count: int, material: Sdf.Path) -> list[str]:
     inertia = Gf.Vec3f(*(HUB_MASS * v for v in (
         (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12, (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12, HUB_RADIUS**2 / 2)))
-    _define_body(stage, path, (0, 0, 0), HUB_MASS, inertia, (0, 0, 0))
+    define_body(stage, path, (0, 0, 0), HUB_MASS, inertia, (0, 0, 0))
     cyl = UsdGeom.Cylinder.Define(stage, f"{path}/collision")
     cyl.CreateRadiusAttr(HUB_RADIUS)
     cyl.CreateHeightAttr(HUB_THICKNESS)
     cyl.CreateAxisAttr("Z")
-    _collide(cyl, material)
+    collide(cyl, material)
     ports = []
     for i in range(count):
         a = 2 * math.pi * i / count
         port = f"{path}/port_{i}"
-        _define_port(stage, port, (HUB_RADIUS * math.cos(a), HUB_RADIUS * math.sin(a), 0),
+        define_port(stage, port, (HUB_RADIUS * math.cos(a), HUB_RADIUS * math.sin(a), 0),
                      port_rotation((math.cos(a), math.sin(a), 0.0)))
         ports.append(port)
     return ports
