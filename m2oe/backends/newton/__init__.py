@@ -17,6 +17,12 @@ class NewtonBackend(Backend):
 
     name = "newton"
 
+    def __init__(self, verbose: bool = False) -> None:
+        """``verbose=False`` hides Warp's per-kernel-module load messages (hundreds of lines when a
+        scene compiles; Warp's log level is process-wide), keeping its warnings and errors."""
+        if not verbose:
+            wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+
     def build(self, spec: SceneSpec) -> NewtonScene:
         devices = self.devices()
         if str(wp.get_device(spec.device)) not in devices:
