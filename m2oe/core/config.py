@@ -24,6 +24,10 @@ def check(owner: str, name: str, value: Any, ok: bool, expected: str) -> None:
         raise ValueError(f"{owner}.{name} = {value!r} is invalid; expected {expected}")
 
 
+def integer(owner: str, name: str, value: Any) -> None:
+    check(owner, name, value, isinstance(value, int) and not isinstance(value, bool), "an integer")
+
+
 def positive_int(owner: str, name: str, value: Any) -> None:
     ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
     check(owner, name, value, ok, "a positive integer")
@@ -193,7 +197,7 @@ class RunnerConfig:
         positive_int(o, "num_steps_per_env", self.num_steps_per_env)
         positive_int(o, "max_iterations", self.max_iterations)
         positive_int(o, "save_interval", self.save_interval)
-        check(o, "seed", self.seed, isinstance(self.seed, int) and not isinstance(self.seed, bool), "an integer")
+        integer(o, "seed", self.seed)
         check(o, "empirical_normalization", self.empirical_normalization,
                isinstance(self.empirical_normalization, bool), "True or False")  # fmt: skip
         positive_int(o, "episode_window", self.episode_window)

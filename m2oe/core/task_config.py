@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from m2oe.core.config import check, non_negative, positive, unit_interval
+from m2oe.core.config import check, integer, non_negative, positive, unit_interval
 from m2oe.morph import JOINTS_PER_MODULE
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(7))
@@ -291,5 +291,4 @@ class TaskConfig:
                           ("resets", ResetsConfig), ("actions", ActionsConfig)):  # fmt: skip
             setattr(self, name, _sub(cls, getattr(self, name)))
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
-        ok = isinstance(self.seed, int) and not isinstance(self.seed, bool)
-        check("TaskConfig", "seed", self.seed, ok, "an integer")
+        integer("TaskConfig", "seed", self.seed)
