@@ -65,7 +65,10 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
     """
     builder = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
-    result = builder.add_usd(morphology.stage, root_path=morphology.root_prim, floating=True)
+    # A robot's own links never collide with each other, as in the morphology checks, the
+    # differentiable scene and the MuJoCo plugin.
+    result = builder.add_usd(morphology.stage, root_path=morphology.root_prim, floating=True,
+                             enable_self_collisions=False)
     group = layer_collision_group(layer)
     builder.shape_collision_group = [group if g != 0 else 0 for g in builder.shape_collision_group]
 
