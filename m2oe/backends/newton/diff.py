@@ -37,6 +37,7 @@ import torch
 import warp as wp
 
 from m2oe.backends.base import SceneSpec
+from m2oe.backends.newton.robot import import_robot
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
 
@@ -196,33 +197,22 @@ class DiffRollout:
         self.dt, self.substeps, self.horizon = dt, substeps, horizon
         self.device = torch.device(device)
 
-        builder = newton.ModelBuilder()
-        builder.add_usd(morphology.stage, enable_self_collisions=False)
+        builder, indices = import_robot(morphology, layer=0)
         builder.add_ground_plane(cfg=dataclasses.replace(builder.default_shape_cfg, mu=ground_friction))
-        joint_labels = list(builder.joint_label)
-        joint_ids = [_index(joint_labels, p, "joint") for p in morphology.joint_paths]
-        for j in joint_ids:  # rotor inertia: Featherstone integrates the drives explicitly (see module doc)
-            if builder.joint_type[j] != newton.JointType.REVOLUTE:
-                raise ValueError(f"joint {joint_labels[j]!r} is {builder.joint_type[j]!r}; expected a revolute joint")
-            builder.joint_armature[builder.joint_qd_start[j]] = armature
+        for dof in indices.joint_dofs.ravel():  # rotor inertia: Featherstone integrates the drives explicitly
+            builder.joint_armature[dof] = armature
         with wp.ScopedDevice(device):
             self.model = builder.finalize(requires_grad=True)
         model = self.model
 
         self.body_labels: list[str] = list(model.body_label)
-        self.joint_coords = np.array([model.joint_q_start.numpy()[j] for j in joint_ids]).reshape(-1, JOINTS_PER_MODULE)
-        self.joint_dofs = np.array([model.joint_qd_start.numpy()[j] for j in joint_ids]).reshape(-1, JOINTS_PER_MODULE)
-        self.root_body = _index(self.body_labels, morphology.root_body, "root body")
-        self.ee_bodies = tuple(_index(self.body_labels, m.ee_body, "end-effector body") for m in morphology.modules)
+        self.joint_coords, self.joint_dofs = indices.joint_coords, indices.joint_dofs
+        self.root_coords, self.root_dofs = indices.root_coords, indices.root_dofs  # xyz + quat xyzw; lin + ang
+        self.root_body = indices.root_body
+        self.ee_bodies = tuple(int(b) for b in indices.ee_bodies)
         wheel_bodies = [_index(self.body_labels, w, "wheel body") for m in morphology.modules for w in m.wheel_bodies]
         shape_body = model.shape_body.numpy()
         self.wheel_shapes = np.array([int(np.flatnonzero(shape_body == b)[0]) for b in wheel_bodies]).reshape(-1, 2)
-        free = np.flatnonzero(model.joint_type.numpy() == int(newton.JointType.FREE))
-        if len(free) != 1:
-            raise ValueError(f"morphology {morphology.name!r} imported with {len(free)} free joints; expected 1")
-        q_start, qd_start = model.joint_q_start.numpy()[free[0]], model.joint_qd_start.numpy()[free[0]]
-        self.root_coords = np.arange(q_start, q_start + 7)  # position, quaternion xyzw
-        self.root_dofs = np.arange(qd_start, qd_start + 6)  # linear, then angular velocity
 
         self._default_q = model.joint_q.numpy()
         self._default_q[self.joint_coords] = morphology.default_joint_pos
