@@ -60,7 +60,6 @@ def standing():
     pipeline = newton.CollisionPipeline(model)
     contacts = pipeline.contacts()
     pipeline.collide(state, contacts)
-    n = int(contacts.rigid_contact_count.numpy()[0])
     final = state.body_q.numpy()
     return model, counts, start, np.array(heights), final, _ground_contacts(model, contacts, final)
 

@@ -30,7 +30,7 @@ The 0.725 rad/s velocity limit is authored (``newton:velocityLimit``) but MuJoCo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
