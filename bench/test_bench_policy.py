@@ -14,11 +14,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.env import Observations
-from m2oe.core.policies import build_actor_critic
-from m2oe.core.ppo import PPO
-from m2oe.core.storage import RolloutStorage
+from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.task.env import Observations
+from m2oe.core.learn.policies import build_actor_critic
+from m2oe.core.learn.ppo import PPO
+from m2oe.core.learn.storage import RolloutStorage
 from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, PRESETS
 
 ROUNDS = 20

@@ -11,8 +11,8 @@ import statistics
 
 import pytest
 
-from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.runner import Runner
+from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.runner import Runner
 
 ROUNDS = 3
 

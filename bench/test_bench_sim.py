@@ -15,7 +15,7 @@ import itertools
 
 import torch
 
-from m2oe.core.task_config import ActionsConfig
+from m2oe.core.task.config import ActionsConfig
 from m2oe.morph import JOINTS_PER_MODULE
 
 ROUNDS = 20

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from m2oe.cli import main
-from m2oe.core.evaluation import GateRecord
-from m2oe.core.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
+from m2oe.core.eval.evaluation import GateRecord
+from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
                              query_tsne_figure, save_figure)  # fmt: skip
 
 MORPHS = ["minimal", "dragon", "tricycle"]

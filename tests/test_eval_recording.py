@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom
 
-from m2oe.core.recording import UsdRecording
+from m2oe.core.eval.recording import UsdRecording
 
 
 def poses(morph, frame: int) -> np.ndarray:

@@ -16,12 +16,12 @@ import torch
 from pxr import Usd, UsdGeom
 
 from m2oe.cli import main
-from m2oe.core.config import PPOConfig, RunnerConfig
-from m2oe.core.env import MultiMorphEnv
-from m2oe.core.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_env,
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.task.env import MultiMorphEnv
+from m2oe.core.eval.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_env,
                                   load_trained_policy, write_tables)  # fmt: skip
-from m2oe.core.runner import Runner
-from m2oe.core.task_config import TaskConfig
+from m2oe.core.learn.runner import Runner
+from m2oe.core.task.config import TaskConfig
 from m2oe.morph import morphology_from_string
 from test_eval_metrics import small_policy
 from test_policies import single_thread  # noqa: F401 (autouse fixture)
@@ -122,7 +122,7 @@ def test_joint_mlp_is_evaluated_too(flat_scene, runs):
 def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
     import onnxruntime as ort
 
-    from m2oe.core.onnx_export import export_onnx
+    from m2oe.core.eval.onnx_export import export_onnx
 
     trained = load_trained_policy(runs[kind])
     path = export_onnx(trained, tmp_path / "policy.onnx", batch=4)
@@ -138,8 +138,8 @@ def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
 
 
 def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs, tmp_path):
-    from m2oe.core.play_cli import play
-    from m2oe.core.recording import UsdRecording
+    from m2oe.cli.play import play
+    from m2oe.core.eval.recording import UsdRecording
 
     trained = load_trained_policy(runs["m2oe"])
     env = eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=5))

@@ -8,8 +8,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from m2oe.core.config import PolicyConfig
-from m2oe.core.policies import build_actor_critic, gate_entropy, load_balancing_loss
+from m2oe.core.learn.config import PolicyConfig
+from m2oe.core.learn.policies import build_actor_critic, gate_entropy, load_balancing_loss
 
 KINDS = ("m2oe", "jointmlp", "transformer")
 

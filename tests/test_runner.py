@@ -13,12 +13,12 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-import m2oe.core.train_cli as train_cli
+import m2oe.cli.train as train_cli
 from m2oe.cli import main
-from m2oe.core.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
-from m2oe.core.config import PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.distributed import Distributed
-from m2oe.core.runner import Runner
+from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
+from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.distributed import Distributed
+from m2oe.core.learn.runner import Runner
 from test_policies import single_thread  # noqa: F401 (autouse fixture)
 
 

@@ -9,14 +9,14 @@ import math
 import pytest
 import torch
 
-from m2oe.core import observations as obs
-from m2oe.core import rewards as rw
-from m2oe.core.commands import VelocityCommand
-from m2oe.core.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
-from m2oe.core.task_config import (CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
+from m2oe.core.task import observations as obs
+from m2oe.core.task import rewards as rw
+from m2oe.core.task.commands import VelocityCommand
+from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
+from m2oe.core.task.config import (CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
                                    TerminationsConfig)
-from m2oe.core.task_state import MorphologyBatch, RobotState, TaskState
-from m2oe.core.terminations import compute_terminations
+from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.task.terminations import compute_terminations
 
 CFG = RewardsConfig()
 

@@ -26,8 +26,8 @@ import torch
 from pxr import Usd, UsdGeom
 
 from m2oe.backends import SceneSpec, TerrainSpec, load
-from m2oe.core.task_config import TaskConfig
-from m2oe.core.train_cli import build_env
+from m2oe.core.task.config import TaskConfig
+from m2oe.cli.train import build_env
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)

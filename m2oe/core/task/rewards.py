@@ -1,8 +1,8 @@
 """Table II's reward terms, one small function each, in the style of Isaac Lab's MDP terms.
 
-Every term maps a :class:`~m2oe.core.task_state.TaskState` (and the :class:`RewardsConfig` that
+Every term maps a :class:`~m2oe.core.task.state.TaskState` (and the :class:`RewardsConfig` that
 holds the parameters Table II leaves open) to an unweighted ``[E]`` value; :func:`compute_rewards`
-weights them by :class:`~m2oe.core.task_config.RewardWeights` and multiplies by the control dt,
+weights them by :class:`~m2oe.core.task.config.RewardWeights` and multiplies by the control dt,
 as Isaac Lab's reward manager does.  Velocities are the root body's, in the root frame (what the
 policy observes, Table II's ``v_obs``); padded modules never contribute.
 
@@ -16,8 +16,8 @@ from typing import Callable
 
 import torch
 
-from m2oe.core.task_config import RewardsConfig, RewardWeights
-from m2oe.core.task_state import TaskState
+from m2oe.core.task.config import RewardsConfig, RewardWeights
+from m2oe.core.task.state import TaskState
 
 RewardTerm = Callable[[TaskState, RewardsConfig], torch.Tensor]
 

@@ -2,7 +2,7 @@
 
 Training is group-based: the env holds every morphology, one rollout batch holds all of them,
 and one PPO update serves them all.  Every metric is also reported per morphology, read off the
-env's ``morph_ids``.  The runner takes any env with the :class:`m2oe.core.env.MultiMorphEnv`
+env's ``morph_ids``.  The runner takes any env with the :class:`m2oe.core.task.env.MultiMorphEnv`
 interface; it never touches a simulator.
 
 A run directory holds ``config.json``, ``progress.csv`` (one row per iteration), TensorBoard
@@ -20,6 +20,8 @@ import io
 import json
 import math
 import random
+import signal
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -29,21 +31,22 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from m2oe.core.checkpoint import (
+from m2oe.core.learn.checkpoint import (
     atomic_torch_save,
     atomic_write_text,
     capture_rng_state,
     check_compatible,
     checkpoint_path,
     load_checkpoint,
+    prune_checkpoints,
     restore_rng_state,
 )
-from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, to_dict
-from m2oe.core.distributed import Distributed
-from m2oe.core.normalizer import ObservationNormalizer
-from m2oe.core.policies import build_actor_critic, gate_entropy
-from m2oe.core.ppo import PPO
-from m2oe.core.storage import RolloutStorage
+from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, to_dict
+from m2oe.core.learn.distributed import Distributed
+from m2oe.core.learn.normalizer import ObservationNormalizer
+from m2oe.core.learn.policies import build_actor_critic, gate_entropy
+from m2oe.core.learn.ppo import PPO
+from m2oe.core.learn.storage import RolloutStorage
 
 OBS_FIELDS = ("tokens", "general", "mask", "critic")
 REPORT_METRICS = ("return", "length", "lin_vel_mae", "ang_vel_mae")
@@ -63,6 +66,32 @@ def _to_cpu(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return type(obj)(_to_cpu(v) for v in obj)
     return obj
+
+
+class StopSignals:
+    """While active, SIGINT and SIGTERM ask the training loop to stop after the current iteration
+    (``received`` names the signal) instead of raising inside a simulator call; a second SIGINT
+    raises ``KeyboardInterrupt`` as usual.  Outside the main thread it does nothing."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.received = signal.Signals(signum).name
+        print(f"\n{self.received}: stopping after this iteration (checkpoint and report follow)", flush=True)
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
 
 
 class MorphologyStatistics:
@@ -236,6 +265,7 @@ class Runner:
         self.extra_config = extra_config or {}
         self.csv = CsvLog(self.run_dir / "progress.csv") if self.run_dir is not None else None
         self.writer: Any = None  # TensorBoard's SummaryWriter, opened by learn() on the main rank
+        self.stop_reason: str | None = None  # why the last learn() ended early, if it did
 
     # --- the loop -----------------------------------------------------------------------------
     def _normalized(self, obs: Any, update: bool) -> Any:
@@ -300,34 +330,60 @@ class Runner:
         metrics.update(merged_episode_means(self.dist.all_gather_object(self.stats.state_dict()), self.morph_names))
         return metrics
 
-    def learn(self, max_iterations: int | None = None) -> list[dict[str, Any]]:
+    def learn(self, max_iterations: int | None = None, max_minutes: float | None = None) -> list[dict[str, Any]]:
         """Train until iteration ``max_iterations`` (default: the config's), from wherever the run
         is (a resumed run continues); checkpoints every ``save_interval`` iterations and at the end.
-        Returns the metrics of every iteration this call ran."""
+
+        The run also ends, cleanly, after the iteration during which ``max_minutes`` of wall-clock
+        time have passed, or after the iteration during which SIGINT (Ctrl-C) or SIGTERM arrived:
+        it then writes a checkpoint and the report as at the end, so ``--resume`` continues it.
+        A second Ctrl-C interrupts at once.  Returns the metrics of every iteration this call ran.
+        """
         target = max_iterations if max_iterations is not None else self.cfg.max_iterations
         main = self.dist.is_main and self.run_dir is not None
         if main:
             self._open_logs()
             print(self.parameter_summary())
+        deadline = None if max_minutes is None else time.monotonic() + 60.0 * max_minutes
         bar = tqdm(total=target, initial=self.iteration, disable=not self.dist.is_main, desc="train", unit="it")
         rows: list[dict[str, Any]] = []
-        while self.iteration < target:
-            metrics = self.iterate()
-            rows.append(metrics)
-            if main:
-                self._log(metrics)
-            returns = [metrics.get(f"episode/return/{m}", math.nan) for m in self.morph_names]
-            bar.set_postfix({m: f"{r:.2f}" for m, r in zip(self.morph_names, returns)}, refresh=False)
-            bar.update(1)
-            if self.run_dir is not None and (
-                self.iteration % self.cfg.save_interval == 0 or self.iteration == target
-            ):
-                self.save(checkpoint_path(self.run_dir, self.iteration))
+        self.stop_reason = None
+        with StopSignals() as signals:
+            while self.iteration < target:
+                metrics = self.iterate()
+                rows.append(metrics)
+                if main:
+                    self._log(metrics)
+                returns = [metrics.get(f"rollout/reward/{m}", math.nan) for m in self.morph_names]
+                bar.set_postfix({m: f"{r:.3f}" for m, r in zip(self.morph_names, returns)}, refresh=False)
+                bar.update(1)
+                self.stop_reason = self._stop_reason(signals, deadline, max_minutes)
+                end = self.iteration == target or self.stop_reason is not None
+                if self.run_dir is not None and (self.iteration % self.cfg.save_interval == 0 or end):
+                    self.save(checkpoint_path(self.run_dir, self.iteration))
+                    if self.dist.is_main:
+                        prune_checkpoints(self.run_dir, self.cfg.keep_checkpoints)
+                if self.stop_reason is not None:
+                    break
         bar.close()
+        if self.stop_reason is not None and self.dist.is_main:
+            print(f"stopped after iteration {self.iteration}: {self.stop_reason}")
         if main:
             self.writer.close()
             self.write_report()
         return rows
+
+    def _stop_reason(self, signals: "StopSignals", deadline: float | None, max_minutes: float | None) -> str | None:
+        """Why to stop after this iteration (agreed by every rank), or None to go on."""
+        local = signals.received is not None or (deadline is not None and time.monotonic() >= deadline)
+        flag = torch.tensor(float(local), device=self.device)
+        if float(self.dist.all_reduce_sum(flag)) == 0.0:
+            return None
+        if signals.received is not None:
+            return f"{signals.received} received"
+        if deadline is not None and time.monotonic() >= deadline:
+            return f"--max-minutes {max_minutes:g} reached"
+        return "another rank asked to stop"
 
     # --- logging ------------------------------------------------------------------------------
     def parameter_summary(self) -> str:

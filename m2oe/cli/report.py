@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from m2oe.core.eval_cli import DEFAULTS, add_protocol_arguments, default_device
+from m2oe.cli.eval import DEFAULTS, add_protocol_arguments, default_device
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,8 +32,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.evaluation import EvalProtocol, build_evaluation_env, evaluate, load_trained_policy
-    from m2oe.core.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
+    from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate, load_trained_policy
+    from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
                                  query_tsne_figure, save_figure)  # fmt: skip
 
     runs = [load_run(r) for r in args.runs]

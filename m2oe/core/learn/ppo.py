@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import torch
 
-from m2oe.core.config import PPOConfig
-from m2oe.core.distributed import Distributed
-from m2oe.core.policies import ActorCritic, PolicyEvaluation, load_balancing_loss
-from m2oe.core.storage import Batch, RolloutStorage
+from m2oe.core.learn.config import PPOConfig
+from m2oe.core.learn.distributed import Distributed
+from m2oe.core.learn.policies import ActorCritic, PolicyEvaluation, load_balancing_loss
+from m2oe.core.learn.storage import Batch, RolloutStorage
 
 
 def gaussian_kl(

@@ -1,7 +1,7 @@
 """``m2oe train``: build the scene and the env, then hand them to the runner.
 
 This is glue only: the scene comes from ``m2oe.backends.load(name).build(SceneSpec(...))``, the
-env is :class:`m2oe.core.env.MultiMorphEnv`, and :class:`m2oe.core.runner.Runner` does the rest.
+env is :class:`m2oe.core.task.env.MultiMorphEnv`, and :class:`m2oe.core.learn.runner.Runner` does the rest.
 Under ``torchrun`` every rank builds its own scene (seeded by rank) on its own GPU.
 
 ``--resume RUN_DIR`` continues the run in ``RUN_DIR`` from its latest checkpoint.  Options not
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -20,9 +21,9 @@ from typing import Any
 
 import torch
 
-from m2oe.core.checkpoint import latest_checkpoint
-from m2oe.core.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
-from m2oe.core.distributed import Distributed, from_environment, rank_device
+from m2oe.core.learn.checkpoint import checkpoint_path, latest_checkpoint
+from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
+from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -52,6 +53,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     p.add_argument("--save-every", type=int, metavar="N", help="checkpoint every N iterations (default: 50)")
+    p.add_argument("--keep-checkpoints", type=int, metavar="K",
+                   help="keep only the K newest checkpoints (default: 0, keep every one)")
+    p.add_argument("--max-minutes", type=float, metavar="M",
+                   help="stop cleanly (checkpoint and report) after the iteration that crosses M minutes of "
+                        "training; Ctrl-C and SIGTERM stop the same way (default: no limit)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -59,7 +65,7 @@ def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_
     """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, load
-    from m2oe.core.env import MultiMorphEnv
+    from m2oe.core.task.env import MultiMorphEnv
     from m2oe.morph import morphology_from_string
 
     morphologies = [morphology_from_string(m) for m in morphs]
@@ -84,9 +90,11 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
-    from m2oe.core.runner import Runner
-    from m2oe.core.task_config import TaskConfig
+    from m2oe.core.learn.runner import Runner
+    from m2oe.core.task.config import TaskConfig
 
+    if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
+        raise ValueError(f"--max-minutes {args.max_minutes!r} is invalid; expected a number of minutes > 0")
     saved: dict[str, Any] = {}
     if args.resume is not None:
         config_path = args.resume / "config.json"
@@ -116,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
         runner_fields["max_iterations"] = args.iterations
     if args.save_every is not None:
         runner_fields["save_interval"] = args.save_every
+    if args.keep_checkpoints is not None:
+        runner_fields["keep_checkpoints"] = args.keep_checkpoints
     runner_cfg = from_dict(RunnerConfig, runner_fields)
 
     run_dir = _run_dir(args, opts["policy"], dist)
@@ -130,7 +140,11 @@ def run(args: argparse.Namespace) -> int:
             runner.load(checkpoint)
             if dist.is_main:
                 print(f"resuming {run_dir} from {checkpoint.name} (iteration {runner.iteration})")
-        runner.learn()
+        if dist.is_main:
+            print(f"run directory: {run_dir}")
+        runner.learn(max_minutes=args.max_minutes)
+        if dist.is_main:
+            print(f"checkpoint: {checkpoint_path(run_dir, runner.iteration)}")
     finally:
         env.close()
         dist.shutdown()

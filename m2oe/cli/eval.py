@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from m2oe.core.evaluation import EvalProtocol
+from m2oe.core.eval.evaluation import EvalProtocol
 
 DEFAULTS = EvalProtocol()
 
@@ -48,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.evaluation import (evaluate, evaluation_env, evaluation_scene, load_trained_policy, table_markdown,
+    from m2oe.core.eval.evaluation import (evaluate, evaluation_env, evaluation_scene, load_trained_policy, table_markdown,
                                       write_tables)  # fmt: skip
 
     protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)

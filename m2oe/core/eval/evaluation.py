@@ -37,11 +37,11 @@ from typing import Any, Iterator
 import numpy as np
 import torch
 
-from m2oe.core.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint
-from m2oe.core.config import PolicyConfig, from_dict
-from m2oe.core.normalizer import ObservationNormalizer
-from m2oe.core.policies import ActorCritic, ActorOutput, build_actor_critic
-from m2oe.core.task_config import TaskConfig
+from m2oe.core.learn.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint
+from m2oe.core.learn.config import PolicyConfig, from_dict
+from m2oe.core.learn.normalizer import ObservationNormalizer
+from m2oe.core.learn.policies import ActorCritic, ActorOutput, build_actor_critic
+from m2oe.core.task.config import TaskConfig
 
 PAPER_COMMAND = (0.8, 0.0, 0.0)
 """``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
@@ -74,7 +74,7 @@ class InferenceActor(torch.nn.Module):
     """The deployed policy: raw observations in, the actor's output (its mean is the action) out.
 
     It normalizes the observations as training did (the actor's half of
-    :class:`~m2oe.core.normalizer.ObservationNormalizer`: tokens and general obs; padded tokens
+    :class:`~m2oe.core.learn.normalizer.ObservationNormalizer`: tokens and general obs; padded tokens
     zero) and pads a JointMLP's input to the module count it was trained for (its input size is
     fixed), cutting the actions back.  Evaluation, ``m2oe play`` and the ONNX export all run this.
     """
@@ -252,9 +252,9 @@ def evaluation_scene(
 
 
 def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -> Any:
-    """A fresh :class:`~m2oe.core.env.MultiMorphEnv` on ``scene`` with the policy's training task
+    """A fresh :class:`~m2oe.core.task.env.MultiMorphEnv` on ``scene`` with the policy's training task
     under the protocol; every policy evaluated on one scene starts from the same random streams."""
-    from m2oe.core.env import MultiMorphEnv
+    from m2oe.core.task.env import MultiMorphEnv
 
     if trained.task is None:
         print(f"note: no config.json beside {trained.path}; evaluating with the default task configuration")

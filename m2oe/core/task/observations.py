@@ -1,6 +1,6 @@
 """Table I's observations as named terms: 33 values per module and 12 general ones.
 
-Each term is a function of a :class:`~m2oe.core.task_state.TaskState`, in Isaac Lab's style; the
+Each term is a function of a :class:`~m2oe.core.task.state.TaskState`, in Isaac Lab's style; the
 lists :data:`MODULE_TERMS` and :data:`GENERAL_TERMS` fix their order.  Frames:
 
 * joint terms are in joint space, the module's nine joints in the order of
@@ -10,7 +10,7 @@ lists :data:`MODULE_TERMS` and :data:`GENERAL_TERMS` fix their order.  Frames:
 * the command is ``(v_x, v_y)`` in the root frame and ``ω_z`` about z;
 * the last action is the raw policy output the module received at the previous step.
 
-Optional uniform noise (:class:`~m2oe.core.task_config.ObservationNoiseConfig`) is applied to the
+Optional uniform noise (:class:`~m2oe.core.task.config.ObservationNoiseConfig`) is applied to the
 actor's observation only; the privileged critic observation is exact.
 """
 
@@ -21,9 +21,9 @@ from typing import Callable
 
 import torch
 
-from m2oe.core.math_utils import wrap_to_pi
-from m2oe.core.task_config import ObservationNoiseConfig
-from m2oe.core.task_state import TaskState
+from m2oe.core.task.math_utils import wrap_to_pi
+from m2oe.core.task.config import ObservationNoiseConfig
+from m2oe.core.task.state import TaskState
 from m2oe.morph import GENERAL_OBS_DIM, MODULE_OBS_DIM
 
 CRITIC_OBS_DIM = GENERAL_OBS_DIM + 1

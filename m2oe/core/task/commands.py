@@ -12,8 +12,8 @@ import dataclasses
 
 import torch
 
-from m2oe.core.math_utils import wrap_to_pi
-from m2oe.core.task_config import CommandsConfig
+from m2oe.core.task.math_utils import wrap_to_pi
+from m2oe.core.task.config import CommandsConfig
 
 
 class VelocityCommand:

@@ -6,7 +6,7 @@ adaptive schedule at a desired KL of 0.01, 24 steps per env).  A bad value raise
 at construction, naming the field, the value and what was expected, so a typo on the command line
 fails before a scene is built.
 
-Task configuration (commands, rewards, terminations) lives in :mod:`m2oe.core.task_config`.
+Task configuration (commands, rewards, terminations) lives in :mod:`m2oe.core.task.config`.
 """
 
 from __future__ import annotations
@@ -15,37 +15,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from m2oe.core.validation import check, integer, non_negative, positive, positive_int, unit_interval
+
 PolicyKind = Literal["m2oe", "jointmlp", "transformer"]
 POLICY_KINDS: tuple[str, ...] = ("m2oe", "jointmlp", "transformer")
-
-
-def check(owner: str, name: str, value: Any, ok: bool, expected: str) -> None:
-    if not ok:
-        raise ValueError(f"{owner}.{name} = {value!r} is invalid; expected {expected}")
-
-
-def integer(owner: str, name: str, value: Any) -> None:
-    check(owner, name, value, isinstance(value, int) and not isinstance(value, bool), "an integer")
-
-
-def positive_int(owner: str, name: str, value: Any) -> None:
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
-    check(owner, name, value, ok, "a positive integer")
-
-
-def positive(owner: str, name: str, value: Any) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
-    check(owner, name, value, ok, "a number > 0")
-
-
-def non_negative(owner: str, name: str, value: Any) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0
-    check(owner, name, value, ok, "a number >= 0")
-
-
-def unit_interval(owner: str, name: str, value: Any) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value <= 1
-    check(owner, name, value, ok, "a number in [0, 1]")
 
 
 def _layer_sizes(owner: str, name: str, value: Any) -> None:
@@ -182,7 +155,8 @@ class RunnerConfig:
 
     ``empirical_normalization`` keeps running statistics of the observations and normalizes the
     policy's inputs with them (saved in checkpoints); ``episode_window`` is how many recent
-    episodes of each morphology the logged episode metrics average over.
+    episodes of each morphology the logged episode metrics average over; ``keep_checkpoints``
+    keeps only that many of the newest checkpoints (0: keep every one).
     """
 
     num_steps_per_env: int = 24
@@ -191,6 +165,7 @@ class RunnerConfig:
     seed: int = 0
     empirical_normalization: bool = True
     episode_window: int = 100
+    keep_checkpoints: int = 0
 
     def __post_init__(self) -> None:
         o = "RunnerConfig"
@@ -201,6 +176,8 @@ class RunnerConfig:
         check(o, "empirical_normalization", self.empirical_normalization,
                isinstance(self.empirical_normalization, bool), "True or False")  # fmt: skip
         positive_int(o, "episode_window", self.episode_window)
+        integer(o, "keep_checkpoints", self.keep_checkpoints)
+        check(o, "keep_checkpoints", self.keep_checkpoints, self.keep_checkpoints >= 0, "an integer >= 0")
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

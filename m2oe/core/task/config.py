@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from m2oe.core.config import check, integer, non_negative, positive, unit_interval
+from m2oe.core.validation import check, integer, non_negative, positive, unit_interval
 from m2oe.morph import JOINTS_PER_MODULE
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(7))
@@ -69,7 +69,7 @@ class CommandsConfig:
     wheeled Moonbot can only move sideways by first turning; widen it to train lateral commands.
 
     ``fixed_command`` ``(v_x, v_y, heading)`` replaces sampling for evaluation (also settable with
-    :meth:`m2oe.core.env.MultiMorphEnv.set_fixed_command`).
+    :meth:`m2oe.core.task.env.MultiMorphEnv.set_fixed_command`).
     """
 
     lin_vel_x: tuple[float, float] = (-1.0, 1.0)
@@ -121,7 +121,7 @@ class ObservationsConfig:
     """Table I observations; noise and a privileged critic observation are off unless asked for.
 
     ``privileged_critic`` gives the critic the noise-free general observation and the root height
-    relative to the morphology's standing height (13 values, :func:`m2oe.core.observations.critic_observation`).
+    relative to the morphology's standing height (13 values, :func:`m2oe.core.task.observations.critic_observation`).
     """
 
     add_noise: bool = False
@@ -137,7 +137,7 @@ class ObservationsConfig:
 
 @dataclass
 class RewardWeights:
-    """Table II's weights, one per term of :data:`m2oe.core.rewards.REWARD_TERMS`.  A zero weight
+    """Table II's weights, one per term of :data:`m2oe.core.task.rewards.REWARD_TERMS`.  A zero weight
     switches its term off (it is then neither computed nor reported)."""
 
     track_lin_vel_xy: float = 6.0
@@ -163,7 +163,7 @@ class RewardWeights:
 @dataclass
 class RewardsConfig:
     """Table II's weights and the parameters the table leaves open (each documented at its term in
-    :mod:`m2oe.core.rewards`).  Every term is multiplied by the control dt, as Isaac Lab's reward
+    :mod:`m2oe.core.task.rewards`).  Every term is multiplied by the control dt, as Isaac Lab's reward
     manager does, so weights mean "per second" and returns do not depend on the control rate.
 
     * ``lin_vel_sigma``/``ang_vel_sigma``: σ of the tracking kernels; Isaac Lab's σ² = 0.25.

@@ -3,7 +3,7 @@
 Rows ``[g·N, (g+1)·N)`` of every tensor are the ``N`` envs of the scene's group ``g``, so a
 Minimal env and a Tricycle env are rows of the same ``[E_total, M_max, …]`` tensors, told apart by
 the module mask and ``morph_ids`` (the paper's group-based training).  Each step gathers the
-groups into one padded :class:`~m2oe.core.task_state.TaskState`; observations, rewards and
+groups into one padded :class:`~m2oe.core.task.state.TaskState`; observations, rewards and
 terminations are batched functions of it, with no per-env Python loop.
 
 Module order: at every reset each env draws a permutation of its real modules (padding stays at
@@ -26,13 +26,13 @@ from typing import Any
 import torch
 
 from m2oe.backends.base import Scene
-from m2oe.core.commands import VelocityCommand
-from m2oe.core.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
-from m2oe.core.observations import critic_observation, general_observation, module_observation
-from m2oe.core.rewards import compute_rewards
-from m2oe.core.task_config import ARM_JOINTS, TaskConfig
-from m2oe.core.task_state import MorphologyBatch, RobotState, TaskState
-from m2oe.core.terminations import Terminations, compute_terminations
+from m2oe.core.task.commands import VelocityCommand
+from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
+from m2oe.core.task.observations import critic_observation, general_observation, module_observation
+from m2oe.core.task.rewards import compute_rewards
+from m2oe.core.task.config import ARM_JOINTS, TaskConfig
+from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.task.terminations import Terminations, compute_terminations
 from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM
 
 _MODULE_FIELDS = {"joint_pos": 9, "joint_vel": 9, "joint_torque": 9, "module_base_pos_b": 3, "ee_pos_b": 3}

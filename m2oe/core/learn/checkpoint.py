@@ -18,7 +18,7 @@ from typing import Any, Callable, IO
 import numpy as np
 import torch
 
-from m2oe.core.config import PolicyConfig, from_dict
+from m2oe.core.learn.config import PolicyConfig, from_dict
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
 
@@ -60,12 +60,25 @@ def checkpoint_path(run_dir: Path | str, iteration: int) -> Path:
     return Path(run_dir) / f"model_{iteration:06d}.pt"
 
 
+def checkpoints(run_dir: Path | str) -> list[Path]:
+    """Every ``model_<iteration>.pt`` in ``run_dir``, oldest iteration first."""
+    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_PATTERN.search(p.name))]
+    return [p for _, p in sorted(found)]
+
+
 def latest_checkpoint(run_dir: Path | str) -> Path:
     """The checkpoint of the highest iteration in ``run_dir``."""
-    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_PATTERN.search(p.name))]
+    found = checkpoints(run_dir)
     if not found:
         raise ValueError(f"no checkpoint (model_<iteration>.pt) in run directory {str(run_dir)!r}")
-    return max(found)[1]
+    return found[-1]
+
+
+def prune_checkpoints(run_dir: Path | str, keep: int) -> None:
+    """Delete all but the ``keep`` newest checkpoints (``keep`` 0: delete none)."""
+    if keep > 0:
+        for old in checkpoints(run_dir)[:-keep]:
+            old.unlink(missing_ok=True)
 
 
 def capture_rng_state() -> dict[str, Any]:

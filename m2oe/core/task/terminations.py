@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
-from m2oe.core.task_config import TerminationsConfig
-from m2oe.core.task_state import TaskState
+from m2oe.core.task.config import TerminationsConfig
+from m2oe.core.task.state import TaskState
 
 
 @dataclass

@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from m2oe.core.eval_cli import add_protocol_arguments, default_device
+from m2oe.cli.eval import add_protocol_arguments, default_device
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -38,7 +38,7 @@ def first_env_poses(env: Any) -> dict[str, Any]:
 def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[Any]:
     """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to
     ``recording`` after each step; returns the per-morphology tracking results."""
-    from m2oe.core.evaluation import TrackingStatistics, rollout
+    from m2oe.core.eval.evaluation import TrackingStatistics, rollout
 
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     for step in rollout(env, trained, num_steps):
@@ -49,15 +49,15 @@ def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.evaluation import EvalProtocol, build_evaluation_env, load_trained_policy
-    from m2oe.core.recording import UsdRecording, check_recording_path
+    from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, load_trained_policy
+    from m2oe.core.eval.recording import UsdRecording, check_recording_path
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it
     device = default_device(args.device)
     trained = load_trained_policy(args.checkpoint, device)
     if args.export_onnx is not None:
-        from m2oe.core.onnx_export import export_onnx
+        from m2oe.core.eval.onnx_export import export_onnx
 
         print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
         if args.record is None:

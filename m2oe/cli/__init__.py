@@ -12,13 +12,13 @@ import sys
 
 # (module, ...) in the order ``m2oe --help`` lists them.
 SUBCOMMAND_MODULES = (
-    "m2oe.morph.cli",
-    "m2oe.backends.cli",
-    "m2oe.core.train_cli",
-    "m2oe.core.eval_cli",
-    "m2oe.core.report_cli",
-    "m2oe.core.play_cli",
-    "m2oe.calibrate",
+    "m2oe.cli.compose",
+    "m2oe.cli.backends",
+    "m2oe.cli.train",
+    "m2oe.cli.eval",
+    "m2oe.cli.report",
+    "m2oe.cli.play",
+    "m2oe.cli.calibrate",
 )
 
 
