@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from m2oe.morph.compose import PRESET_MODULES, PRESETS, TOPOLOGIES, compose
+from m2oe.morph.compose import PRESET_MODULES, PRESETS, TOPOLOGIES, check_usd_output, compose
 from m2oe.morph.modules import MODULE_TYPES
 
 
@@ -22,9 +22,10 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if not args.modules:
         raise ValueError("name the modules to compose (e.g. 'm2oe compose arm arm arm -o tricycle.usda'), or use --list")
+    if args.output is not None:
+        check_usd_output(args.output)  # a bad -o is refused before anything is composed
     morphology = compose(args.modules, args.topology, args.name)
-    out = args.output or f"{morphology.name}.usda"
-    morphology.save(out)
+    out = morphology.save(f"{morphology.name}.usda" if args.output is None else args.output, flatten=args.flatten)
     print(f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {morphology.obs_dim}, "
           f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}")
     return 0
@@ -35,6 +36,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("modules", nargs="*", help="module type names, e.g. arm arm arm")
     p.add_argument("--topology", choices=TOPOLOGIES, help="default: 1 module single, 2 chain, 3+ star")
     p.add_argument("--name", help="morphology name (default: the preset's, or e.g. star4_arm)")
-    p.add_argument("-o", "--output", help="output .usda/.usd path (default: <name>.usda)")
+    p.add_argument("-o", "--output", help="output .usda, .usdc or .usd path (default: <name>.usda)")
+    p.add_argument("--flatten", action="store_true",
+                   help="write one self-contained stage (default: module assets stay references, by relative path)")
     p.add_argument("--list", action="store_true", help="list module types, presets and topologies")
     p.set_defaults(func=_run)

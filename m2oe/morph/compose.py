@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdUtils
 
 from m2oe.morph.arm import (BASE_TO_TIP, JOINT_NAMES, PORT_LIMB_END, PORT_OUT, TIP_TO_BASE, ArmSpec,
                             collide, define_body, define_port, port_rotation)
@@ -119,19 +119,81 @@ class Morphology:
         feet = set(self.foot_bodies)
         return tuple(b for b in self.body_paths if b not in feet)
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the stage as ``.usda``/``.usd`` atomically; module references stay references."""
-        path = Path(path)
+    def __eq__(self, other: object) -> bool:
+        """Same content: the same authored stage (which encodes the name, the modules, the
+        topology and every pose), whether composed now or taken from a preset."""
+        if not isinstance(other, Morphology):
+            return NotImplemented
+        return (self.name, self.module_types, self.topology) == (other.name, other.module_types, other.topology) \
+            and self.stage.GetRootLayer().ExportToString() == other.stage.GetRootLayer().ExportToString()
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.module_types, self.topology))
+
+    def __repr__(self) -> str:
+        return (f"Morphology({self.name!r}, modules={list(self.module_types)}, topology={self.topology!r}, "
+                f"obs_dim={self.obs_dim}, action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)")
+
+    def save(self, path: str | os.PathLike, flatten: bool = False) -> Path:
+        """Write the stage to ``path`` (``.usda`` text, ``.usdc`` binary, ``.usd`` either) atomically.
+
+        Module references point to their assets by paths relative to ``path``, so the file and the
+        assets can move together; ``flatten=True`` writes one self-contained stage instead (no
+        references, variants resolved), which opens on any machine.  The file gets the process's
+        normal umask mode.  Refused with a ``ValueError`` before anything is written: another
+        extension, a missing or unwritable directory, a directory or a read-only file as target.
+        """
+        path = check_usd_output(path)
+        if flatten:
+            layer = self.stage.Flatten()
+        else:
+            layer = Sdf.Layer.CreateAnonymous(".usda")
+            layer.TransferContent(self.stage.GetRootLayer())
+            UsdUtils.ModifyAssetPaths(layer, lambda asset: _relative_asset_path(asset, path.parent))
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
         os.close(fd)
         try:
-            if not self.stage.GetRootLayer().Export(tmp):
-                raise OSError(f"could not write {path}")
+            if not layer.Export(tmp):
+                raise OSError(f"USD could not write {path}")
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
         return path
+
+
+USD_EXTENSIONS = (".usda", ".usd", ".usdc")
+
+
+def check_usd_output(path: str | os.PathLike) -> Path:
+    """``path`` as a :class:`Path` if a USD layer can be written there, else a one-line ``ValueError``
+    naming it: checked before any work is spent on what would be written."""
+    given = os.fspath(path)
+    path = Path(path)
+    if not given or path.suffix not in USD_EXTENSIONS:
+        raise ValueError(f"output path {given!r} must end in one of {', '.join(USD_EXTENSIONS)}")
+    if path.is_dir():
+        raise ValueError(f"output path {given!r} is a directory; expected a file name such as {str(path / 'robot.usda')!r}")
+    directory = path.parent
+    if not directory.is_dir():
+        raise ValueError(f"output directory {str(directory)!r} of {given!r} does not exist; create it first")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"output directory {str(directory)!r} of {given!r} is not writable")
+    if path.exists() and not (os.access(path, os.W_OK) and path.stat().st_mode & 0o222):  # root passes access()
+        raise ValueError(f"output file {given!r} is read-only; remove it or choose another path")
+    return path
+
+
+def _relative_asset_path(asset: str, directory: Path) -> str:
+    """An absolute asset path rewritten relative to ``directory`` (``./`` or ``../`` anchored, as
+    USD reads relative references); other paths unchanged."""
+    if not os.path.isabs(asset):
+        return asset
+    relative = os.path.relpath(asset, directory.resolve())
+    return relative if relative.startswith("..") else f"./{relative}"
 
 
 def _default_topology(count: int) -> str:
