@@ -2,13 +2,23 @@
 
 A sub-command module defines ``add_parser(subparsers)`` which registers the parser and sets
 ``func`` to a callable taking the parsed ``argparse.Namespace`` and returning an exit code.
+
+Every error a user can cause ends the command with one line on stderr (``m2oe <command>: error:
+…``, naming the option, the value and what is allowed) and exit status 2, never a traceback:
+argparse's own errors, the up-front checks of :mod:`m2oe.cli.checks` (run before any sub-command
+starts work), and ``ValueError``/``LookupError``/``ImportError``/``OSError`` raised later.
+``M2OE_DEBUG=1`` re-raises instead, for the traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+from typing import NoReturn
+
+from m2oe.cli import checks
 
 # (module, ...) in the order ``m2oe --help`` lists them.
 SUBCOMMAND_MODULES = (
@@ -20,23 +30,51 @@ SUBCOMMAND_MODULES = (
     "m2oe.cli.play",
     "m2oe.cli.calibrate",
 )
+USER_ERRORS = (ValueError, LookupError, ImportError, OSError)  # bad input, or a file system that says no
+EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="m2oe", description=__doc__.splitlines()[0])
-    subparsers = parser.add_subparsers(dest="command", required=True)
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but an error is one line (the usage is one ``--help`` away) and exits with 2;
+    ``subcommands`` maps each sub-command to its parser, which the checks read option names from."""
+
+    subcommands: dict[str, argparse.ArgumentParser]
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="m2oe", description=__doc__.splitlines()[0])
+    subparsers = parser.add_subparsers(dest="command", required=True)  # sub-parsers inherit the class
     for module_name in SUBCOMMAND_MODULES:
         importlib.import_module(module_name).add_parser(subparsers)
+    parser.subcommands = subparsers.choices
     return parser
 
 
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, ValueError) else f"{text} ({type(exc).__name__}; M2OE_DEBUG=1 shows the traceback)"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    debug = os.environ.get("M2OE_DEBUG", "") not in ("", "0")
     try:
+        checks.validate(args, parser.subcommands[args.command])
         return int(args.func(args) or 0)
-    except ValueError as exc:  # bad user input: a clear message, no traceback
-        print(f"m2oe {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as exc:
+        if debug:
+            raise
+        print(f"m2oe {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"m2oe {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -1,0 +1,208 @@
+"""Up-front checks of command-line values, run before any scene is built or file written.
+
+Why up front: a wrong device, an unknown backend, an unwritable output path or a size that cannot
+fit in memory used to surface only after seconds (or, for ``eval``, minutes) of simulation, and
+then as a traceback.  Every check here raises ``ValueError`` with one line naming the option, the
+value and what is allowed; :func:`m2oe.cli.main` prints it and exits with status 2.
+
+:func:`validate` applies the checks by argument name (``dest``), so that an option means the same
+in every sub-command: ``device``, ``backend``, ``out`` (a directory), ``record`` (a USD file),
+``export_onnx`` (an ONNX file), ``morphs``, ``envs`` and the other sizes.  ``m2oe compose -o``
+checks its own path, whose default depends on the morphology.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import stat
+from pathlib import Path
+from typing import Any, Sequence
+
+DEVICE_PATTERN = re.compile(r"cpu|cuda(?::(\d+))?")
+RECORDING_SUFFIXES = (".usd", ".usda")  # what m2oe.core.eval.recording writes
+ONNX_SUFFIXES = (".onnx",)
+POSITIVE_SIZES = ("envs", "iterations", "steps", "save_every", "onnx_batch", "onnx_modules", "span")
+NON_NEGATIVE_SIZES = ("keep_checkpoints",)
+
+# Rough memory per world, a lower bound rather than a measurement: it counts what every backend
+# must hold (per-body kinematics and dynamics, dense per-robot mass matrices and their factors)
+# and, for training, the rollout storage.  Real use is higher (contacts, solver buffers, Warp's
+# arenas); the point is to refuse sizes that cannot possibly fit before anything is allocated.
+SIM_BYTES_PER_BODY = 1024  # 256 float32 per body: poses, velocities, inertias, forces, Jacobian rows
+SIM_BYTES_PER_DOF_SQUARED = 16  # four dense nv x nv float32 arrays (mass matrix, factor, two work arrays)
+BYTES_PER_FLOAT = 4
+
+
+def flag(parser: argparse.ArgumentParser, dest: str) -> str:
+    """The option string of ``dest`` in ``parser`` (``--save-every`` for ``save_every``)."""
+    for action in parser._actions:
+        if action.dest == dest:
+            return action.option_strings[-1] if action.option_strings else dest.upper()
+    return "--" + dest.replace("_", "-")
+
+
+def check_device(option: str, value: str) -> str:
+    """``value`` if it names a device torch can use here: ``cpu``, ``cuda``, or ``cuda:N`` that exists."""
+    match = DEVICE_PATTERN.fullmatch(value)
+    if match is None:
+        raise ValueError(f"{option} {value!r} is not a device; expected cpu, cuda or cuda:N")
+    if value == "cpu":
+        return value
+    import torch
+
+    if not torch.cuda.is_available():
+        why = "torch was built without CUDA" if torch.version.cuda is None else "no CUDA GPU is visible"
+        raise ValueError(f"{option} {value!r}: CUDA is not available on this machine ({why}); use --device cpu")
+    count = torch.cuda.device_count()
+    if match.group(1) is not None and int(match.group(1)) >= count:
+        raise ValueError(f"{option} {value!r}: this machine has {count} CUDA device(s), cuda:0 to cuda:{count - 1}")
+    return value
+
+
+def check_backend(option: str, name: str) -> str:
+    """``name`` if a backend of that name is installed (nothing is imported to find out)."""
+    from m2oe.backends.registry import available
+
+    names = available()
+    if name not in names:
+        raise ValueError(f"{option} {name!r} is not an installed backend; expected one of {names} (see `m2oe backends`)")
+    return name
+
+
+def _read_only(path: Path) -> bool:
+    """No write bit at all (``chmod a-w``) counts as read-only even for root, who could write anyway:
+    the owner marked it so, and overwriting it would be a surprise."""
+    return not os.access(path, os.W_OK) or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
+
+
+def _writable_directory(option: str, value: Any, directory: Path) -> None:
+    if not directory.is_dir():
+        raise ValueError(f"{option} {str(value)!r}: {str(directory)!r} is not a directory")
+    if _read_only(directory) or not os.access(directory, os.X_OK):
+        raise ValueError(f"{option} {str(value)!r}: directory {str(directory)!r} is not writable")
+
+
+def check_output_dir(option: str, value: Path | str) -> Path:
+    """``value`` if it is a writable directory, or one that can be created (its nearest existing
+    ancestor is a writable directory)."""
+    if str(value) == "":
+        raise ValueError(f"{option} '': expected a directory path")
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {str(value)!r} is a file; expected a directory (existing or to be created)")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    _writable_directory(option, value, existing)
+    return path
+
+
+def check_output_file(option: str, value: Path | str, suffixes: Sequence[str]) -> Path:
+    """``value`` if it names a file with one of ``suffixes`` in an existing writable directory,
+    and is not a directory or a read-only file."""
+    allowed = ", ".join(suffixes)
+    if str(value) == "":
+        raise ValueError(f"{option} '': expected a file name ending in {allowed}")
+    path = Path(value)
+    if path.is_dir():
+        raise ValueError(f"{option} {str(value)!r} is a directory; expected a file name ending in {allowed}")
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"{option} {str(value)!r}: expected a file name ending in {allowed}")
+    if not path.parent.exists():
+        raise ValueError(f"{option} {str(value)!r}: directory {str(path.parent)!r} does not exist")
+    _writable_directory(option, value, path.parent)
+    if path.exists() and _read_only(path):
+        raise ValueError(f"{option} {str(value)!r} is read-only; make it writable or choose another name")
+    return path
+
+
+def estimated_bytes(morphologies: Sequence[Any], num_envs: int, rollout_steps: int) -> int:
+    """A lower bound on the memory ``num_envs`` worlds of ``morphologies`` take (see the constants)."""
+    max_modules = max(m.num_modules for m in morphologies)
+    per_world = 0
+    for m in morphologies:
+        dofs = m.action_dim + 6  # the joints and the floating base
+        per_world += SIM_BYTES_PER_BODY * len(m.body_paths) + SIM_BYTES_PER_DOF_SQUARED * dofs * dofs
+        token_floats = max_modules * (m.obs_dim // m.num_modules)  # padded to M_max, as the batch is
+        action_floats = max_modules * (m.action_dim // m.num_modules)
+        per_world += rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)  # actor + critic, action + mean
+    return per_world * num_envs
+
+
+def available_bytes(device: str) -> int:
+    """Free memory of ``device``: the GPU's free memory, or the host's MemAvailable plus free swap."""
+    if device.startswith("cuda"):
+        import torch
+
+        free, _ = torch.cuda.mem_get_info(torch.device(device))
+        return int(free)
+    fields = {}
+    with open("/proc/meminfo") as f:
+        for line in f:
+            key, _, rest = line.partition(":")
+            fields[key] = int(rest.split()[0]) * 1024
+    return fields.get("MemAvailable", 0) + fields.get("SwapFree", 0)
+
+
+def check_memory(option: str, num_envs: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
+    """Refuse ``num_envs`` when even the lower-bound estimate exceeds the device's free memory."""
+    need = estimated_bytes(morphologies, num_envs, rollout_steps)
+    try:
+        free = available_bytes(device)
+    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
+        return
+    if need > free:
+        gib = 2.0**30
+        raise ValueError(
+            f"{option} {num_envs}: {len(morphologies)} morphologies x {num_envs} worlds need at least "
+            f"{need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free; use fewer worlds"
+        )
+
+
+def check_morphs(option: str, values: Sequence[str]) -> list[Any]:
+    """The composed morphologies of ``values``, each failure naming the option and the value."""
+    from m2oe.morph import morphology_from_string
+
+    out = []
+    for value in values:
+        try:
+            out.append(morphology_from_string(value))
+        except ValueError as exc:
+            raise ValueError(f"{option} {value!r}: {exc}") from exc
+    return out
+
+
+def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """Every check that applies to the parsed ``args`` of the sub-command ``parser``."""
+    values = vars(args)
+    for dest in POSITIVE_SIZES:
+        if values.get(dest) is not None and values[dest] < 1:
+            raise ValueError(f"{flag(parser, dest)} {values[dest]}: expected a positive integer")
+    for dest in NON_NEGATIVE_SIZES:
+        if values.get(dest) is not None and values[dest] < 0:
+            raise ValueError(f"{flag(parser, dest)} {values[dest]}: expected an integer >= 0")
+    if values.get("device") is not None:
+        check_device(flag(parser, "device"), values["device"])
+    if values.get("backend") is not None:
+        check_backend(flag(parser, "backend"), values["backend"])
+    if values.get("out") is not None:
+        check_output_dir(flag(parser, "out"), values["out"])
+    for dest, suffixes in (("record", RECORDING_SUFFIXES), ("export_onnx", ONNX_SUFFIXES)):
+        if values.get(dest) is not None:
+            check_output_file(flag(parser, dest), values[dest], suffixes)
+    morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
+    if values.get("envs") is not None:
+        from m2oe.core.learn.config import RunnerConfig
+        from m2oe.morph import PRESETS
+
+        device = values.get("device") or _default_device()
+        steps = RunnerConfig().num_steps_per_env if args.command == "train" else 0
+        check_memory(flag(parser, "envs"), values["envs"], morphs or list(PRESETS.values()), device, steps)
+
+
+def _default_device() -> str:
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
