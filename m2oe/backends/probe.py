@@ -1,0 +1,32 @@
+"""``python -m m2oe.backends.probe NAME MODULE:ATTR``: load one backend and print its version and
+devices as one JSON line after :data:`~m2oe.backends.registry.PROBE_MARKER`.
+
+Run by :func:`m2oe.backends.registry.describe` in a subprocess per backend, so that a plugin whose
+import hangs, calls ``os._exit`` or crashes the interpreter costs only its own line of
+``m2oe backends``.  The entry point comes on the command line rather than from the installed
+metadata, so the parent decides which registration (after duplicate resolution) is probed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from importlib import metadata
+
+from m2oe.backends.registry import ENTRY_POINT_GROUP, PROBE_MARKER, instantiate, load_entry_point
+
+
+def probe(name: str, value: str) -> dict[str, object]:
+    """``{"version", "devices"}`` of the backend, or ``{"error"}`` saying why it did not load."""
+    try:
+        backend = instantiate(name, load_entry_point(metadata.EntryPoint(name, value, ENTRY_POINT_GROUP)))
+        return {"version": str(backend.version), "devices": [str(d) for d in backend.devices()]}
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # the plugin's version or devices() may fail too, SystemExit included
+        return {"error": str(exc) if isinstance(exc, ImportError) else f"backend {name!r}: {type(exc).__name__}: {exc}"}
+
+
+if __name__ == "__main__":
+    answer = probe(sys.argv[1], sys.argv[2])
+    print(PROBE_MARKER + json.dumps(answer), flush=True)
