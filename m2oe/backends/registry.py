@@ -28,10 +28,11 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any
+from typing import IO, Any
 
 from m2oe.backends.base import Backend
 
@@ -143,23 +144,37 @@ class BackendInfo:
     error: str | None = None
 
 
-def _start_probe(ep: metadata.EntryPoint) -> subprocess.Popen:
+@dataclass
+class _Probe:
+    """One backend loading in its own subprocess; its output goes to files, not pipes, so a chatty
+    plugin cannot block on a full pipe while the others are waited for."""
+
+    name: str
+    proc: subprocess.Popen
+    out: IO[str]
+    err: IO[str]
+
+
+def _start_probe(name: str, ep: metadata.EntryPoint) -> _Probe:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}  # the same importable plugins
-    return subprocess.Popen(
+    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    proc = subprocess.Popen(
         [sys.executable, "-m", "m2oe.backends.probe", ep.name, ep.value],
-        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdin=subprocess.DEVNULL, stdout=out, stderr=err, text=True, env=env,
         start_new_session=True,  # a hung probe is killed with whatever it started
     )  # fmt: skip
+    return _Probe(name, proc, out, err)
 
 
-def _finish_probe(name: str, proc: subprocess.Popen, deadline: float, timeout: float) -> BackendInfo:
-    try:
-        out, err = proc.communicate(timeout=max(deadline - time.monotonic(), 0.0))
-    except subprocess.TimeoutExpired:
+def _result(probe: _Probe, timeout: float) -> BackendInfo:
+    name, proc = probe.name, probe.proc
+    if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
+        proc.wait()
         return BackendInfo(name, error=f"did not finish loading within {timeout:g} s (its import hangs?); skipped")
-    answers = [line[len(PROBE_MARKER):] for line in out.splitlines() if line.startswith(PROBE_MARKER)]
+    probe.out.seek(0)
+    probe.err.seek(0)
+    answers = [line[len(PROBE_MARKER):] for line in probe.out.read().splitlines() if line.startswith(PROBE_MARKER)]
     if answers:
         answer = json.loads(answers[-1])
         if answer.get("error") is not None:
@@ -169,7 +184,7 @@ def _finish_probe(name: str, proc: subprocess.Popen, deadline: float, timeout: f
         why = f"crashed ({signal.Signals(-proc.returncode).name}) while loading"
     else:
         why = f"ended the process with status {proc.returncode} while loading"
-    last = (err.strip().splitlines() or [""])[-1]
+    last = (probe.err.read().strip().splitlines() or [""])[-1]
     return BackendInfo(name, error=why + (f": {last}" if last else ""))
 
 
@@ -177,9 +192,12 @@ def describe(timeout: float = PROBE_TIMEOUT_S) -> list[BackendInfo]:
     """Load every installed backend, each in its own subprocess and all at once, giving up on any
     that takes longer than ``timeout`` seconds; one that fails is reported, the others still load."""
     regs = registrations()
-    probes = {name: _start_probe(ep) for name, ep in regs.entry_points.items()}
+    probes = [_start_probe(name, ep) for name, ep in regs.entry_points.items()]
     deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and any(p.proc.poll() is None for p in probes):
+        time.sleep(0.05)
     infos = {name: BackendInfo(name, error=why) for name, why in regs.refused.items()}
-    for name, proc in probes.items():
-        infos[name] = _finish_probe(name, proc, deadline, timeout)
+    for probe in probes:
+        with probe.out, probe.err:
+            infos[probe.name] = _result(probe, timeout)
     return [infos[name] for name in sorted(infos)]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import torch
 
+from m2oe.cli.checks import check_output_dir
 from m2oe.core.eval.evaluation import EvalProtocol
 
 DEFAULTS = EvalProtocol()
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
 
     protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     device = default_device(args.device)
+    first = args.checkpoints[0]
+    out_dir = check_output_dir("--out", args.out or (first if first.is_dir() else first.parent))  # before the rollouts
     trained = [load_trained_policy(c, device) for c in args.checkpoints]
     scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device)
     try:
@@ -60,6 +63,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         scene.close()
     print(table_markdown(results))
-    for path in write_tables(results, args.out or trained[0].path.parent):
+    for path in write_tables(results, out_dir):
         print(f"wrote {path}")
     return 0

@@ -7,21 +7,26 @@ Under ``torchrun`` every rank builds its own scene (seeded by rank) on its own G
 ``--resume RUN_DIR`` continues the run in ``RUN_DIR`` from its latest checkpoint.  Options not
 given on the command line are taken from the run's ``config.json``; options that are given must
 agree with the checkpoint (a different ``--policy`` or ``--morphs`` is refused).
+
+No run is lost or mixed (:mod:`m2oe.cli.rundir`): ``--out`` must be new or empty (``--force``
+moves an old run aside), ``--resume`` writes only into its own directory, a damaged latest
+checkpoint is named and resumed past only with ``--resume-from-intact``, and every refusal comes
+before a scene is built.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import time
+from contextlib import ExitStack
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from m2oe.core.learn.checkpoint import checkpoint_path, latest_checkpoint
+from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
+from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 
@@ -52,6 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    p.add_argument("--resume-from-intact", action="store_true",
+                   help="with --resume: if the latest checkpoint is damaged, set it aside (*.damaged) and resume "
+                        "from the newest intact one")  # fmt: skip
+    p.add_argument("--force", action="store_true",
+                   help="with --out: move an existing run directory aside (to DIR.old-<time>, nothing is deleted) "
+                        "and start a new run there")  # fmt: skip
     p.add_argument("--save-every", type=int, metavar="N", help="checkpoint every N iterations (default: 50)")
     p.add_argument("--keep-checkpoints", type=int, metavar="K",
                    help="keep only the K newest checkpoints (default: 0, keep every one)")
@@ -80,15 +91,53 @@ def _resolve(args: argparse.Namespace, saved: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
+    """Where the run writes: a resumed run's own directory, ``--out`` (new or empty, unless
+    ``--force``), or a new ``runs/<policy>-<time>`` (rank 0's choice, for every rank)."""
     if args.resume is not None:
+        if args.out is not None and args.out.resolve() != args.resume.resolve():
+            raise ValueError(f"--out {str(args.out)!r} conflicts with --resume {str(args.resume)!r}: a resumed run "
+                             "writes into its own directory; drop --out")  # fmt: skip
+        if args.force:
+            raise ValueError("--force moves an existing --out directory aside; it does not combine with --resume")
         return args.resume
+    if args.resume_from_intact:
+        raise ValueError("--resume-from-intact applies only with --resume RUN_DIR")
     if args.out is not None:
+        check_new_run_dir(args.out, args.force)
         return args.out
-    stamp = dist.all_gather_object(time.strftime("%Y%m%d-%H%M%S"))[0]  # every rank writes into rank 0's dir
-    return Path("runs") / f"{policy}-{stamp}"
+    return Path(dist.all_gather_object(str(default_run_dir(policy)))[0])
+
+
+def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphs: list[str], dist: Distributed) -> None:
+    """Refuse, before a scene is built, what Runner.load would refuse only after."""
+    from m2oe.morph import morphology_from_string
+
+    ckpt = load_checkpoint(checkpoint)
+    check_compatible(ckpt, policy_cfg, [morphology_from_string(m).name for m in morphs], checkpoint)
+    if ckpt["world_size"] != dist.world_size:
+        raise ValueError(f"checkpoint {checkpoint} was written by {ckpt['world_size']} process(es), but this run has "
+                         f"{dist.world_size}; resume with the same number")  # fmt: skip
+
+
+def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: ExitStack) -> None:
+    """On the main rank: move an old run aside (``--force``), lock the directory for this run, and
+    delete the temporary files of writes a killed run left behind."""
+    if not dist.is_main:
+        return
+    if args.force and (moved := move_aside(run_dir)) is not None:
+        print(f"moved the existing {run_dir} aside to {moved}")
+    claims.enter_context(RunLock(run_dir))
+    for tmp in remove_interrupted_writes(run_dir):
+        print(f"removed {tmp.name}, left by an interrupted write")
 
 
 def run(args: argparse.Namespace) -> int:
+    """``m2oe train``; the run directory stays locked until training ends, however it ends."""
+    with ExitStack() as claims:
+        return _train(args, claims)
+
+
+def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
     from m2oe.core.learn.runner import Runner
     from m2oe.core.task.config import TaskConfig
@@ -97,10 +146,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-minutes {args.max_minutes!r} is invalid; expected a number of minutes > 0")
     saved: dict[str, Any] = {}
     if args.resume is not None:
-        config_path = args.resume / "config.json"
-        if not config_path.exists():
-            raise ValueError(f"--resume {str(args.resume)!r} is not a run directory (no config.json)")
-        saved = json.loads(config_path.read_text())
+        saved = load_run_config(args.resume)
+        saved_envs = saved.get("train", {}).get("envs")
+        if args.envs is not None and saved_envs is not None and args.envs != saved_envs:
+            raise ValueError(f"--envs {args.envs}: the run in {str(args.resume)!r} has {saved_envs} worlds and a resumed "
+                             "run keeps them (its checkpoint holds every world's state); drop --envs")  # fmt: skip
     device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     on_cpu = torch.device(device).type == "cpu"
     if on_cpu and not saved:
@@ -129,7 +179,11 @@ def run(args: argparse.Namespace) -> int:
     runner_cfg = from_dict(RunnerConfig, runner_fields)
 
     run_dir = _run_dir(args, opts["policy"], dist)
-    checkpoint = latest_checkpoint(run_dir) if args.resume is not None else None
+    _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
+    checkpoint = None
+    if args.resume is not None:
+        checkpoint = resume_checkpoint(run_dir, args.resume_from_intact)
+        _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
     saved_task = saved.get("train", {}).get("task")
     task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"] + dist.rank)
     env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg)

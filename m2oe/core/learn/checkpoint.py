@@ -4,6 +4,11 @@ A checkpoint is written to a temporary file in its own directory, fsynced and re
 target, so a crash mid-write leaves the previous checkpoint intact rather than a truncated one.
 It records the policy kind, the policy config and the morphology names; loading it for a
 different policy or morphology set is refused with both named, before any tensor is touched.
+
+A write killed mid-way (``kill -9``, power loss) leaves only its temporary file
+(``.model_000100.pt.<random>.tmp``); :func:`remove_interrupted_writes` deletes those when the run
+starts again.  A checkpoint damaged some other way (truncated by a copy, overwritten by hand) is
+found by :func:`checkpoint_problem`, which says why it cannot be resumed from.
 """
 
 from __future__ import annotations
@@ -21,10 +26,20 @@ import torch
 from m2oe.core.learn.config import PolicyConfig, from_dict
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
+TEMP_PATTERN = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")  # what atomic_write's mkstemp names its files
+DAMAGED_SUFFIX = ".damaged"  # a damaged checkpoint set aside keeps its name plus this, so it is never resumed
+RESUME_KEYS = ("iteration", "policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer", "ppo",
+               "world_size", "local_states")  # fmt: skip
 
 
 def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Write ``path`` through a temporary file renamed over it, with the process's umask mode.
+
+    A read-only ``path`` is refused (``PermissionError``): the rename would replace it, although
+    its owner marked it as not to be changed."""
     path = Path(path)
+    if path.exists() and not path.stat().st_mode & 0o222:
+        raise PermissionError(f"{str(path)!r} is read-only; refusing to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     umask = os.umask(0)
@@ -72,6 +87,52 @@ def latest_checkpoint(run_dir: Path | str) -> Path:
     if not found:
         raise ValueError(f"no checkpoint (model_<iteration>.pt) in run directory {str(run_dir)!r}")
     return found[-1]
+
+
+def remove_interrupted_writes(run_dir: Path | str) -> list[Path]:
+    """Delete the temporary files of writes that were killed before their rename; returns them.
+
+    Only call this when no other process writes into ``run_dir`` (the run holds its lock)."""
+    removed = [p for p in Path(run_dir).glob(".*.tmp") if TEMP_PATTERN.fullmatch(p.name) and p.is_file()]
+    for p in removed:
+        p.unlink(missing_ok=True)
+    return removed
+
+
+def checkpoint_problem(path: Path | str) -> str | None:
+    """Why the checkpoint at ``path`` cannot be resumed from, or None if it reads whole."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size == 0:
+            return "it is empty (0 bytes)"
+        ckpt = load_checkpoint(path)
+    except Exception as exc:  # truncated zip, garbage, unpickling: all mean "cannot be read"
+        first_line = (str(exc).strip().splitlines() or [""])[0]
+        return f"it cannot be read ({type(exc).__name__}: {first_line})"
+    missing = [k for k in RESUME_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
+    if missing:
+        return f"it is not a checkpoint of `m2oe train` (it lacks {missing})"
+    return None
+
+
+def newest_intact_checkpoint(run_dir: Path | str) -> tuple[Path | None, list[tuple[Path, str]]]:
+    """The newest checkpoint of ``run_dir`` that reads whole (None if none does), and each newer
+    damaged one with why it is damaged, newest first."""
+    damaged = []
+    for path in reversed(checkpoints(run_dir)):
+        problem = checkpoint_problem(path)
+        if problem is None:
+            return path, damaged
+        damaged.append((path, problem))
+    return None, damaged
+
+
+def set_aside(path: Path) -> Path:
+    """Rename a damaged checkpoint so that no later resume picks it (it is kept, not deleted)."""
+    target = path.with_name(path.name + DAMAGED_SUFFIX)
+    path.replace(target)
+    return target
 
 
 def prune_checkpoints(run_dir: Path | str, keep: int) -> None:

@@ -1,0 +1,148 @@
+"""Run directories of ``m2oe train``: which one a run writes into, and refusing to mix two runs.
+
+Why: a run directory is the run's whole record (config, progress, checkpoints, report), and a new
+run written over an old one used to truncate its ``progress.csv`` and leave its checkpoints for a
+later ``--resume`` to pick up under the new config.  So:
+
+* a new run (``--out DIR`` or the default ``runs/<policy>-<time>``) needs a directory that is new
+  or empty; ``--force`` moves an existing one aside (``DIR.old-<time>``), it never deletes;
+* ``--resume DIR`` checks ``DIR`` holds a readable run (``config.json`` an object with its
+  sections, an intact checkpoint) before anything is built;
+* while a run trains, its directory is locked (``.lock``, an advisory ``flock``), so a second
+  ``m2oe train`` into the same directory is refused instead of interleaving its files.  The lock
+  dies with the process, ``kill -9`` included.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, IO
+
+from m2oe.core.learn.checkpoint import TEMP_PATTERN, checkpoints, newest_intact_checkpoint, set_aside
+
+LOCK_NAME = ".lock"
+CONFIG_SECTIONS = ("policy", "ppo", "runner")
+
+
+def _stamp() -> str:
+    return time.strftime("%Y%m%d-%H%M%S")
+
+
+def _unused(base: Path) -> Path:
+    """``base``, or ``base-2``, ``base-3`` … whichever does not exist yet."""
+    candidate, n = base, 1
+    while candidate.exists():
+        n += 1
+        candidate = base.with_name(f"{base.name}-{n}")
+    return candidate
+
+
+def default_run_dir(policy: str) -> Path:
+    """``runs/<policy>-<time>``, with a suffix when a run started in the same second."""
+    return _unused(Path("runs") / f"{policy}-{_stamp()}")
+
+
+def _contents(path: Path) -> list[Path]:
+    """What a directory holds apart from a run lock and interrupted writes (neither is a run)."""
+    return [p for p in path.iterdir() if p.name != LOCK_NAME and not TEMP_PATTERN.fullmatch(p.name)]
+
+
+def holds_run(path: Path) -> bool:
+    return (path / "config.json").exists() or (path / "progress.csv").exists() or bool(checkpoints(path))
+
+
+def check_new_run_dir(path: Path, force: bool) -> None:
+    """Refuse ``--out path`` when it already holds something, unless ``force`` will move it aside."""
+    if force or not path.is_dir() or not _contents(path):
+        return
+    if holds_run(path):
+        raise ValueError(f"--out {str(path)!r} already holds a run; continue it with --resume {path}, or pass --force "
+                         "to move it aside and start a new run there")  # fmt: skip
+    raise ValueError(f"--out {str(path)!r} is not empty; choose a new directory, or pass --force to move it aside")
+
+
+def move_aside(path: Path) -> Path | None:
+    """Rename a non-empty ``path`` to ``<path>.old-<time>`` (never deleting anything); returns where
+    it went, or None when there was nothing to move."""
+    if not path.is_dir() or not _contents(path):
+        return None
+    target = _unused(path.with_name(f"{path.name}.old-{_stamp()}"))
+    path.rename(target)
+    return target
+
+
+def load_run_config(run_dir: Path) -> dict[str, Any]:
+    """The run's ``config.json``, refused with one line when it is missing, unreadable or not the
+    object ``m2oe train`` writes."""
+    if not run_dir.is_dir():
+        raise ValueError(f"--resume {str(run_dir)!r} is not a run directory (no such directory)")
+    config_path = run_dir / "config.json"
+    if not config_path.exists():
+        raise ValueError(f"--resume {str(run_dir)!r} is not a run directory (no config.json)")
+    try:
+        saved = json.loads(config_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--resume {str(run_dir)!r}: config.json is not valid JSON ({exc})") from exc
+    if not isinstance(saved, dict):
+        raise ValueError(f"--resume {str(run_dir)!r}: config.json holds a {type(saved).__name__}, "
+                         "expected the object `m2oe train` writes")  # fmt: skip
+    bad = [k for k in (*CONFIG_SECTIONS, "train") if not isinstance(saved.get(k, {}), dict)]
+    missing = [k for k in CONFIG_SECTIONS if k not in saved]
+    if bad or missing:
+        raise ValueError(f"--resume {str(run_dir)!r}: config.json lacks the sections {missing + bad} as objects")
+    return saved
+
+
+def resume_checkpoint(run_dir: Path, from_intact: bool) -> Path:
+    """The checkpoint to resume ``run_dir`` from: its latest, if intact.  A damaged latest one is
+    refused, naming it and why, unless ``from_intact``: then every damaged newer checkpoint is set
+    aside (renamed ``*.damaged``) and the newest intact one is used."""
+    intact, damaged = newest_intact_checkpoint(run_dir)
+    if intact is None and not damaged:
+        raise ValueError(f"--resume {str(run_dir)!r}: no checkpoint (model_<iteration>.pt) in the run directory; "
+                         f"it stopped before its first one: start it again with --out {run_dir} --force")  # fmt: skip
+    if damaged and not from_intact:
+        latest, why = damaged[0]
+        offer = (f"pass --resume-from-intact to resume from {intact.name}, the newest intact one" if intact
+                 else "no older checkpoint is intact either")  # fmt: skip
+        raise ValueError(f"--resume {str(run_dir)!r}: the latest checkpoint {latest.name} is damaged: {why}; {offer}")
+    if intact is None:
+        raise ValueError(f"--resume {str(run_dir)!r}: every checkpoint is damaged ({damaged[-1][0].name}: {damaged[-1][1]})")
+    for path, why in damaged:
+        print(f"set aside damaged checkpoint {set_aside(path).name} ({why})")
+    return intact
+
+
+class RunLock:
+    """An exclusive advisory lock on a run directory for as long as the run trains."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK_NAME
+        self._file: IO[str] | None = None
+
+    def __enter__(self) -> "RunLock":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        f = open(self.path, "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            f.close()
+            raise ValueError(f"run directory {str(self.path.parent)!r} is in use by another `m2oe train` "
+                             f"({holder}); wait for it to end")  # fmt: skip
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}\n")
+        f.flush()
+        self._file = f
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        assert self._file is not None
+        self._file.close()  # closing releases the flock
+        self._file = None
