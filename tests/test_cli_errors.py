@@ -1,0 +1,111 @@
+"""Every user mistake the issue found ends with one line on stderr, exit status 2, no traceback,
+and before any scene is built (``build_env`` and the evaluation scene fail the test if reached)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import m2oe.cli.train as train_cli
+from m2oe.cli import main
+from test_reliability import SMALL, small_env_of
+
+
+@pytest.fixture
+def no_scene(monkeypatch):
+    """Building a scene is the work every refusal must come before."""
+    monkeypatch.setattr(train_cli, "build_env", lambda *a, **k: pytest.fail("a scene was built before the refusal"))
+    import m2oe.core.eval.evaluation as evaluation
+
+    monkeypatch.setattr(evaluation, "evaluation_scene", lambda *a, **k: pytest.fail("a scene was built"))
+    monkeypatch.setattr(evaluation, "build_evaluation_env", lambda *a, **k: pytest.fail("a scene was built"))
+
+
+@pytest.fixture
+def places(tmp_path: Path, monkeypatch) -> dict[str, str]:
+    """Paths the cases refer to: a file, a read-only directory, a run with two checkpoints."""
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "ro").mkdir()
+    (tmp_path / "ro").chmod(0o555)
+    (tmp_path / "ro.usda").write_text("#usda 1.0\n")
+    (tmp_path / "ro.usda").chmod(0o444)
+    run = tmp_path / "run"
+    monkeypatch.setattr(train_cli, "build_env", small_env_of)
+    assert main(["train", *SMALL, "--iterations", "2", "--out", str(run)]) == 0
+    for name, make in {
+        "zero": lambda p: p.write_bytes(b""),
+        "garbage": lambda p: p.write_bytes(b"\x00garbage" * 100),
+        "truncated": lambda p: p.write_bytes(p.read_bytes()[:300]),
+    }.items():
+        damaged = tmp_path / f"run_{name}"
+        damaged.mkdir()
+        for f in run.iterdir():
+            if f.is_file():
+                (damaged / f.name).write_bytes(f.read_bytes())
+        make(damaged / "model_000002.pt")
+    (tmp_path / "list_run").mkdir()
+    (tmp_path / "list_run" / "config.json").write_text("[]")
+    return {"tmp": str(tmp_path), "run": str(run)}
+
+
+CASES = {
+    "unknown backend (train)": (["train", "--backend", "nope"], "--backend 'nope' is not an installed backend"),
+    "unknown backend (eval)": (["eval", "x.pt", "--backend", "nope"], "--backend 'nope'"),
+    "missing cuda device (train)": (["train", "--device", "cuda:99"], "--device 'cuda:99'"),
+    "missing cuda device (eval)": (["eval", "x.pt", "--device", "cuda:99"], "--device 'cuda:99'"),
+    "no such device": (["train", "--device", "tpu"], "expected cpu, cuda or cuda:N"),
+    "impossible size": (["train", "--device", "cpu", "--envs", "1000000000"], "GiB free; use fewer worlds"),
+    "zero size": (["train", "--envs", "0"], "--envs 0: expected a positive integer"),
+    "not an int": (["train", "--envs", "many"], "argument --envs: invalid int value: 'many'"),
+    "unknown morphology": (["train", "--morphs", "arm,leg"], "--morphs 'arm,leg'"),
+    "out is a file (train)": (["train", "--out", "{tmp}/file"], "is a file; expected a directory"),
+    "out is unwritable (train)": (["train", "--out", "{tmp}/ro/run"], "is not writable"),
+    "out is a file (eval)": (["eval", "{run}", "--out", "{tmp}/file"], "is a file"),
+    "out is unwritable (eval)": (["eval", "{run}", "--out", "{tmp}/ro"], "is not writable"),
+    "out is a file (report)": (["report", "{run}", "--out", "{tmp}/file"], "is a file"),
+    "record not usd (play)": (["play", "{run}", "--record", "{tmp}/x.txt"], "ending in .usd, .usda"),
+    "onnx into missing dir (play)": (["play", "{run}", "--export-onnx", "{tmp}/no/p.onnx"], "does not exist"),
+    "resume a config that is a list": (["train", "--resume", "{tmp}/list_run"], "config.json holds a list"),
+    "resume with a zero-byte checkpoint": (["train", "--resume", "{tmp}/run_zero"], "empty (0 bytes)"),
+    "resume with a garbage checkpoint": (["train", "--resume", "{tmp}/run_garbage"], "cannot be read"),
+    "resume with a truncated checkpoint": (["train", "--resume", "{tmp}/run_truncated"], "cannot be read"),
+    "resume with other envs": (["train", "--resume", "{run}", "--envs", "3"], "--envs 3: the run"),
+    "resume with another out": (["train", "--resume", "{run}", "--out", "{tmp}/elsewhere"], "conflicts with --resume"),
+    "out onto an existing run": (["train", "--out", "{run}"], "already holds a run; continue it with --resume"),
+    "compose into a missing dir": (["compose", "arm", "-o", "{tmp}/no/x.usda"], "does not exist"),
+    "compose onto a directory": (["compose", "arm", "-o", "{tmp}"], "{tmp}"),
+    "compose as usdz": (["compose", "arm", "-o", "{tmp}/x.usdz"], "x.usdz"),
+    "compose as txt": (["compose", "arm", "-o", "{tmp}/x.txt"], "x.txt"),
+    "compose with no extension": (["compose", "arm", "-o", "{tmp}/noext"], "noext"),
+    "compose to an empty path": (["compose", "arm", "-o", ""], "''"),
+    "compose onto a read-only file": (["compose", "arm", "-o", "{tmp}/ro.usda"], "read-only"),
+}
+
+
+@pytest.mark.parametrize("argv, expected", CASES.values(), ids=CASES.keys())
+def test_one_line_exit_2_no_traceback(argv, expected, places, no_scene, capsys):
+    argv = [a.format(**places) for a in argv]
+    try:
+        status = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit from inside parse_args
+        status = exc.code
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert status == 2, captured
+    assert len(lines) == 1 and "Traceback" not in captured.err, lines
+    assert lines[0].startswith("m2oe"), lines
+    assert expected.format(**places) in lines[0]
+
+
+def test_debug_shows_the_traceback_and_the_default_does_not(tmp_path):
+    argv = [sys.executable, "-m", "m2oe.cli", "train", "--device", "tpu"]
+    plain = subprocess.run(argv, capture_output=True, text=True)
+    assert plain.returncode == 2 and "Traceback" not in plain.stderr
+    assert plain.stderr.strip().splitlines() == ["m2oe train: error: --device 'tpu' is not a device; expected cpu, "
+                                                 "cuda or cuda:N"]  # fmt: skip
+    debug = subprocess.run(argv, capture_output=True, text=True, env={**os.environ, "M2OE_DEBUG": "1"})
+    assert debug.returncode != 0 and "Traceback" in debug.stderr and "ValueError" in debug.stderr
