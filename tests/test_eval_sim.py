@@ -159,12 +159,18 @@ def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs,
         assert world.ExtractTranslation()[0] == pytest.approx(float(last[0, 0]), abs=1e-5)
 
 
+def only(directory, pattern):
+    """The one file in ``directory`` matching ``pattern``."""
+    (match,) = directory.glob(pattern)
+    return match
+
+
 def test_eval_cli_runs_an_unseen_morphology_zero_shot(runs, tmp_path, capsys):
     """`m2oe eval` end to end on its own scene: a 4-module robot the M2oE policy never saw."""
     code = main(["eval", str(runs["m2oe"]), "--morphs", "arm,arm,arm,arm", "--envs", "2", "--steps", "4",
                  "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
-    rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
+    rows = list(csv.DictReader(only(tmp_path, "eval_flat_*.csv").open()))
     assert rows[0]["morphology"] != "average" and int(rows[0]["env_steps"]) == 8
     assert "Average Lin." in capsys.readouterr().out
 
@@ -173,17 +179,17 @@ def test_eval_cli_runs_the_wave_terrain_test(runs, tmp_path):
     code = main(["eval", str(runs["m2oe"] / "model_000001.pt"), "--terrain", "wave", "--morphs", "minimal",
                  "--envs", "2", "--steps", "4", "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
-    rows = list(csv.DictReader((tmp_path / "eval_wave.csv").open()))
+    rows = list(csv.DictReader(only(tmp_path, "eval_wave_*.csv").open()))
     assert [(r["morphology"], r["terrain"]) for r in rows] == [("minimal", "wave"), ("average", "wave")]
-    assert "wave terrain" in (tmp_path / "eval_wave.md").read_text()
+    assert "wave terrain" in only(tmp_path, "eval_wave_*.md").read_text()
 
 
 def test_report_cli_draws_all_three_figures_from_an_m2oe_run(runs, tmp_path):
     code = main(["report", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "6",
                  "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
-    for name in ("learning_curves.png", "expert_utilization.png", "gate_queries_tsne.png"):
-        assert (tmp_path / name).stat().st_size > 10_000
+    for pattern in ("learning_curves_*.png", "expert_utilization_*.png", "gate_queries_tsne_*.png"):
+        assert only(tmp_path, pattern).stat().st_size > 10_000
 
 
 def test_play_cli_exports_onnx_without_a_scene(runs, tmp_path):
@@ -204,7 +210,7 @@ def test_eval_cli_tabulates_several_checkpoints_on_one_scene(runs, tmp_path):
     code = main(["eval", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "3", "--device", "cpu",
                  "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
-    rows = list(csv.DictReader((tmp_path / "eval_flat.csv").open()))
+    rows = list(csv.DictReader(only(tmp_path, "eval_flat_*.csv").open()))
     assert [r["model"] for r in rows] == ["m2oe"] * 4 + ["jointmlp"] * 4
     assert all(int(r["env_steps"]) == 6 for r in rows if r["morphology"] != "average")
 
@@ -217,4 +223,6 @@ def test_play_cli_records_every_morphology(runs, tmp_path, capsys):
     assert roots == ["Minimal", "Dragon", "Tricycle"]
     bodies = [p for p in stage.Traverse() if p.HasAttribute("xformOp:orient") and
               p.GetAttribute("xformOp:orient").GetNumTimeSamples() > 0]  # fmt: skip
-    assert len(bodies) == 10 + 20 + 31 and "(3 frames)" in capsys.readouterr().out
+    said = capsys.readouterr()
+    assert len(bodies) == 10 + 20 + 31 and "(3 frames)" in said.out
+    assert "compiling simulator kernels" in said.err and "rolling out 3 steps" in said.err and "3/3" in said.err

@@ -2,13 +2,18 @@
 as output, one row per checkpoint (all evaluated on one scene, each from the same initial state).
 
 ``--terrain wave`` is the zero-shot wave-terrain test of Fig. 8; ``--morphs`` evaluates other
-morphologies (an unseen module count, zero-shot); ``--envs``/``--steps`` shrink the protocol for a
-quick check.  The table is printed and written to ``--out`` as Markdown and CSV.
+morphologies (an unseen module count, zero-shot).  On a GPU the protocol is the paper's (64 envs
+× 3000 steps); on a CPU, where that takes half an hour, it is 16 envs × 1000 steps (one full
+20 s episode each, a few minutes); ``--envs``/``--steps`` choose.  The table is printed and
+written to ``--out`` as Markdown and CSV, named by terrain, morphologies, checkpoints and sizes so
+that evaluations never overwrite each other.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
 
 import torch
@@ -17,6 +22,8 @@ from m2oe.cli.checks import check_output_dir
 from m2oe.core.eval.evaluation import EvalProtocol
 
 DEFAULTS = EvalProtocol()
+CPU_DEFAULTS = EvalProtocol(num_envs=16, num_steps=1000)
+COMPILE_NOTE = "compiling simulator kernels (first run only, ~1 min)…"
 
 
 def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,23 +34,60 @@ def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--terrain", choices=("flat", "wave"), default=DEFAULTS.terrain,
                    help="flat, or the unseen wave terrain of the zero-shot test (default: flat)")  # fmt: skip
     p.add_argument("--backend", default="newton", help="simulation backend, see `m2oe backends` (default: newton)")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available)")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); on a CPU torch uses "
+                                    "one thread, which leaves the core to the simulator")  # fmt: skip
     p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="seed of the task's random streams (default: 0)")
+    p.add_argument("--verbose", action="store_true",
+                   help="show Warp's and Newton's own messages (banner, kernel module loads, CUDA driver warning)")
 
 
-def default_device(device: str | None) -> str:
-    return device or ("cuda" if torch.cuda.is_available() else "cpu")
+def add_size_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """``--envs``/``--steps`` of the protocol, whose defaults depend on the device (:func:`protocol_from`)."""
+    p.add_argument("--envs", type=int, help=f"envs per morphology of {what} (default: the paper's "
+                   f"{DEFAULTS.num_envs} on a GPU, {CPU_DEFAULTS.num_envs} on a CPU)")  # fmt: skip
+    p.add_argument("--steps", type=int, help=f"control steps of {what} (default: the paper's "
+                   f"{DEFAULTS.num_steps} on a GPU, {CPU_DEFAULTS.num_steps} on a CPU)")  # fmt: skip
+
+
+def prepare(args: argparse.Namespace) -> str:
+    """The device to run on (``--device``, else cuda if available), with the process set up for it:
+    one torch thread on a CPU (the simulator steps on one thread; torch's intra-op threads fight it
+    — 300 eval steps took 31 s with the default threads and 15 s with one on 2 cores), and Warp's
+    and Newton's messages kept quiet unless ``--verbose`` (read by the Newton backend on import)."""
+    if args.verbose:
+        os.environ["M2OE_VERBOSE"] = "1"
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if torch.device(device).type == "cpu":
+        torch.set_num_threads(1)
+    return device
+
+
+def protocol_from(args: argparse.Namespace, device: str) -> EvalProtocol:
+    """The protocol of ``args``: the paper's sizes on a GPU, :data:`CPU_DEFAULTS` on a CPU, unless given."""
+    sizes = CPU_DEFAULTS if torch.device(device).type == "cpu" else DEFAULTS
+    envs = sizes.num_envs if args.envs is None else args.envs
+    steps = sizes.num_steps if args.steps is None else args.steps
+    return EvalProtocol(num_envs=envs, num_steps=steps, terrain=args.terrain, seed=args.seed)
+
+
+def status(message: str) -> None:
+    """A progress line on stderr, so that long silent phases (scene build, kernel compilation) say
+    what they are doing and stdout keeps only results."""
+    print(f"m2oe: {message}", file=sys.stderr, flush=True)
+
+
+def building_status(morphs: list[str] | None, protocol: EvalProtocol, device: str) -> None:
+    what = ", ".join(morphs) if morphs else "the trained morphologies"
+    status(f"building {protocol.num_envs} env(s) of {what} on {device} ({protocol.terrain} terrain); {COMPILE_NOTE}")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("eval", help="evaluate checkpoints with the paper's protocol (Table III)")
+    p = subparsers.add_parser("eval", help="evaluate checkpoints with the paper's protocol (Table III)",
+                              description=__doc__.split("\n\n")[1])  # fmt: skip
     p.add_argument("checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
                    help="model_<iteration>.pt files, or run directories (their latest)")  # fmt: skip
     add_protocol_arguments(p)
-    p.add_argument("--envs", type=int, default=DEFAULTS.num_envs,
-                   help=f"envs per morphology (default: the paper's {DEFAULTS.num_envs})")  # fmt: skip
-    p.add_argument("--steps", type=int, default=DEFAULTS.num_steps,
-                   help=f"control steps (default: the paper's {DEFAULTS.num_steps})")  # fmt: skip
+    add_size_arguments(p, "the test")
     p.add_argument("--out", type=Path, help="directory for the tables (default: the first checkpoint's directory)")
     p.set_defaults(func=run)
 
@@ -52,11 +96,12 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import (evaluate, evaluation_env, evaluation_scene, load_trained_policy, table_markdown,
                                       write_tables)  # fmt: skip
 
-    protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
-    device = default_device(args.device)
+    device = prepare(args)
+    protocol = protocol_from(args, device)
     first = args.checkpoints[0]
     out_dir = check_output_dir("--out", args.out or (first if first.is_dir() else first.parent))  # before the rollouts
     trained = [load_trained_policy(c, device) for c in args.checkpoints]
+    building_status(args.morphs, protocol, device)
     scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device)
     try:
         results = [evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=True) for t in trained]

@@ -5,7 +5,8 @@
 * ``--export-onnx policy.onnx`` writes the actor, normalizer included, as an ONNX model.
 
 Without ``--record`` the rollout still runs and its tracking errors are printed; with only
-``--export-onnx`` no scene is built.
+``--export-onnx`` no scene is built.  One env per morphology and 500 steps (10 s) by default, on
+a CPU as on a GPU (about a minute on a 2-core CPU with the kernels compiled).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from m2oe.cli.eval import add_protocol_arguments, default_device
+from m2oe.cli.eval import add_protocol_arguments, building_status, prepare, status
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -35,13 +36,16 @@ def first_env_poses(env: Any) -> dict[str, Any]:
     return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
 
 
-def play(env: Any, trained: Any, num_steps: int, recording: Any | None) -> list[Any]:
+def play(env: Any, trained: Any, num_steps: int, recording: Any | None, progress: bool = False) -> list[Any]:
     """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to
-    ``recording`` after each step; returns the per-morphology tracking results."""
+    ``recording`` after each step; returns the per-morphology tracking results.  ``progress``
+    shows a progress bar with the time left."""
+    from tqdm import tqdm
+
     from m2oe.core.eval.evaluation import TrackingStatistics, rollout
 
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
-    for step in rollout(env, trained, num_steps):
+    for step in tqdm(rollout(env, trained, num_steps), total=num_steps, desc="play", unit="step", disable=not progress):
         tracking.add_step(step)
         if recording is not None:
             recording.add_frame(first_env_poses(env))
@@ -54,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it
-    device = default_device(args.device)
+    device = prepare(args)
     trained = load_trained_policy(args.checkpoint, device)
     if args.export_onnx is not None:
         from m2oe.core.eval.onnx_export import export_onnx
@@ -63,12 +67,14 @@ def run(args: argparse.Namespace) -> int:
         if args.record is None:
             return 0
     protocol = EvalProtocol(num_envs=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
+    building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
     try:
         recording = None
         if args.record is not None:
             recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt, args.spacing)
-        results = play(env, trained, protocol.num_steps, recording)
+        status(f"rolling out {protocol.num_steps} steps" + (f", recording to {args.record}" if recording else ""))
+        results = play(env, trained, protocol.num_steps, recording, progress=True)
     finally:
         env.close()
     for r in results:

@@ -4,7 +4,12 @@
   (seeds) are drawn as mean ± 1 std in one colour.
 * ``expert_utilization.png`` (Fig. 6) and ``gate_queries_tsne.png`` (Fig. 7) from an M2oE
   checkpoint (``--checkpoint``, else the latest checkpoint of the first M2oE run given), measured
-  over test episodes of the evaluation protocol (``--envs``/``--steps`` shrink it).
+  over test episodes of the evaluation protocol (on a CPU 16 envs × 1000 steps unless
+  ``--envs``/``--steps`` say otherwise, as for ``m2oe eval``).
+
+Figures go into the first run's directory unless ``--out`` names another; the curves of several
+runs and the gate figures are named by what they show (the runs; the terrain, morphologies,
+checkpoint and sizes), so that reports never overwrite each other.
 """
 
 from __future__ import annotations
@@ -12,32 +17,33 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from m2oe.cli.eval import DEFAULTS, add_protocol_arguments, default_device
+from m2oe.cli.eval import add_protocol_arguments, add_size_arguments, building_status, prepare, protocol_from
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("report", help="plot learning curves, expert utilization and gate-feature t-SNE")
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run directories of `m2oe train`")
-    p.add_argument("--out", type=Path, default=Path("figures"), help="directory for the PNG files (default: figures)")
+    p.add_argument("--out", type=Path, help="directory for the PNG files (default: the first run's directory)")
     p.add_argument("--span", type=int, default=50, help="EMA span of the learning curves (default: the paper's 50)")
     p.add_argument("--checkpoint", type=Path,
                    help="M2oE checkpoint for Fig. 6 and 7 (default: the first M2oE run's latest)")  # fmt: skip
     p.add_argument("--no-gates", action="store_true", help="only the learning curves (no test episodes)")
     add_protocol_arguments(p)
-    p.add_argument("--envs", type=int, default=DEFAULTS.num_envs,
-                   help=f"envs per morphology of the test episodes (default: {DEFAULTS.num_envs})")  # fmt: skip
-    p.add_argument("--steps", type=int, default=DEFAULTS.num_steps,
-                   help=f"control steps of the test episodes (default: {DEFAULTS.num_steps})")  # fmt: skip
+    add_size_arguments(p, "the test episodes")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate, load_trained_policy
+    from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, load_trained_policy, name_part, output_stem
     from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
                                  query_tsne_figure, save_figure)  # fmt: skip
 
+    device = prepare(args)
     runs = [load_run(r) for r in args.runs]
-    written = [save_figure(learning_curves_figure(runs, args.span), args.out / "learning_curves.png")]
+    out = args.out or runs[0].run_dir
+    names = [r.run_dir.name for r in runs]
+    curves = "learning_curves" if len(runs) == 1 else f"learning_curves_{name_part(names, 'runs')}"
+    written = [save_figure(learning_curves_figure(runs, args.span), out / f"{curves}.png")]
     checkpoint = args.checkpoint
     if checkpoint is None:
         checkpoint = next((r.run_dir for r in runs if r.policy_kind == "m2oe"), None)
@@ -45,21 +51,23 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_gates:
             print("no M2oE run or --checkpoint given: skipping the expert utilization and t-SNE figures")
     else:
-        protocol = EvalProtocol(num_envs=args.envs, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
-        device = default_device(args.device)
+        protocol = protocol_from(args, device)
         trained = load_trained_policy(checkpoint, device)
         if trained.kind != "m2oe":  # before a scene is built for nothing
             raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
                              "figures need an M2oE checkpoint")  # fmt: skip
+        building_status(args.morphs, protocol, device)
         env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
         try:
             record = evaluate(env, trained, protocol, gates=True, progress=True).gates
         finally:
             env.close()
         assert record is not None  # evaluate(gates=True) returns one or raises
-        written.append(save_figure(expert_heatmap_figure(record), args.out / "expert_utilization.png"))
+        paths = {prefix: out / f"{output_stem(prefix, [str(trained.path)], record.morph_names, protocol)}.png"
+                 for prefix in ("expert_utilization", "gate_queries_tsne")}  # fmt: skip
+        written.append(save_figure(expert_heatmap_figure(record), paths["expert_utilization"]))
         embedding = query_embedding(record, args.seed)
-        written.append(save_figure(query_tsne_figure(record, embedding), args.out / "gate_queries_tsne.png"))
+        written.append(save_figure(query_tsne_figure(record, embedding), paths["gate_queries_tsne"]))
     for path in written:
         print(f"wrote {path}")
     return 0

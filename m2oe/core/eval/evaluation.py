@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import io
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -552,11 +554,34 @@ def table_csv(results: list[EvalResult]) -> str:
     return buffer.getvalue()
 
 
+def name_part(items: list[str], noun: str, limit: int = 60) -> str:
+    """``items`` joined by ``+`` for a file name, file-name-safe; past ``limit`` characters their
+    count and a digest instead (still one name per distinct list)."""
+    joined = "+".join(re.sub(r"[^A-Za-z0-9._-]+", "-", item) for item in items)
+    if len(joined) <= limit:
+        return joined
+    return f"{len(items)}{noun}-{hashlib.sha1(joined.encode()).hexdigest()[:10]}"
+
+
+def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], protocol: EvalProtocol) -> str:
+    """``<prefix>_<terrain>_<morphologies>_<checkpoints>_<envs>x<steps>[_seed<N>]``: one file name per
+    distinct evaluation, so that evaluations of another terrain, morphology set, checkpoint or size
+    written into one directory never overwrite each other (the same evaluation again replaces its
+    own files).  A single checkpoint is named by its file (``model_000060``), several by their run
+    directories and files."""
+    paths = [Path(c) for c in checkpoints]
+    names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
+    stem = (f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
+            f"_{protocol.num_envs}x{protocol.num_steps}")  # fmt: skip
+    return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
+
+
 def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
-    """``eval_<terrain>.md`` and ``eval_<terrain>.csv`` in ``out_dir``, each written atomically."""
+    """The Markdown and CSV tables in ``out_dir``, named by :func:`output_stem`, each written atomically."""
     _check_comparable(results)
-    out_dir, terrain = Path(out_dir), results[0].protocol.terrain
-    md, csv_path = out_dir / f"eval_{terrain}.md", out_dir / f"eval_{terrain}.csv"
+    stem = output_stem("eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies],
+                       results[0].protocol)  # fmt: skip
+    md, csv_path = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.csv"
     atomic_write_text(md, table_markdown(results))
     atomic_write_text(csv_path, table_csv(results))
     return md, csv_path
