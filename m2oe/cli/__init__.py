@@ -58,9 +58,17 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, ValueError) else f"{text} ({type(exc).__name__}; M2OE_DEBUG=1 shows the traceback)"
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse(argv: list[str] | None = None) -> tuple[OneLineParser, argparse.Namespace]:
+    """The parser and the parsed ``argv``; a bad command line exits with one line and status 2."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # reported by the sub-command's parser, so that the line names the sub-command
+        parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
+    return parser, args
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser, args = parse(argv)
     debug = os.environ.get("M2OE_DEBUG", "") not in ("", "0")
     try:
         checks.validate(args, parser.subcommands[args.command])
