@@ -97,10 +97,11 @@ def load_run_config(run_dir: Path) -> dict[str, Any]:
     return saved
 
 
-def resume_checkpoint(run_dir: Path, from_intact: bool) -> Path:
+def resume_checkpoint(run_dir: Path, from_intact: bool, set_aside_damaged: bool = True) -> Path:
     """The checkpoint to resume ``run_dir`` from: its latest, if intact.  A damaged latest one is
-    refused, naming it and why, unless ``from_intact``: then every damaged newer checkpoint is set
-    aside (renamed ``*.damaged``) and the newest intact one is used."""
+    refused, naming it and why, unless ``from_intact``: then the newest intact one is used and
+    every damaged newer one is set aside (renamed ``*.damaged``) when ``set_aside_damaged`` (the
+    main rank only, so that ranks do not rename under each other)."""
     intact, damaged = newest_intact_checkpoint(run_dir)
     if intact is None and not damaged:
         raise ValueError(f"--resume {str(run_dir)!r}: no checkpoint (model_<iteration>.pt) in the run directory; "
@@ -112,7 +113,7 @@ def resume_checkpoint(run_dir: Path, from_intact: bool) -> Path:
         raise ValueError(f"--resume {str(run_dir)!r}: the latest checkpoint {latest.name} is damaged: {why}; {offer}")
     if intact is None:
         raise ValueError(f"--resume {str(run_dir)!r}: every checkpoint is damaged ({damaged[-1][0].name}: {damaged[-1][1]})")
-    for path, why in damaged:
+    for path, why in damaged if set_aside_damaged else []:
         print(f"set aside damaged checkpoint {set_aside(path).name} ({why})")
     return intact
 

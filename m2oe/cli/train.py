@@ -182,7 +182,7 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
     checkpoint = None
     if args.resume is not None:
-        checkpoint = resume_checkpoint(run_dir, args.resume_from_intact)
+        checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
         _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
     saved_task = saved.get("train", {}).get("task")
     task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"] + dist.rank)
