@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -263,7 +264,10 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     return stage
 
 
-ASSET_PATH = Path(__file__).resolve().parents[2] / "assets" / "usd" / "arm.usda"
+# The asset ships inside the package (m2oe/morph/arm.usda, found wherever m2oe is installed).
+# In a source checkout that file is a link to assets/usd/arm.usda, the design card's place, so the
+# path resolves there and the generator writes the file the link points to.
+ASSET_PATH = Path(str(resources.files("m2oe.morph") / "arm.usda")).resolve()
 
 
 def arm_asset_text(spec: ArmSpec = ARM) -> str:
