@@ -148,16 +148,26 @@ def calibrate(sim: DiffRollout, truth: Physical, initial: Physical, body: str,
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "calibrate", help="recover wheel friction and a body mass from a recorded trajectory (differentiable sim)",
-        description=__doc__.splitlines()[0])
+        description="Recover a module's wheel friction and one body's mass from a recorded trajectory, by gradient "
+                    "descent through the differentiable Newton simulator. The recorded trajectory is simulated "
+                    "here with the --true-* parameters, so that the recovery can be checked; the fit starts from "
+                    "the --init-* values.")  # fmt: skip
     parser.add_argument("--morphology", default=MINIMAL.name, help="a preset or module list (default: minimal)")
     parser.add_argument("--body", default=None, help="the body whose mass is calibrated (default: module 0's wheel body)")
-    parser.add_argument("--true-friction", type=float, default=1.0)
-    parser.add_argument("--true-mass", type=float, default=None, help="kg (default: the stage's mass)")
-    parser.add_argument("--init-friction", type=float, default=0.6)
-    parser.add_argument("--init-mass", type=float, default=None, help="kg (default: 1.3 × the true mass)")
-    parser.add_argument("--horizon", type=int, default=15, help="control steps of 20 ms")
-    parser.add_argument("--evaluations", type=int, default=20, help="most rollouts (each with its backward pass)")
-    parser.add_argument("--out", type=Path, default=None, help="write the result as JSON here")
+    parser.add_argument("--true-friction", type=float, default=1.0,
+                        help="wheel friction coefficient of the recorded trajectory (default: 1.0)")
+    parser.add_argument("--true-mass", type=float, default=None,
+                        help="mass of --body in the recorded trajectory, kg (default: the stage's mass)")
+    parser.add_argument("--init-friction", type=float, default=0.6,
+                        help="friction coefficient the fit starts from (default: 0.6)")
+    parser.add_argument("--init-mass", type=float, default=None,
+                        help="mass the fit starts from, kg (default: 1.3 × the true mass)")
+    parser.add_argument("--horizon", type=int, default=15,
+                        help="length of the trajectory in control steps of 20 ms (default: 15)")
+    parser.add_argument("--evaluations", type=int, default=20,
+                        help="at most this many rollouts, each with its backward pass (default: 20)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="JSON file for the result (default: printed only)")
     parser.set_defaults(func=run)
 
 
