@@ -55,7 +55,7 @@ def test_tracking_metrics_equal_hand_computed_values():
 
 
 def make_result(values: list[tuple[float, float, float]], kind: str = "m2oe", run: str = "run") -> EvalResult:
-    morphs = [MorphologyResult(f"m{i}", lin, ang, fall, falls=i, episodes=10, env_steps=100)
+    morphs = [MorphologyResult(f"m{i}", lin, ang, fall, lin_vel_xy_mae=lin, falls=i, episodes=10, env_steps=100)
               for i, (lin, ang, fall) in enumerate(values)]  # fmt: skip
     return EvalResult(kind, f"{run}/model_000001.pt", EvalProtocol(num_envs=4, num_steps=25), morphs)
 

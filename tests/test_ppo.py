@@ -38,7 +38,7 @@ def filled_storage(policy, steps: int = 4, envs: int = 6) -> RolloutStorage:
 
 def test_ppo_loss_gradients_reach_keys_gate_and_every_expert() -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind="m2oe"), max_modules=3)
+    policy = build_actor_critic(PolicyConfig(kind="m2oe", gate_learn_temperature=True), max_modules=3)
     ppo = PPO(policy, PPOConfig())
     batch = next(filled_storage(policy).mini_batches(1, 1))
     terms = ppo.losses(batch, policy.evaluate(batch, batch.actions))

@@ -14,6 +14,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 import m2oe.cli.train as train_cli
+from m2oe.morph import morphology_from_string
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
@@ -200,7 +201,7 @@ def test_resume_repeats_the_uninterrupted_run_bitwise(tmp_path: Path) -> None:
         assert f"gate/entropy/{morph}" in columns
     assert list((tmp_path / "a").glob("events.out.tfevents.*"))
     report = (tmp_path / "a" / "report.md").read_text()
-    assert "| three | return |" in report and "lin_vel_mae" in report
+    assert "| three | reward per step |" in report and "| three | fall share |" in report
 
 
 def test_resume_through_the_run_dir_truncates_later_rows(tmp_path: Path) -> None:
@@ -237,23 +238,25 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     """``m2oe train`` end to end, with the scene-building glue swapped for the small env."""
     built = []
 
-    def build_env(morphs, num_envs, backend, device, task_cfg):
-        built.append((morphs, num_envs, backend, device, task_cfg.seed))
-        return ReachTargetsEnv(worlds=num_envs, seed=task_cfg.seed)
+    def build_env(morphs, num_envs, backend, device, task_cfg, gravity):
+        built.append((morphs, num_envs, backend, device, task_cfg.seed, gravity))
+        names = tuple(morphology_from_string(m).name for m in morphs)  # the resume check compares names
+        return ReachTargetsEnv(worlds=num_envs, seed=task_cfg.seed, names=names)
 
     monkeypatch.setattr(train_cli, "build_env", build_env)
     run = tmp_path / "run"
     common = ["--iterations", "2", "--save-every", "1", "--device", "cpu"]
     args = ["train", "--policy", "jointmlp", "--morphs", "minimal", "arm,arm", "--envs", "2", "--seed", "3"]
-    assert main([*args, *common, "--out", str(run)]) == 0
-    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3)
+    assert main([*args, *common, "--out", str(run), "--gravity", "earth"]) == 0
+    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3, 9.81)
     assert "actor parameters (M_max=3): m2oe " in capsys.readouterr().out
     config = json.loads((run / "config.json").read_text())
     assert config["policy"]["kind"] == "jointmlp" and config["runner"]["seed"] == 3
     assert config["train"]["morphs"] == ["minimal", "arm,arm"] and config["train"]["task"]["seed"] == 3
+    assert config["train"]["gravity"] == 9.81
 
     assert main(["train", "--resume", str(run), "--iterations", "3", "--device", "cpu"]) == 0
-    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3)  # the run's own options
+    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3, 9.81)  # the run's own options
     assert [r["iteration"] for r in read_csv(run / "progress.csv")] == ["1", "2", "3"]
     assert (run / "report.md").exists() and checkpoint_path(run, 3).exists()
 

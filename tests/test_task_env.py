@@ -16,11 +16,12 @@ import torch
 from m2oe.backends import SceneSpec, load
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.core.task.math_utils import yaw_from_quat
-from m2oe.core.task.config import CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
+from m2oe.core.task.config import ActionsConfig, CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 N = 2  # envs per morphology
-DETERMINISTIC = ResetsConfig(yaw_range=(0.0, 0.0), joint_pos_noise=0.0, random_initial_episode_length=False)
+DETERMINISTIC = ResetsConfig(yaw_range=(0.0, 0.0), joint_pos_noise=0.0, random_initial_episode_length=False,
+                             root_lin_vel_noise=(0.0,) * 3, root_ang_vel_noise=(0.0,) * 3)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,8 @@ def test_interface_and_flattened_observation_sizes_are_table_i(scene) -> None:
 
 
 def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
-    env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC))
+    actions_cfg = ActionsConfig(limit_targets=False)  # routing only; the limits have their own test
+    env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC, actions=actions_cfg))
     env.reset()
     env.module_order[2:] = torch.tensor([[1, 0, 2], [0, 1, 2], [2, 0, 1], [1, 2, 0]])  # Dragon, Tricycle rows
     received = {}
@@ -77,8 +79,8 @@ def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
         for k in range(g.num_modules):
             m = int(env.module_order[e, k])
             target = received[g.morphology.name][local, m]
-            torch.testing.assert_close(target[:7], default[m, :7] + 0.5 * 0.1 * (k + 1))
-            torch.testing.assert_close(target[7:], torch.full((2,), 5.0 * 0.2 * (k + 1)))
+            torch.testing.assert_close(target[:7], default[m, :7] + actions_cfg.arm_scale * 0.1 * (k + 1))
+            torch.testing.assert_close(target[7:], torch.full((2,), actions_cfg.wheel_scale * 0.2 * (k + 1)))
             token = obs.tokens[e, k]
             torch.testing.assert_close(token[:7], g.joint_pos[local, m, :7] - default[m, :7])
             torch.testing.assert_close(token[9:18], g.joint_vel[local, m])
@@ -209,12 +211,12 @@ def test_state_dict_restores_the_random_streams(scene) -> None:
 
 
 def test_a_robot_on_its_side_reports_the_undesired_contact_its_reward_term_counts(scene) -> None:
-    env = MultiMorphEnv(scene, TaskConfig(terminations=TerminationsConfig(max_tilt=math.pi, min_height_fraction=0.0),
-                                          resets=DETERMINISTIC))  # fmt: skip
+    never_ends = TerminationsConfig(max_tilt=math.pi, min_height_fraction=0.0, terminate_on_base_contact=False)
+    env = MultiMorphEnv(scene, TaskConfig(terminations=never_ends, resets=DETERMINISTIC))
     env.reset()
     on_its_side = torch.tensor([[math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]])
     scene.group("minimal").reset(torch.tensor([1]), root_quat=on_its_side)
-    for _ in range(40):  # it lands on its side within about 0.4 s
+    for _ in range(150):  # under lunar gravity it lands on its side within about 2 s
         env.step(zeros(env))
     assert scene.group("minimal").undesired_contact_force[1].max() > 1.0
     assert scene.group("minimal").undesired_contact_force[0].max() <= 1.0  # the standing one: only its feet touch

@@ -13,8 +13,9 @@ from m2oe.core.task import observations as obs
 from m2oe.core.task import rewards as rw
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
-from m2oe.core.task.config import (CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
+from m2oe.core.task.config import (ActionsConfig, CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
                                    TerminationsConfig)
+from m2oe.core.task.actions import DriveLimits, drive_targets, sanitize
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import compute_terminations
 
@@ -36,8 +37,12 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
         undesired_contact_force=torch.zeros(E, 5), nonfinite=torch.zeros(E, dtype=torch.bool),
     )
     fields.update(robot)
+    entry = torch.zeros(E, M, 9, dtype=torch.bool)
+    entry[..., 0] = True  # every module hangs off the root through arm_joint1
+    base = torch.zeros(E, fields["undesired_contact_force"].shape[1], dtype=torch.bool)
+    base[:, 0] = True  # the first undesired-contact body is the base
     morph = MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=torch.full((E,), 0.5),
-                            wheel_radius=0.25 * mask.float())
+                            wheel_radius=0.25 * mask.float(), entry_joint=entry, base_contact=base)
     zeros = torch.zeros(E, M, 9)
     return TaskState(RobotState(**fields), morph, torch.zeros(E, 3), zeros.clone(), zeros.clone(), zeros.clone(), 0.02)
 
@@ -89,6 +94,18 @@ def test_initial_pose_is_one_at_the_standing_pose_and_ignores_wheels_and_padding
     s.robot.joint_pos[:, 0, 7:] += 100.0  # wheels turn freely
     s.robot.joint_pos[:, 1:] = 7.0  # padding holds garbage
     torch.testing.assert_close(rw.initial_pose(s, CFG), r)
+
+
+def test_initial_pose_leaves_each_modules_entry_joint_free_unless_configured() -> None:
+    s = make_state(E=2, modules=(2, 2))
+    s.morph.entry_joint[1, 1] = False
+    s.morph.entry_joint[1, 1, 6] = True  # a module docked by its limb end enters through arm_joint7
+    s.robot.joint_pos[:, :, 0] += 0.5
+    s.robot.joint_pos[1, 1, 6] += 0.5
+    s.robot.joint_pos[1, 1, 0] -= 0.5
+    torch.testing.assert_close(rw.initial_pose(s, CFG), torch.ones(2))
+    strict = rw.initial_pose(s, RewardsConfig(pose_frees_entry_joint=False))
+    torch.testing.assert_close(strict, torch.full((2,), math.exp(-((1.0 / 14) / 0.25) ** 2)))
 
 
 def test_wheel_rolling_is_zero_when_rim_speed_matches_the_commanded_speed() -> None:
@@ -247,6 +264,17 @@ def test_falls_by_tilt_or_height_and_time_outs_exclude_terminated_envs() -> None
     assert not t.undesired_contact.any()
 
 
+def test_base_contact_terminates_only_on_base_bodies_above_the_threshold() -> None:
+    force = torch.zeros(4, 5)
+    force[0, 0], force[1, 0], force[2, 3] = 0.5, 2.0, 50.0  # below the threshold, base, a limb link
+    s = make_state(undesired_contact_force=force)
+    length = torch.zeros(4, dtype=torch.long)
+    t = compute_terminations(s, TerminationsConfig(), length, 10)
+    assert t.base_contact.tolist() == [False, True, False, False] and t.done.tolist() == [False, True, False, False]
+    off = TerminationsConfig(terminate_on_base_contact=False)
+    assert not compute_terminations(s, off, length, 10).terminated.any()
+
+
 def test_undesired_contact_terminates_only_when_configured() -> None:
     force = torch.zeros(4, 5)
     force[2, 1] = 10.0
@@ -267,7 +295,7 @@ def test_commands_stay_in_their_ranges_with_a_share_of_standing_envs() -> None:
     assert 0.2 < standing.float().mean() < 0.3
     moving = c.command[~standing]
     assert moving[:, 0].min() >= -1 and moving[:, 0].max() <= 1 and moving[:, 0].std() > 0.5
-    assert moving[:, 1].abs().max() <= 0.3 and moving[:, 2].abs().max() <= 1.0
+    assert moving[:, 1].abs().max() <= 0.3 and moving[:, 2].abs().max() <= math.pi / 3
 
 
 def test_heading_mode_turns_towards_the_heading_within_the_yaw_range() -> None:
@@ -330,3 +358,26 @@ def test_quaternion_helpers_compose_yaws() -> None:
     q = quat_mul(quat_from_yaw(a), quat_from_yaw(b))
     torch.testing.assert_close(yaw_from_quat(q), wrap_to_pi(a + b))
     assert wrap_to_pi(torch.tensor(3 * math.pi / 2)).item() == pytest.approx(-math.pi / 2)
+
+
+# --- actions ----------------------------------------------------------------------------------------
+def test_drive_targets_scale_actions_and_stay_within_the_drive_limits() -> None:
+    E, M = 2, 1
+    limits = DriveLimits(arm_lower=torch.full((E, M, 7), -0.5), arm_upper=torch.full((E, M, 7), 0.5),
+                         arm_velocity=torch.full((E, M, 7), 1.0), wheel_velocity=torch.full((E, M, 2), 5.0))
+    default = torch.zeros(E, M, 9)
+    default[1, :, :7] = 0.45
+    action = torch.tensor([0.1, -0.1, 0.5, 1.0, 20.0, -20.0, 0.0, 0.3, -2.0]).expand(E, M, 9)
+    free = drive_targets(action, default, default[..., :7], limits, ActionsConfig(limit_targets=False), 0.02)
+    torch.testing.assert_close(free[0, 0], torch.tensor([0.01, -0.01, 0.05, 0.1, 2.0, -2.0, 0.0, 3.0, -20.0]))
+    held = drive_targets(action, default, default[..., :7], limits, ActionsConfig(), 0.02)
+    # the arm target moves at most 1 rad/s · 0.02 s from the last one and stays in its range; wheels clip at 5 rad/s
+    torch.testing.assert_close(held[0, 0], torch.tensor([0.01, -0.01, 0.02, 0.02, 0.02, -0.02, 0.0, 3.0, -5.0]))
+    assert held[1, 0, :7].max() <= 0.5 and held[1, 0, 4] == pytest.approx(0.47)
+
+
+def test_sanitize_replaces_and_counts_non_finite_actions() -> None:
+    actions = torch.tensor([[1.0, float("nan")], [float("inf"), -float("inf")], [1e38, 0.0]])
+    clean, count = sanitize(actions)
+    assert torch.isfinite(clean).all() and count.tolist() == [1, 2, 0]
+    assert clean[2, 0] == 1e38  # finite, and the drive limits bound what it becomes

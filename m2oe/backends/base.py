@@ -21,6 +21,7 @@ Conventions (every backend follows them, so a policy moves between simulators un
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, Sequence
 
@@ -29,6 +30,24 @@ import torch
 from m2oe.morph import Morphology
 
 TerrainKind = Literal["flat", "wave"]
+
+LUNAR_GRAVITY = 1.62
+"""m/s², the paper's own code's gravity (Moonbot is a lunar robot)."""
+EARTH_GRAVITY = 9.81
+GRAVITY_NAMES = {"moon": LUNAR_GRAVITY, "earth": EARTH_GRAVITY}
+
+
+def parse_gravity(value: str | float) -> float:
+    """``"moon"``, ``"earth"`` or a number of m/s² (the magnitude, pointing along −z) → m/s²."""
+    if isinstance(value, str) and value.strip().lower() in GRAVITY_NAMES:
+        return GRAVITY_NAMES[value.strip().lower()]
+    try:
+        g = float(value)
+    except (TypeError, ValueError):
+        g = math.nan
+    if not (math.isfinite(g) and g > 0):
+        raise ValueError(f"gravity {value!r} is invalid; expected 'moon', 'earth' or a number of m/s² > 0")
+    return g
 
 
 @dataclass
@@ -68,7 +87,8 @@ class TerrainSpec:
 
 @dataclass
 class SceneSpec:
-    """What to simulate.  Defaults are the paper's: 200 Hz physics, control at 50 Hz."""
+    """What to simulate.  Defaults are the paper's: 200 Hz physics, control at 50 Hz, and its
+    code's lunar ``gravity`` (m/s², the magnitude of gravity along −z)."""
 
     morphologies: Sequence[Morphology]
     num_envs: int = 1
@@ -79,6 +99,7 @@ class SceneSpec:
     solver: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     differentiable: bool = False
+    gravity: float = LUNAR_GRAVITY
 
     def __post_init__(self) -> None:
         if len(self.morphologies) == 0:
@@ -92,6 +113,9 @@ class SceneSpec:
             raise ValueError(f"dt must be > 0 seconds, got {self.dt!r}")
         if not isinstance(self.decimation, int) or self.decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
+        ok = isinstance(self.gravity, (int, float)) and not isinstance(self.gravity, bool)
+        if not (ok and math.isfinite(self.gravity) and self.gravity > 0):
+            raise ValueError(f"gravity must be a finite number of m/s² > 0 (along −z), got {self.gravity!r}")
 
     @property
     def control_dt(self) -> float:
@@ -217,14 +241,22 @@ class RobotGroup(abc.ABC):
         root_quat: torch.Tensor | None = None,
         joint_pos: torch.Tensor | None = None,
         joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
     ) -> None:
         """Put the envs ``env_ids`` into the given state, at rest otherwise.
 
         ``root_pos`` ``[n, 3]`` is relative to the env origin; ``root_quat`` ``[n, 4]`` is
-        ``(x, y, z, w)``; ``joint_pos``/``joint_vel`` are ``[n, M, 9]``.  Anything left ``None`` takes
-        the morphology's default standing state, the root raised by ``TerrainSpec.spawn_clearance``.  Drive targets of these envs are set to hold the
-        new joint positions with wheels still.  Other envs are not touched.
+        ``(x, y, z, w)`` (normalized here); ``joint_pos``/``joint_vel`` are ``[n, M, 9]``;
+        ``root_vel`` ``[n, 6]`` is the root's linear velocity (world frame, m/s) then its angular
+        velocity (rad/s).  Anything left ``None`` takes the morphology's default standing state at
+        rest, the root raised by ``TerrainSpec.spawn_clearance``.  Drive targets of these envs are
+        set to hold the new joint positions with wheels still.  Other envs are not touched.
         """
+
+    @abc.abstractmethod
+    def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
+        """Add ``lin_vel_w`` ``[n, 3]`` (m/s, world frame) to the root velocity of ``env_ids``
+        (Isaac Lab's ``push_by_setting_velocity``); it takes effect at the next step."""
 
 
 class Scene(abc.ABC):

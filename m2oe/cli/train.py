@@ -25,6 +25,7 @@ from typing import Any
 
 import torch
 
+from m2oe.backends.base import LUNAR_GRAVITY, parse_gravity
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
@@ -33,7 +34,8 @@ from m2oe.core.learn.distributed import Distributed, from_environment, rank_devi
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
 # options a resumed run takes from its config.json's "train" section unless given, with their defaults
-RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0}
+RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0,
+             "gravity": LUNAR_GRAVITY}
 # `m2oe train` on a CPU, with no sizes given: a short real run that ends within minutes (the main job).
 # It starts with action noise std 0.3 instead of rsl_rl's 1.0: random ±0.5 rad arm targets every
 # 20 ms make the joint-acceleration and -velocity penalties dwarf the tracking terms, and a short
@@ -55,6 +57,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)")
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    p.add_argument("--gravity", type=parse_gravity, metavar="G",
+                   help=f"moon, earth or m/s² along −z (default: moon, {LUNAR_GRAVITY} m/s², as the paper's code)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     p.add_argument("--resume-from-intact", action="store_true",
@@ -72,15 +76,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_cfg: Any) -> Any:
-    """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology."""
+def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
+    """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology, under
+    ``gravity`` m/s²."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, load
     from m2oe.core.task.env import MultiMorphEnv
     from m2oe.morph import morphology_from_string
 
     morphologies = [morphology_from_string(m) for m in morphs]
-    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed)
+    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed, gravity=gravity)
     return MultiMorphEnv(load(backend).build(spec), task_cfg)
 
 
@@ -186,7 +191,7 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
     saved_task = saved.get("train", {}).get("task")
     task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"] + dist.rank)
-    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg)
+    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
     train_record = {**opts, "device": device, "task": asdict(task_cfg)}
     try:
         runner = Runner(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, dist, extra_config={"train": train_record})

@@ -17,14 +17,15 @@ Figures are the real robot's (Moonbot HERO): limb ≈ 22 kg with links of 1.9–
 links of 0.43 m and short offsets of 0.07–0.17 m, a 10.6 kg wheel-module body with two 5.7 kg
 wheels of radius 0.25 m at ±0.286 m.
 
-Drive limits: the real robot's locomotion config allows the arm 36 N·m at 0.725 rad/s and the
-wheels 136 N·m.  36 N·m cannot hold this limb against gravity once it bridges two modules or
-carries a hub: holding the default poses in Newton (MuJoCo-Warp, 5 s) took up to 78 N·m at
-Dragon's raised head (arm_joint2) and 105 N·m at a Tricycle spoke's wrist (arm_joint6)
-(``tests/test_morph_physics.py`` checks the presets stand).  So ``arm_effort_limit`` is raised to
-150 N·m, within what the robot's URDF allows, and the position gains are stiff enough (2000 N·m/rad)
-to hold those loads within 0.05 rad; ``ARM_EFFORT_LIMIT_REAL`` keeps the real config's figure.
-The 0.725 rad/s velocity limit is authored (``newton:velocityLimit``) but MuJoCo does not enforce it.
+Drives follow the paper's own code (``RyukiKinuya/moonbot`` at 664810d4,
+``source/moonbot_envs/.../assets/moonbot.py``, implicit PD actuators): arm joints stiffness
+800 N·m/rad, damping 80 N·m·s/rad, effort 150 N·m, velocity 1 rad/s; wheels a pure velocity drive
+(damping 100 N·m·s/rad) of 200 N·m at most 5 rad/s.  The robot is simulated under lunar gravity
+(:attr:`m2oe.backends.SceneSpec.gravity`), where holding the default poses takes at most ~18 N·m
+(``tests/test_morph_physics.py`` measures it): even the real HERO's 36 N·m
+(``ARM_EFFORT_LIMIT_REAL``) would hold them.  Velocity limits are authored
+(``newton:velocityLimit``); MuJoCo does not enforce them, so the task limits the drive targets'
+rate instead (:mod:`m2oe.core.task.actions`).
 """
 
 from __future__ import annotations
@@ -76,12 +77,13 @@ class ArmSpec:
     wheel_width: float = 0.10
     wheel_mass: float = 5.7
     wheel_offset: float = 0.286  # |y| of each wheel centre
-    arm_stiffness: float = 2000.0  # N·m/rad, position drive
-    arm_damping: float = 100.0  # N·m·s/rad
-    arm_effort_limit: float = 150.0  # N·m (real config: 36; see module docstring)
-    arm_velocity_limit: float = 0.725  # rad/s
-    wheel_damping: float = 60.0  # N·m·s/rad, velocity drive
-    wheel_effort_limit: float = 136.0  # N·m
+    arm_stiffness: float = 800.0  # N·m/rad, position drive (original's "arm"/"leg" actuator)
+    arm_damping: float = 80.0  # N·m·s/rad
+    arm_effort_limit: float = 150.0  # N·m (the real HERO's config: 36, enough under lunar gravity)
+    arm_velocity_limit: float = 1.0  # rad/s
+    wheel_damping: float = 100.0  # N·m·s/rad, velocity drive (original's "wheel" actuator, kp 0)
+    wheel_effort_limit: float = 200.0  # N·m
+    wheel_velocity_limit: float = 5.0  # rad/s
     friction: float = 1.0
 
     @property
@@ -170,6 +172,11 @@ def _revolute(stage: Usd.Stage, path: str, body0: str, body1: str, pos0, pos1, r
     return joint
 
 
+def velocity_limit(joint: UsdPhysics.RevoluteJoint, limit: float) -> None:
+    """Author the joint's velocity limit (rad/s; USD wants deg/s) for simulators that enforce it."""
+    joint.GetPrim().CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(math.degrees(limit))
+
+
 def _drive(joint: UsdPhysics.RevoluteJoint, stiffness: float, damping: float, max_force: float) -> None:
     """An angular drive; USD gains are per degree, ours per radian."""
     drive = UsdPhysics.DriveAPI.Apply(joint.GetPrim(), "angular")
@@ -221,6 +228,7 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
         joint = _revolute(stage, f"{joints}/wheel_{side}_joint", "/Arm/wheel_body", path, (0, y, 0), (0, 0, 0),
                           Gf.Quatf(1.0), "Y", None)
         _drive(joint, 0.0, spec.wheel_damping, spec.wheel_effort_limit)
+        velocity_limit(joint, spec.wheel_velocity_limit)
 
     # limb links, each frame on its proximal joint
     z = spec.joint_offsets()
@@ -258,8 +266,7 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
                     args = (outer, inner, outer_pos, inner_pos, flip)
                 joint = _revolute(stage, f"{joints}/{ARM_JOINTS[i]}", *args[:4], args[4], link.joint_axis, link.limit)
                 _drive(joint, spec.arm_stiffness, spec.arm_damping, spec.arm_effort_limit)
-                joint.GetPrim().CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(
-                    math.degrees(spec.arm_velocity_limit))
+                velocity_limit(joint, spec.arm_velocity_limit)
     vset.SetVariantSelection(BASE_TO_TIP)
     return stage
 

@@ -28,6 +28,7 @@ builds this scene from a ``SceneSpec(differentiable=True)``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from functools import partial
 
@@ -36,7 +37,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from m2oe.backends.base import SceneSpec
+from m2oe.backends.base import LUNAR_GRAVITY, SceneSpec
 from m2oe.backends.newton.robot import import_robot
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
@@ -183,6 +184,7 @@ class DiffRollout:
         armature: float = 0.1,
         ground_friction: float = 1.0,
         rigid_contact_max: int = 64,
+        gravity: float = LUNAR_GRAVITY,
     ) -> None:
         if not 0 < dt <= 2e-3:
             raise ValueError(f"dt must be in (0, 0.002] s, the range where Featherstone stayed stable here; got {dt!r}")
@@ -193,6 +195,8 @@ class DiffRollout:
             raise ValueError(f"armature must be >= 0 kg·m², got {armature!r}")
         if ground_friction < 0:
             raise ValueError(f"ground_friction must be >= 0, got {ground_friction!r}")
+        if not (math.isfinite(gravity) and gravity > 0):
+            raise ValueError(f"gravity must be a finite number of m/s² > 0 (along −z), got {gravity!r}")
         self.morphology = morphology
         self.dt, self.substeps, self.horizon = dt, substeps, horizon
         self.device = torch.device(device)
@@ -204,6 +208,7 @@ class DiffRollout:
         with wp.ScopedDevice(device):
             self.model = builder.finalize(requires_grad=True)
         model = self.model
+        model.set_gravity((0.0, 0.0, -gravity))
 
         self.body_labels: list[str] = list(model.body_label)
         self.joint_coords, self.joint_dofs = indices.joint_coords, indices.joint_dofs
@@ -255,7 +260,7 @@ class DiffRollout:
         if problems:
             raise ValueError("SceneSpec cannot be built as a differentiable rollout: " + "; ".join(problems))
         return cls(spec.morphologies[0], dt=spec.dt, substeps=spec.decimation, horizon=horizon, device=spec.device,
-                   ground_friction=spec.terrain.friction)
+                   ground_friction=spec.terrain.friction, gravity=spec.gravity)
 
     # --- defaults -------------------------------------------------------------------------------
     @property

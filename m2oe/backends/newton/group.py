@@ -170,6 +170,12 @@ class NewtonRobotGroup(RobotGroup):
         self._views.target_q[:, self._arm_coords] = targets[..., :7].reshape(self.num_envs, -1)
         self._views.target_qd[:, self._wheel_dofs] = targets[..., 7:].reshape(self.num_envs, -1)
 
+    def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
+        # MuJoCo-Warp takes the Newton state's joint velocities at every step, so writing the free
+        # joint's linear velocity (its first three DoFs, world frame) is the whole push.
+        rows = torch.as_tensor(env_ids, dtype=torch.long, device=self.device).reshape(-1, 1)
+        self._views.joint_qd[rows, self._root_dofs[:3]] += lin_vel_w.to(device=self.device, dtype=torch.float32)
+
     def reset(
         self,
         env_ids: torch.Tensor,
@@ -177,6 +183,7 @@ class NewtonRobotGroup(RobotGroup):
         root_quat: torch.Tensor | None = None,
         joint_pos: torch.Tensor | None = None,
         joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
     ) -> None:
         env_ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device).reshape(-1)
         n, m = env_ids.shape[0], self.morphology.num_modules
@@ -198,12 +205,13 @@ class NewtonRobotGroup(RobotGroup):
         quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         q = given(joint_pos, self._default_joint_pos, (n, m, 9), "joint_pos").reshape(n, -1)
         qd = given(joint_vel, torch.zeros(m, 9, device=self.device), (n, m, 9), "joint_vel").reshape(n, -1)
+        root_qd = given(root_vel, torch.zeros(6, device=self.device), (n, 6), "root_vel")
 
         v = self._views
         rows = env_ids[:, None]
         v.joint_q[rows, self._root_coords] = torch.cat([pos, quat], dim=1)
         v.joint_q[rows, self._coords] = q
-        v.joint_qd[rows, self._root_dofs] = 0.0
+        v.joint_qd[rows, self._root_dofs] = root_qd
         v.joint_qd[rows, self._dofs] = qd
         v.target_q[rows, self._coords] = q
         v.target_qd[rows, self._dofs] = 0.0

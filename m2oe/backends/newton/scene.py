@@ -110,7 +110,9 @@ class NewtonScene(Scene):
         origin_z = self.terrain.height(origin_xy[:, 0], origin_xy[:, 1])
         xforms = [wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)]
         scene.replicate(world, copy_count=len(xforms), xforms=xforms)
-        return scene.finalize(device=self.wp_device), indices, counts
+        model = scene.finalize(device=self.wp_device)
+        model.set_gravity((0.0, 0.0, -self.spec.gravity))
+        return model, indices, counts
 
     def _check_layout(self, counts: tuple[int, int, int]) -> None:
         """The views below assume contiguous homogeneous worlds and no global bodies or joints."""

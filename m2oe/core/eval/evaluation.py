@@ -2,14 +2,16 @@
 
 Protocol: 64 envs of every morphology, 3000 control steps, every env commanded (0.8, 0.0) m/s in
 its root frame with the heading target along world X (so the heading controller generates the
-yaw-rate command), no observation noise, deterministic actions (the policy's mean).  Envs that
-finish an episode restart from the trained reset distribution (standing pose, random yaw, so
-they first turn to the heading) and keep being measured, as in an Isaac Lab test run.
+yaw-rate command), no observation noise, deterministic actions (the policy's mean), under the
+training run's gravity.  As in the original code's play configuration, randomization is off:
+robots start and restart in the standing pose facing world X, without pushes.  Envs that finish
+an episode restart and keep being measured, as in an Isaac Lab test run.
 
 Metrics, per morphology (the paper's "average step error"):
 
-* ``lin_vel_mae`` — the mean over env-steps of ``(|v_x* - v_x| + |v_y* - v_y|) / 2`` in the root
-  frame, the env's ``tracking_error["lin_vel"]``;
+* ``lin_vel_mae`` — Table III's Lin. as the original code computes it: the mean over env-steps of
+  ``|v_x* - v_x|`` in the root frame, the env's ``tracking_error["lin_vel"]``;
+* ``lin_vel_xy_mae`` — beside it, the mean of the planar error's norm ``‖v_xy* - v_xy‖``;
 * ``ang_vel_mae`` — the mean over env-steps of ``|ω_z* - ω_z|``;
 * ``fall_rate`` — the share of episodes that ended in a failure (any termination other than the
   time-out: a fall, an undesired contact if configured, a non-finite state).  Episodes still
@@ -117,6 +119,7 @@ class TrainedPolicy:
     train_morphs: list[str]
     task: TaskConfig | None
     iteration: int
+    gravity: float | None = None  # m/s² of the training run (None: not recorded)
 
     @property
     def kind(self) -> str:
@@ -194,6 +197,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         train_morphs=list(record.get("morphs", ckpt["morph_names"])),
         task=TaskConfig(**record["task"]) if "task" in record else None,
         iteration=int(ckpt.get("iteration", 0)),
+        gravity=record.get("gravity"),
     )
 
 
@@ -217,26 +221,32 @@ def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_d
 
 
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
-    """The training task with the protocol's changes: a fixed command, no observation noise,
-    episodes starting at step 0, the protocol's seed."""
+    """The training task with the protocol's changes: a fixed command, no observation noise, no
+    randomization (standing pose facing world X, no pushes), episodes starting at step 0, the
+    protocol's seed."""
     base = TaskConfig() if trained is None else trained
+    resets = dataclasses.replace(base.resets, random_initial_episode_length=False, joint_pos_noise=0.0,
+                                 yaw_range=(0.0, 0.0), root_lin_vel_noise=(0.0,) * 3, root_ang_vel_noise=(0.0,) * 3)
     return dataclasses.replace(
         base,
         commands=dataclasses.replace(base.commands, fixed_command=tuple(float(c) for c in protocol.command)),
         observations=dataclasses.replace(base.observations, add_noise=False),
-        resets=dataclasses.replace(base.resets, random_initial_episode_length=False),
+        resets=resets,
+        pushes=dataclasses.replace(base.pushes, enabled=False),
         seed=protocol.seed,
     )
 
 
 def evaluation_scene(
-    trained: list[TrainedPolicy], protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str
+    trained: list[TrainedPolicy], protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str,
+    gravity: float | None = None,
 ) -> Any:
     """One scene of ``morphs`` (default: the morphologies the policies were trained on, which must
-    then agree) under the protocol, on ``backend``, for every policy of ``trained`` in turn.
+    then agree) under the protocol, on ``backend``, for every policy of ``trained`` in turn, under
+    ``gravity`` (m/s²; default: the policies' training gravity, which must then agree).
     Refused before it is built if one of the policies cannot drive one of the morphologies."""
     # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
-    from m2oe.backends import SceneSpec, TerrainSpec, load
+    from m2oe.backends import LUNAR_GRAVITY, SceneSpec, TerrainSpec, load
     from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, morphology_from_string
 
     if morphs is None:
@@ -248,8 +258,14 @@ def evaluation_scene(
     morphologies = [morphology_from_string(m) for m in morphs]
     for t in trained:
         check_drivable(t, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
+    if gravity is None:
+        trained_under = {t.gravity for t in trained if t.gravity is not None}
+        if len(trained_under) > 1:
+            raise ValueError(f"the checkpoints were trained under different gravities {sorted(trained_under)} m/s²; "
+                             "choose one with --gravity")  # fmt: skip
+        gravity = trained_under.pop() if trained_under else LUNAR_GRAVITY
     spec = SceneSpec(morphologies, num_envs=protocol.num_envs, terrain=TerrainSpec(kind=protocol.terrain),
-                     device=device, seed=protocol.seed)  # fmt: skip
+                     device=device, seed=protocol.seed, gravity=gravity)  # fmt: skip
     return load(backend).build(spec)
 
 
@@ -264,11 +280,13 @@ def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -
 
 
 def build_evaluation_env(
-    trained: TrainedPolicy, protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str
+    trained: TrainedPolicy, protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str,
+    gravity: float | None = None,
 ) -> Any:
     """The env to evaluate one policy on: :func:`evaluation_scene` wrapped by :func:`evaluation_env`
     (closing the env closes its scene)."""
-    return evaluation_env(evaluation_scene([trained], protocol, morphs, backend, device), trained, protocol)
+    scene = evaluation_scene([trained], protocol, morphs, backend, device, gravity)
+    return evaluation_env(scene, trained, protocol)
 
 
 # --- the rollout ----------------------------------------------------------------------------------
@@ -313,6 +331,7 @@ class MorphologyResult:
     lin_vel_mae: float
     ang_vel_mae: float
     fall_rate: float
+    lin_vel_xy_mae: float
     falls: int
     episodes: int
     env_steps: int
@@ -325,19 +344,21 @@ class TrackingStatistics:
         self.morph_ids = morph_ids
         self.morph_names = list(morph_names)
         n, device = len(morph_names), morph_ids.device
-        self.error_sums = torch.zeros(2, n, dtype=torch.float64, device=device)
+        self.error_sums = torch.zeros(3, n, dtype=torch.float64, device=device)  # lin, ang, lin_xy
         self.valid_steps = torch.zeros(n, dtype=torch.float64, device=device)
         self.falls = torch.zeros(n, dtype=torch.float64, device=device)
         self.finished = torch.zeros(n, dtype=torch.float64, device=device)
         self.running_length = torch.zeros(morph_ids.numel(), dtype=torch.long, device=device)
 
     def add(self, lin_err: torch.Tensor, ang_err: torch.Tensor, valid: torch.Tensor, done: torch.Tensor,
-            failed: torch.Tensor) -> None:  # fmt: skip
+            failed: torch.Tensor, lin_xy_err: torch.Tensor | None = None) -> None:  # fmt: skip
         """One step of every env: errors ``[E]``, ``valid`` (the env had a finite state), ``done``
         (its episode ended at this step) and ``failed`` (it ended other than by time-out)."""
         ids, w = self.morph_ids, valid.to(torch.float64)
         self.error_sums[0].index_add_(0, ids, lin_err.to(torch.float64) * w)
         self.error_sums[1].index_add_(0, ids, ang_err.to(torch.float64) * w)
+        if lin_xy_err is not None:
+            self.error_sums[2].index_add_(0, ids, lin_xy_err.to(torch.float64) * w)
         self.valid_steps.index_add_(0, ids, w)
         self.finished.index_add_(0, ids, done.to(torch.float64))
         self.falls.index_add_(0, ids, (failed & done).to(torch.float64))
@@ -352,7 +373,7 @@ class TrackingStatistics:
         if ids.numel() > 0:
             failed[ids] = finished["termination/time_out"] < 0.5
             nonfinite[ids] = finished["termination/nonfinite"] > 0.5
-        self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed)
+        self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed, errors.get("lin_vel_xy"))
 
     def results(self) -> list[MorphologyResult]:
         running = (self.running_length > 0).to(torch.float64)
@@ -365,6 +386,7 @@ class TrackingStatistics:
                 name=name,
                 lin_vel_mae=float(mae[0, i]) if has_steps else math.nan,
                 ang_vel_mae=float(mae[1, i]) if has_steps else math.nan,
+                lin_vel_xy_mae=float(mae[2, i]) if has_steps else math.nan,
                 fall_rate=float(self.falls[i] / episodes[i]) if episodes[i] > 0 else math.nan,
                 falls=int(self.falls[i]), episodes=int(episodes[i]), env_steps=int(self.valid_steps[i]),
             ))  # fmt: skip
@@ -447,7 +469,7 @@ class EvalResult:
     def average(self) -> dict[str, float]:
         """Table III's "Average": the unweighted mean over morphologies."""
         return {key: float(np.mean([getattr(m, key) for m in self.morphologies]))
-                for key in ("lin_vel_mae", "ang_vel_mae", "fall_rate")}  # fmt: skip
+                for key in ("lin_vel_mae", "ang_vel_mae", "fall_rate", "lin_vel_xy_mae")}  # fmt: skip
 
 
 def evaluate(
@@ -516,7 +538,9 @@ def table_markdown(results: list[EvalResult]) -> str:
         f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
         f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
         "",
-        "Average step error (mean absolute error of the xy linear velocity, m/s, and of the yaw rate, rad/s):",
+        "Average step error, Table III's metric as the paper's code computes it: Lin. = mean |v_x* − v_x| (m/s, "
+        "root frame), Ang. = mean |ω_z* − ω_z| (rad/s); the planar error's norm mean ‖v_xy* − v_xy‖ is in the CSV "
+        "(lin_vel_xy_mae):",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -535,8 +559,9 @@ def table_markdown(results: list[EvalResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate", "falls",
-               "episodes", "env_steps")  # fmt: skip
+CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate",
+               "lin_vel_xy_mae", "falls", "episodes", "env_steps")  # fmt: skip
+"""``lin_vel_mae`` is mean |v_x* − v_x| (Table III's Lin.), ``lin_vel_xy_mae`` mean ‖v_xy* − v_xy‖."""
 
 
 def table_csv(results: list[EvalResult]) -> str:

@@ -66,7 +66,8 @@ class PolicyConfig:
     gate_layers: int = 1
     gate_heads: int = 4
     gate_ff_dim: int = 256
-    gate_init_temperature: float = 0.2
+    gate_temperature: float = 1.0
+    gate_learn_temperature: bool = False
     # Transformer baseline
     transformer_dim: int = 64
     transformer_layers: int = 3
@@ -91,7 +92,9 @@ class PolicyConfig:
             _layer_sizes(o, name, value)
         check(o, "kind", self.kind, self.kind in POLICY_KINDS, f"one of {POLICY_KINDS}")
         positive(o, "init_noise_std", self.init_noise_std)
-        positive(o, "gate_init_temperature", self.gate_init_temperature)
+        positive(o, "gate_temperature", self.gate_temperature)
+        check(o, "gate_learn_temperature", self.gate_learn_temperature,
+               isinstance(self.gate_learn_temperature, bool), "True or False")  # fmt: skip
         for name in (
             "num_experts", "gate_dim", "gate_layers", "gate_heads", "gate_ff_dim",
             "transformer_dim", "transformer_layers", "transformer_heads", "transformer_ff_dim",
@@ -107,8 +110,8 @@ class PolicyConfig:
 class PPOConfig:
     """PPO with the M2oE load-balancing term (Eq. 8–10); rsl_rl's locomotion defaults.
 
-    ``load_balance_coef`` is λ_lb of Eq. 9; the paper gives no value, 0.01 is the usual weight of
-    a mixture-of-experts auxiliary loss.  It only acts on policies that have gates (M2oE).
+    ``load_balance_coef`` is λ_lb of Eq. 9; the paper gives no value, its code uses 0.1 (and an
+    entropy coefficient of 0.001).  It only acts on policies that have gates (M2oE).
     """
 
     num_learning_epochs: int = 5
@@ -117,8 +120,8 @@ class PPOConfig:
     gamma: float = 0.99
     lam: float = 0.95
     value_loss_coef: float = 1.0
-    entropy_coef: float = 0.005
-    load_balance_coef: float = 0.01
+    entropy_coef: float = 0.001
+    load_balance_coef: float = 0.1
     learning_rate: float = 1e-3
     max_grad_norm: float = 1.0
     use_clipped_value_loss: bool = True
@@ -161,7 +164,7 @@ class RunnerConfig:
 
     num_steps_per_env: int = 24
     max_iterations: int = 10_000  # the paper trains every model for 10k iterations
-    save_interval: int = 50
+    save_interval: int = 100
     seed: int = 0
     empirical_normalization: bool = True
     episode_window: int = 100

@@ -114,8 +114,10 @@ class M2oEActor(nn.Module):
     """Modular Mixture of Experts (Eq. 4–7).
 
     A Transformer gate gives each module a context-aware feature h_m; the cosine similarity of h_m
-    with K learnable expert keys, scaled by a learned inverse temperature, softmaxed over experts,
-    gives the gate g_m (Eq. 5–6).  K shared experts map (o_module, o_general) to an action mean
+    with K learnable expert keys, divided by a temperature, softmaxed over experts, gives the gate
+    g_m (Eq. 5–6).  Eq. 6 has no temperature and the paper's code fixes it at 1
+    (``gate_temperature``), which keeps gates soft (logits in [−1, 1]); ``gate_learn_temperature``
+    learns it instead, starting from ``gate_temperature``.  K shared experts map (o_module, o_general) to an action mean
     and the module's mean is their gate-weighted sum (Eq. 7).
     """
 
@@ -124,7 +126,11 @@ class M2oEActor(nn.Module):
         in_dim = module_obs_dim + general_obs_dim
         self.gate_encoder = TokenEncoder(in_dim, cfg.gate_dim, cfg.gate_layers, cfg.gate_heads, cfg.gate_ff_dim)
         self.expert_keys = nn.Parameter(torch.randn(cfg.num_experts, cfg.gate_dim))
-        self.log_gate_scale = nn.Parameter(torch.tensor(math.log(1.0 / cfg.gate_init_temperature)))
+        log_scale = torch.tensor(math.log(1.0 / cfg.gate_temperature))
+        if cfg.gate_learn_temperature:
+            self.log_gate_scale = nn.Parameter(log_scale)
+        else:
+            self.register_buffer("log_gate_scale", log_scale)
         self.experts = StackedExperts(cfg.num_experts, in_dim, cfg.expert_hidden, action_dim)
 
     def gate_scale(self) -> torch.Tensor:

@@ -49,7 +49,6 @@ from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
 
 OBS_FIELDS = ("tokens", "general", "mask", "critic")
-REPORT_METRICS = ("return", "length", "lin_vel_mae", "ang_vel_mae")
 
 
 def seed_everything(seed: int) -> None:
@@ -94,13 +93,22 @@ class StopSignals:
             signal.signal(signum, handler)
 
 
-class MorphologyStatistics:
-    """Per-morphology metrics: finished-episode values over a sliding window, and rollout means.
+ROLLOUT_MEANS = ("reward", "gate_entropy", "lin_vel_error", "ang_vel_error")
+"""Per-step means over an iteration's rollout, per morphology (``rollout/<name>/<morph>``)."""
+ROLLOUT_COUNTS = ("episodes", "falls")
+"""Counts over an iteration's rollout: episodes that ended, and those that ended other than by time-out."""
 
-    Episode metrics (``return``, ``length``, ``lin_vel_mae``, ``ang_vel_mae``, ``reward/<term>`` —
-    whatever the env reports in ``extras["finished"]``) are kept for the last ``window`` episodes
-    of each morphology, as rsl_rl keeps its reward buffer.  Step reward and gate entropy are
-    averaged over the current iteration's rollout.
+
+class MorphologyStatistics:
+    """Per-morphology metrics: rollout means and counts of the current iteration, and finished-
+    episode values over a sliding window.
+
+    Rollout metrics accumulate on the device, step by step, and are read once per iteration: the
+    step reward, M2oE's gate entropy, the tracking errors ``|v_x − v_x*|`` and ``|ω_z − ω_z*|``
+    under the commands being trained on, and how many episodes ended and how many of them failed
+    (the fall share).  Episode metrics (``return``, ``length``, ``lin_vel_mae``, ``ang_vel_mae``,
+    ``reward/<term>`` — whatever the env reports in ``extras["finished"]``) are kept for the last
+    ``window`` episodes of each morphology, as rsl_rl keeps its reward buffer.
     """
 
     def __init__(self, morph_names: list[str], morph_ids: torch.Tensor, window: int) -> None:
@@ -108,16 +116,27 @@ class MorphologyStatistics:
         self.morph_ids = morph_ids
         self.window = window
         self.episodes: dict[str, dict[str, deque[float]]] = {name: {} for name in morph_names}
-        self._rollout_sums = torch.zeros(2, len(morph_names), device=morph_ids.device)  # reward, gate entropy
+        rows = len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS)
+        self._rollout_sums = torch.zeros(rows, len(morph_names), device=morph_ids.device)
         self._steps = 0
         counts = torch.bincount(morph_ids, minlength=len(morph_names)).to(self._rollout_sums.dtype)
         self._env_counts = counts.clamp_min(1.0)
 
-    def add_step(self, rewards: torch.Tensor, gate_entropy_per_env: torch.Tensor | None) -> None:
-        ids = self.morph_ids
-        self._rollout_sums[0].index_add_(0, ids, rewards.to(self._rollout_sums.dtype))
-        if gate_entropy_per_env is not None:
-            self._rollout_sums[1].index_add_(0, ids, gate_entropy_per_env.to(self._rollout_sums.dtype))
+    def add_step(self, rewards: torch.Tensor, gate_entropy_per_env: torch.Tensor | None,
+                 extras: dict[str, Any] | None = None, dones: torch.Tensor | None = None) -> None:  # fmt: skip
+        """One env step: its rewards ``[E]``, gate entropies, and the env's extras and dones."""
+        columns = [rewards, gate_entropy_per_env]
+        errors = (extras or {}).get("tracking_error", {})
+        columns += [errors.get("lin_vel"), errors.get("ang_vel")]
+        if dones is not None:
+            time_outs = (extras or {}).get("time_outs")
+            failed = dones if time_outs is None else dones & ~time_outs
+            columns += [dones, failed]
+        else:
+            columns += [None, None]
+        for row, value in enumerate(columns):
+            if value is not None:
+                self._rollout_sums[row].index_add_(0, self.morph_ids, value.to(self._rollout_sums.dtype))
         self._steps += 1
 
     def add_finished(self, finished: dict[str, torch.Tensor]) -> None:
@@ -132,9 +151,12 @@ class MorphologyStatistics:
                 buffers = self.episodes[self.morph_names[morph]]
                 buffers.setdefault(key, deque(maxlen=self.window)).append(float(value))
 
-    def rollout_means(self) -> torch.Tensor:
-        """``[2, n_morph]``: mean step reward and gate entropy over this iteration's rollout."""
-        return self._rollout_sums / (self._env_counts * max(self._steps, 1))
+    def rollout_totals(self) -> torch.Tensor:
+        """``[len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS), n_morph]``: per-step means (rows of
+        ``ROLLOUT_MEANS``), then counts summed over the rollout (rows of ``ROLLOUT_COUNTS``)."""
+        n = len(ROLLOUT_MEANS)
+        means = self._rollout_sums[:n] / (self._env_counts * max(self._steps, 1))
+        return torch.cat([means, self._rollout_sums[n:]])
 
     def reset_rollout(self) -> None:
         self._rollout_sums.zero_()
@@ -195,27 +217,53 @@ class CsvLog:
         atomic_write_text(self.path, buffer.getvalue())
 
 
-def _first_finite(rows: list[dict[str, Any]], key: str) -> tuple[int, float] | None:
-    for row in rows:
-        cell = row.get(key)
-        value = math.nan if cell is None or cell == "" else float(cell)
-        if math.isfinite(value):
-            return int(row["iteration"]), value
-    return None
+def _cell(row: dict[str, Any], key: str) -> float:
+    value = row.get(key)
+    return math.nan if value is None or value == "" else float(value)
 
 
-def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: str) -> str:
-    """Markdown: per-morphology episode return, length and tracking errors, first vs last iteration."""
-    lines = [f"# {title}", "", "| morphology | metric | first (iter) | last (iter) |", "|---|---|---|---|"]
+def window_summary(rows: list[dict[str, Any]], morph: str) -> dict[str, float]:
+    """Over consecutive iterations ``rows``: per-step rollout reward and tracking errors (means of
+    the iterations' means) and the fall share (falls / ended episodes, NaN if none ended)."""
+    out = {name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
+           for name in ("reward", "lin_vel_error", "ang_vel_error")}  # fmt: skip
+    episodes = float(np.nansum([_cell(r, f"rollout/episodes/{morph}") for r in rows]))
+    falls = float(np.nansum([_cell(r, f"rollout/falls/{morph}") for r in rows]))
+    out["episodes"] = episodes
+    out["fall_share"] = falls / episodes if episodes > 0 else math.nan
+    return out
+
+
+def _span(rows: list[dict[str, Any]]) -> str:
+    return f"{int(rows[0]['iteration'])}–{int(rows[-1]['iteration'])}"
+
+
+def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: str, window: int | None = None) -> str:
+    """Markdown: per morphology, the first and the last ``window`` iterations compared (default a
+    third of the run, at most 10): per-step rollout reward, tracking errors at the commands being
+    trained on, and the share of ended episodes that failed.  Whole windows, not episode returns,
+    so that short runs and random initial episode lengths do not flatter the result."""
+    if not rows:
+        return f"# {title}\n\nNo iteration ran.\n"
+    w = window or max(1, min(10, len(rows) // 3))
+    first, last = rows[:w], rows[-w:]
+    lines = [f"# {title}", "",
+             f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
+             "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
+             "", "| morphology | metric | first | last | change |", "|---|---|---|---|---|"]  # fmt: skip
+    verdicts = []
     for morph in morph_names:
-        for metric in REPORT_METRICS:
-            key = f"episode/{metric}/{morph}"
-            first, last = _first_finite(rows, key), _first_finite(rows[::-1], key)
-            if first is None or last is None:
-                lines.append(f"| {morph} | {metric} | no finished episode | |")
-            else:
-                lines.append(f"| {morph} | {metric} | {first[1]:.4g} ({first[0]}) | {last[1]:.4g} ({last[0]}) |")
-    return "\n".join(lines) + "\n"
+        a, b = window_summary(first, morph), window_summary(last, morph)
+        for key, label in (("reward", "reward per step"), ("lin_vel_error", "|v_x − v_x*| (m/s)"),
+                           ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"), ("fall_share", "fall share")):  # fmt: skip
+            lines.append(f"| {morph} | {label} | {a[key]:.4g} | {b[key]:.4g} | {b[key] - a[key]:+.4g} |")
+        lines.append(f"| {morph} | episodes ended | {a['episodes']:.0f} | {b['episodes']:.0f} | |")
+        rose = b["reward"] > a["reward"]
+        falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
+        verdicts.append(f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
+                        f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
+                        f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})")
+    return "\n".join(lines + ["", *verdicts]) + "\n"
 
 
 class Runner:
@@ -286,9 +334,9 @@ class Runner:
             self.obs, rewards, dones, extras = self.env.step(actions)
             rewards = rewards.to(torch.float32)
             entropy = None if out.gates is None else gate_entropy(out.gates, obs.mask)
-            self.stats.add_step(rewards, entropy)
+            self.stats.add_step(rewards, entropy, extras, dones)
             self.stats.add_finished(extras.get("finished", {}))
-            nonfinite += int(extras.get("nonfinite_resets", 0))
+            nonfinite = nonfinite + extras.get("nonfinite_resets", 0)
             time_outs = extras.get("time_outs")
             if time_outs is not None:  # a timeout is not a terminal state: bootstrap its value
                 rewards = rewards + gamma * value * time_outs.to(rewards.dtype)
@@ -296,8 +344,8 @@ class Runner:
         last = self._normalized(self.obs, update=False)
         last_values = self.policy.critic(last.tokens, last.general, last.mask, last.critic)
         self.storage.compute_returns(last_values, gamma, self.ppo_cfg.lam)
-        nonfinite_total = self.dist.all_reduce_sum(torch.tensor(float(nonfinite), device=self.device))
-        return {"env/nonfinite_resets": float(nonfinite_total)}
+        nonfinite = torch.as_tensor(nonfinite, dtype=torch.float32, device=self.device)
+        return {"env/nonfinite_resets": float(self.dist.all_reduce_sum(nonfinite))}
 
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: collect, update; returns this iteration's metrics (all ranks agree)."""
@@ -309,7 +357,9 @@ class Runner:
         t2 = time.perf_counter()
         self.iteration += 1
 
-        rollout = self.dist.all_reduce_mean(self.stats.rollout_means())
+        totals = self.stats.rollout_totals()
+        n = len(ROLLOUT_MEANS)
+        rollout = torch.cat([self.dist.all_reduce_mean(totals[:n]), self.dist.all_reduce_sum(totals[n:])]).tolist()
         self.stats.reset_rollout()
         steps = self.cfg.num_steps_per_env * self.env.num_envs * self.dist.world_size
         metrics.update(
@@ -324,9 +374,11 @@ class Runner:
         metrics.update({f"loss/{k}": v for k, v in losses.items() if k not in ("kl", "learning_rate", "action_std")})
         metrics.update({f"policy/{k}": losses[k] for k in ("kl", "learning_rate", "action_std") if k in losses})
         for i, morph in enumerate(self.morph_names):
-            metrics[f"rollout/reward/{morph}"] = float(rollout[0, i])
-            if self.policy_cfg.kind == "m2oe":
-                metrics[f"gate/entropy/{morph}"] = float(rollout[1, i])
+            for row, name in enumerate(ROLLOUT_MEANS + ROLLOUT_COUNTS):
+                if name != "gate_entropy":
+                    metrics[f"rollout/{name}/{morph}"] = rollout[row][i]
+                elif self.policy_cfg.kind == "m2oe":
+                    metrics[f"gate/entropy/{morph}"] = rollout[row][i]
         metrics.update(merged_episode_means(self.dist.all_gather_object(self.stats.state_dict()), self.morph_names))
         return metrics
 

@@ -2,9 +2,10 @@
 resets and action scaling, as validated dataclasses.
 
 Defaults are the paper's where it gives them (Table II's weights, 20 s episodes, module order
-randomized in training) and Isaac Lab's velocity-task defaults otherwise (command ranges and
-heading control, tracking σ, observation noise, contact threshold); the real robot's Isaac Lab
-tasks scale actions by 0.5 (arm) and 5.0 (wheels).  A bad value raises ``ValueError`` at
+randomized in training) and its own code's otherwise (``RyukiKinuya/moonbot`` at 664810d4,
+``source/moonbot_envs/.../Integration_env_cfgs.py``: command ranges, standing share, action
+scales 0.1 and 10, the pose reward's free joint, base-contact terminations, reset ranges and
+pushes); ``docs/fidelity.md`` lists every setting with its source and where we differ.  A bad value raises ``ValueError`` at
 construction, naming the field, the value and what was expected.  Sub-configs may be given as
 dicts (as read back from ``config.json``); lists become tuples.
 """
@@ -41,6 +42,16 @@ def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[f
     return (float(value[0]), float(value[1]))
 
 
+def _half_widths(owner: str, name: str, value: Any, n: int) -> tuple[float, ...]:
+    """``n`` finite numbers >= 0 (half-widths of uniform noise)."""
+    if isinstance(value, list):
+        value = tuple(value)
+    ok = isinstance(value, tuple) and len(value) == n and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in value)
+    check(owner, name, value, ok, f"{n} finite numbers >= 0")
+    return tuple(float(v) for v in value)
+
+
 def _bool(owner: str, name: str, value: Any) -> None:
     check(owner, name, value, isinstance(value, bool), "True or False")
 
@@ -72,13 +83,13 @@ class CommandsConfig:
     :meth:`m2oe.core.task.env.MultiMorphEnv.set_fixed_command`).
     """
 
-    lin_vel_x: tuple[float, float] = (-1.0, 1.0)
+    lin_vel_x: tuple[float, float] = (-1.2, 1.2)
     lin_vel_y: tuple[float, float] = (0.0, 0.0)
-    ang_vel_z: tuple[float, float] = (-1.0, 1.0)
+    ang_vel_z: tuple[float, float] = (-math.pi / 3, math.pi / 3)
     heading: tuple[float, float] = (-math.pi, math.pi)
     rel_heading_envs: float = 1.0
     heading_stiffness: float = 0.5
-    rel_standing_envs: float = 0.02
+    rel_standing_envs: float = 0.1
     resampling_time_s: tuple[float, float] = (10.0, 10.0)
     fixed_command: tuple[float, float, float] | None = None
 
@@ -170,6 +181,10 @@ class RewardsConfig:
     * ``pose_scale``: 0.25 rad, from Table II.
     * ``leg_joints``: which of a module's nine joints are "leg" joints: the seven arm joints; the
       wheels must spin to drive, so their velocity, acceleration and power are not penalized.
+    * ``pose_frees_entry_joint``: the pose reward leaves out each module's entry joint — the arm
+      joint nearest the robot's root (``arm_joint1`` of a module whose wheel body is the root,
+      ``arm_joint7`` of a module docked by its limb end), as the original code drops the first
+      joint of each module's list; that joint can then steer its module freely.
     * ``rolling_mode``: ``"speed"`` (default) penalizes ``|mean_i |ω_i| r_i − ‖v_cmd^xy‖|``;
       ``"table"`` is Table II's signed ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
     * ``contact_threshold``: τ of the undesired-contact count, N (Isaac Lab's 1 N).
@@ -182,6 +197,7 @@ class RewardsConfig:
     ang_vel_sigma: float = 0.5
     pose_scale: float = 0.25
     leg_joints: tuple[int, ...] = ARM_JOINTS
+    pose_frees_entry_joint: bool = True
     rolling_mode: str = "speed"
     contact_threshold: float = 1.0
     joint_power_abs: bool = True
@@ -205,6 +221,7 @@ class RewardsConfig:
                f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")  # fmt: skip
         check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
         _bool(o, "joint_power_abs", self.joint_power_abs)
+        _bool(o, "pose_frees_entry_joint", self.pose_frees_entry_joint)
 
 
 @dataclass
@@ -212,8 +229,12 @@ class TerminationsConfig:
     """When an episode ends.
 
     * ``episode_length_s``: time-out (the trainer bootstraps these), 20 s.
+    * ``terminate_on_base_contact``: a base body touches the ground with more than
+      ``base_contact_force`` N (the original's ``illegal_contact``, 1 N): the root body or a limb's
+      middle links (``link3``, ``link4``), which touch only when the robot has collapsed.
     * A fall: the root tilted more than ``max_tilt`` rad from upright, or its height (relative to
-      the env origin) below ``min_height_fraction`` of the morphology's standing height.
+      the env origin) below ``min_height_fraction`` of the morphology's standing height (not in
+      the original; a fallen robot usually ends by base contact first).
     * ``terminate_on_undesired_contact``: also end the episode when a body that should not touch
       the ground pushes with more than ``undesired_contact_force`` N (off: Table II penalizes it).
     * A non-finite simulator state always ends the episode; it is counted, never raised.
@@ -222,6 +243,8 @@ class TerminationsConfig:
     episode_length_s: float = 20.0
     max_tilt: float = 1.0
     min_height_fraction: float = 0.5
+    terminate_on_base_contact: bool = True
+    base_contact_force: float = 1.0
     terminate_on_undesired_contact: bool = False
     undesired_contact_force: float = 1.0
 
@@ -233,41 +256,72 @@ class TerminationsConfig:
         check(o, "max_tilt", tilt, ok, "a number in (0, π] rad")
         unit_interval(o, "min_height_fraction", self.min_height_fraction)
         _bool(o, "terminate_on_undesired_contact", self.terminate_on_undesired_contact)
+        _bool(o, "terminate_on_base_contact", self.terminate_on_base_contact)
+        non_negative(o, "base_contact_force", self.base_contact_force)
         non_negative(o, "undesired_contact_force", self.undesired_contact_force)
 
 
 @dataclass
 class ResetsConfig:
-    """How a terminated env restarts: the morphology's standing pose, arm joints offset by uniform
-    noise of ``±joint_pos_noise`` rad (small: the feet start on the ground, and a large offset at a
-    shoulder lifts or sinks a wheel by centimetres), the root turned by a yaw from ``yaw_range``.
+    """How a terminated env restarts (the original's reset events): the morphology's standing pose,
+    arm joints offset by uniform noise of ``±joint_pos_noise`` rad, the root turned by a yaw from
+    ``yaw_range`` and given a uniform random velocity of ``±root_lin_vel_noise`` (x, y, z; m/s) and
+    ``±root_ang_vel_noise`` (roll, pitch, yaw; rad/s).  Under lunar gravity a robot whose offset
+    lifts a wheel settles back gently.
 
     ``random_initial_episode_length`` starts the first episodes at random lengths (rsl_rl's
     ``init_at_random_ep_len``) so that time-outs do not all fall on the same step.
     """
 
-    joint_pos_noise: float = 0.05
+    joint_pos_noise: float = 0.3
     yaw_range: tuple[float, float] = (-math.pi, math.pi)
+    root_lin_vel_noise: tuple[float, float, float] = (0.05, 0.05, 0.02)
+    root_ang_vel_noise: tuple[float, float, float] = (0.1, 0.1, 0.1)
     random_initial_episode_length: bool = True
 
     def __post_init__(self) -> None:
         o = "ResetsConfig"
         non_negative(o, "joint_pos_noise", self.joint_pos_noise)
         self.yaw_range = _range(o, "yaw_range", self.yaw_range)
+        for name in ("root_lin_vel_noise", "root_ang_vel_noise"):
+            setattr(self, name, _half_widths(o, name, getattr(self, name), 3))
         _bool(o, "random_initial_episode_length", self.random_initial_episode_length)
 
 
 @dataclass
 class ActionsConfig:
-    """Policy action ``a`` → drive targets: arm position target = default pose + ``arm_scale``·a
-    (rad), wheel velocity target = ``wheel_scale``·a (rad/s), as in the real robot's tasks."""
+    """Policy action ``a`` → drive targets, as in the original code: arm position target = default
+    pose + ``arm_scale``·a (rad), wheel velocity target = ``wheel_scale``·a (rad/s).
 
-    arm_scale: float = 0.5
-    wheel_scale: float = 5.0
+    ``limit_targets``: targets stay within the drives' limits before they reach a backend — arm
+    targets inside the joint range and moving at most the joint's velocity limit per second
+    (MuJoCo does not enforce velocity limits; PhysX, which the original ran on, does), wheel
+    targets within the wheel's velocity limit (:mod:`m2oe.core.task.actions`).
+    """
+
+    arm_scale: float = 0.1
+    wheel_scale: float = 10.0
+    limit_targets: bool = True
 
     def __post_init__(self) -> None:
         positive("ActionsConfig", "arm_scale", self.arm_scale)
         positive("ActionsConfig", "wheel_scale", self.wheel_scale)
+        _bool("ActionsConfig", "limit_targets", self.limit_targets)
+
+
+@dataclass
+class PushConfig:
+    """Pushes (the original's ``push_robot`` interval event): every ``interval_s`` seconds (drawn
+    per env) the root's planar velocity changes by a uniform ``±velocity`` m/s in x and y."""
+
+    enabled: bool = True
+    interval_s: tuple[float, float] = (3.0, 7.0)
+    velocity: float = 0.5
+
+    def __post_init__(self) -> None:
+        _bool("PushConfig", "enabled", self.enabled)
+        self.interval_s = _range("PushConfig", "interval_s", self.interval_s, positive=True)
+        non_negative("PushConfig", "velocity", self.velocity)
 
 
 @dataclass
@@ -282,13 +336,14 @@ class TaskConfig:
     terminations: TerminationsConfig = field(default_factory=TerminationsConfig)
     resets: ResetsConfig = field(default_factory=ResetsConfig)
     actions: ActionsConfig = field(default_factory=ActionsConfig)
+    pushes: PushConfig = field(default_factory=PushConfig)
     randomize_module_order: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
         for name, cls in (("commands", CommandsConfig), ("observations", ObservationsConfig),
                           ("rewards", RewardsConfig), ("terminations", TerminationsConfig),
-                          ("resets", ResetsConfig), ("actions", ActionsConfig)):  # fmt: skip
+                          ("resets", ResetsConfig), ("actions", ActionsConfig), ("pushes", PushConfig)):  # fmt: skip
             setattr(self, name, _sub(cls, getattr(self, name)))
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
         integer("TaskConfig", "seed", self.seed)

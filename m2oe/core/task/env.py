@@ -26,6 +26,7 @@ from typing import Any
 import torch
 
 from m2oe.backends.base import Scene
+from m2oe.core.task.actions import ARM, DriveLimits, drive_targets, sanitize
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
 from m2oe.core.task.observations import critic_observation, general_observation, module_observation
@@ -33,11 +34,28 @@ from m2oe.core.task.rewards import compute_rewards
 from m2oe.core.task.config import ARM_JOINTS, TaskConfig
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import Terminations, compute_terminations
-from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM
+from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, Morphology
+from m2oe.morph.modules import module_type
 
 _MODULE_FIELDS = {"joint_pos": 9, "joint_vel": 9, "joint_torque": 9, "module_base_pos_b": 3, "ee_pos_b": 3}
 _ROOT_FIELDS = {"root_pos_w": 3, "root_quat_w": 4, "root_lin_vel_b": 3, "root_ang_vel_b": 3, "projected_gravity_b": 3}
-_RANDOM_STREAMS = ("commands", "resets", "noise", "module_order", "episode_length")
+_RANDOM_STREAMS = ("commands", "resets", "noise", "module_order", "episode_length", "pushes")
+BASE_LINKS = (2, 3)
+"""A limb's middle links (``link3``, ``link4``): with the root body, the bodies whose ground contact
+ends an episode (the original's base contact; they touch only when the robot has collapsed)."""
+
+
+def entry_joint(morphology: Morphology, module: int) -> int:
+    """Index of the arm joint through which ``module`` hangs off the robot's root: ``arm_joint1``
+    (0) for the module whose wheel body is the root, ``arm_joint7`` (6) for modules docked by their
+    limb end (chain followers, star spokes), whose joints compose enters from the tip."""
+    return 0 if morphology.modules[module].base_body == morphology.root_body else 6
+
+
+def base_contact_bodies(morphology: Morphology) -> tuple[str, ...]:
+    """The root body and every limb's middle links."""
+    links = tuple(m.link_bodies[i] for m in morphology.modules for i in BASE_LINKS)
+    return (morphology.root_body, *links)
 
 
 @dataclass
@@ -73,6 +91,7 @@ class MultiMorphEnv:
         self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)
 
         self.morph = self._morphology_batch()
+        self.limits = self._drive_limits()
         self._default_root_quat = self._default_root_quats()
         self._generators = {}
         for k, stream in enumerate(_RANDOM_STREAMS):
@@ -84,6 +103,9 @@ class MultiMorphEnv:
         self.action = torch.zeros(E, M, J, device=self.device)  # last applied, module order
         self.last_joint_vel = torch.zeros(E, M, J, device=self.device)
         self.module_order = torch.arange(M, device=self.device).repeat(E, 1)
+        self.arm_target = self.morph.default_joint_pos[..., ARM].clone()  # the targets last applied
+        self.push_time_left = torch.zeros(E, device=self.device)  # s until the next push
+        self._all_rows = [torch.arange(g.num_envs, device=self.device) for g in self.groups]
         self.episode_length = torch.zeros(E, dtype=torch.long, device=self.device)  # drives the time-out
         self._episode: dict[str, torch.Tensor] = {}  # per-episode sums, created on first use
 
@@ -94,13 +116,35 @@ class MultiMorphEnv:
         default_q = torch.zeros(E, M, JOINTS_PER_MODULE, device=self.device)
         height = torch.zeros(E, device=self.device)
         radius = torch.zeros(E, M, device=self.device)
+        entry = torch.zeros(E, M, JOINTS_PER_MODULE, dtype=torch.bool, device=self.device)
+        base = torch.zeros(E, self._num_contact_bodies, dtype=torch.bool, device=self.device)
         for g, rows in zip(self.groups, self._rows):
             morph, m = g.morphology, g.num_modules
             mask[rows, :m] = True
             default_q[rows, :m] = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32, device=self.device)
             height[rows] = float(morph.default_root_pos[2])
             radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=self.device)
-        return MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=height, wheel_radius=radius)
+            for k in range(m):
+                entry[rows, k, entry_joint(morph, k)] = True
+            bodies = list(morph.undesired_contact_bodies)
+            for body in base_contact_bodies(morph):
+                base[rows, bodies.index(body)] = True
+        return MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=height, wheel_radius=radius,
+                               entry_joint=entry, base_contact=base)  # fmt: skip
+
+    def _drive_limits(self) -> DriveLimits:
+        """Each module's joint ranges and velocity limits, from its module type's spec."""
+        E, M = self.num_envs, self.max_modules
+        lower, upper, arm_vel = (torch.zeros(E, M, 7, device=self.device) for _ in range(3))
+        wheel_vel = torch.zeros(E, M, 2, device=self.device)
+        for g, rows in zip(self.groups, self._rows):
+            for k, mod in enumerate(g.morphology.modules):
+                spec = module_type(mod.type_name).spec
+                limit = torch.tensor([link.limit for link in spec.links], device=self.device)
+                lower[rows, k], upper[rows, k] = -limit, limit
+                arm_vel[rows, k] = spec.arm_velocity_limit
+                wheel_vel[rows, k] = spec.wheel_velocity_limit
+        return DriveLimits(arm_lower=lower, arm_upper=upper, arm_velocity=arm_vel, wheel_velocity=wheel_vel)
 
     def _default_root_quats(self) -> torch.Tensor:
         quat = torch.zeros(self.num_envs, 4, device=self.device)
@@ -123,22 +167,27 @@ class MultiMorphEnv:
 
     def step(self, actions: torch.Tensor) -> tuple[Observations, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """Apply ``actions`` ``[E, M_max, 9]`` (row ``k`` to module ``module_order[:, k]``; padding
-        rows are ignored) for one control step.  Non-finite action entries are taken as zero, so a
+        rows are ignored) for one control step.  Non-finite action entries are taken as zero and
+        the drive targets kept within the drives' limits (:mod:`m2oe.core.task.actions`), so a
         broken action cannot reach the simulator or the observations.
 
         Returns the observation (after resets), rewards ``[E]``, dones ``[E]`` and extras:
         ``time_outs`` ``[E]``; ``finished``, the statistics of episodes that ended at this step
         (``env_ids``, ``return``, ``length`` in steps, ``lin_vel_mae``, ``ang_vel_mae``,
-        ``reward/<term>`` sums, ``termination/<reason>`` as 0/1); ``nonfinite_resets``, how many
+        ``reward/<term>`` sums, ``termination/<reason>`` as 0/1); ``nonfinite_resets``, a 0-d tensor: how many
         envs were reset because their state went non-finite; ``tracking_error``, this step's
-        ``lin_vel`` and ``ang_vel`` absolute errors ``[E]`` (for evaluation).
+        ``lin_vel`` (``|v_x − v_x*|``, Table III's Lin. as the original computes it), ``lin_vel_xy``
+        (``‖v_xy − v_xy*‖``) and ``ang_vel`` (``|ω_z − ω_z*|``) errors ``[E]``; ``nonfinite_actions``,
+        ``[E]`` counts of non-finite action entries replaced by zero.  Nothing here reads a tensor
+        back to the host.
         """
         expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
-        actions = torch.nan_to_num(actions.to(device=self.device, dtype=torch.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        actions, nonfinite_actions = sanitize(actions.to(device=self.device, dtype=torch.float32))
         action = self._route(actions)
         self._apply(action)
+        self._push()
         self.scene.step()
         self.episode_length += 1
 
@@ -163,8 +212,9 @@ class MultiMorphEnv:
         extras = {
             "time_outs": terminations.time_out,
             "finished": finished,
-            "nonfinite_resets": int(terminations.nonfinite.sum()),
+            "nonfinite_resets": terminations.nonfinite.sum(),
             "tracking_error": errors,
+            "nonfinite_actions": nonfinite_actions,
         }
         return self._observe(robot), rewards, done, extras
 
@@ -182,6 +232,8 @@ class MultiMorphEnv:
             "last_joint_vel": self.last_joint_vel.clone(),
             "module_order": self.module_order.clone(),
             "episode_length": self.episode_length.clone(),
+            "arm_target": self.arm_target.clone(),
+            "push_time_left": self.push_time_left.clone(),
             "episode": {k: v.clone() for k, v in self._episode.items()},
         }
 
@@ -189,7 +241,7 @@ class MultiMorphEnv:
         for k, g in self._generators.items():
             g.set_state(state["generators"][k])
         self.commands.load_state_dict(state["commands"])
-        for name in ("action", "last_joint_vel", "module_order", "episode_length"):
+        for name in ("action", "last_joint_vel", "module_order", "episode_length", "arm_target", "push_time_left"):
             setattr(self, name, state[name].to(self.device))
         self._episode = {k: v.to(self.device) for k, v in state["episode"].items()}
 
@@ -204,12 +256,29 @@ class MultiMorphEnv:
         return routed * self.morph.mask.unsqueeze(-1).to(routed.dtype)
 
     def _apply(self, action: torch.Tensor) -> None:
-        """Arm position targets around the standing pose, wheel velocity targets."""
-        scale = self.cfg.actions
-        arm = self.morph.default_joint_pos[..., :7] + scale.arm_scale * action[..., :7]
-        targets = torch.cat([arm, scale.wheel_scale * action[..., 7:]], dim=-1)
+        """Arm position targets around the standing pose, wheel velocity targets, within limits."""
+        targets = drive_targets(action, self.morph.default_joint_pos, self.arm_target, self.limits,
+                                self.cfg.actions, self.dt)  # fmt: skip
+        self.arm_target = targets[..., ARM]
         for g, rows in zip(self.groups, self._rows):
             g.set_targets(targets[rows, : g.num_modules])
+
+    def _push(self) -> None:
+        """Envs whose push clock ran out get a random planar velocity change and a new interval
+        (every env of every group is passed, with zero change for those not pushed: no host sync)."""
+        cfg = self.cfg.pushes
+        if not cfg.enabled or cfg.velocity == 0.0:
+            return
+        self.push_time_left -= self.dt
+        due = (self.push_time_left <= 0.0).unsqueeze(-1).to(torch.float32)
+        gen = self._generators["pushes"]
+        delta = torch.zeros(self.num_envs, 3, device=self.device)
+        delta[:, :2] = cfg.velocity * (2.0 * torch.rand(self.num_envs, 2, generator=gen, device=self.device) - 1.0)
+        for g, rows, ids in zip(self.groups, self._rows, self._all_rows):
+            g.push(ids, (delta * due)[rows])
+        low, high = cfg.interval_s
+        interval = low + (high - low) * torch.rand(self.num_envs, generator=gen, device=self.device)
+        self.push_time_left = torch.where(due.squeeze(-1) > 0, interval, self.push_time_left)
 
     def _gather(self) -> RobotState:
         """Every group's tensors in one padded batch; any row holding a non-finite value is zeroed
@@ -258,11 +327,12 @@ class MultiMorphEnv:
 
     @staticmethod
     def _tracking_errors(s: TaskState) -> dict[str, torch.Tensor]:
-        """Absolute tracking errors, the paper's Table III metric: planar speed error averaged over
-        x and y, and the yaw-rate error."""
-        lin = (s.command[:, :2] - s.robot.root_lin_vel_b[:, :2]).abs().mean(dim=-1)
+        """Tracking errors in the root frame: Table III's Lin. as the original code computes it,
+        ``|v_x − v_x*|``; the planar error's norm ``‖v_xy − v_xy*‖`` beside it; Ang. ``|ω_z − ω_z*|``."""
+        lin_xy = torch.linalg.vector_norm(s.command[:, :2] - s.robot.root_lin_vel_b[:, :2], dim=-1)
+        lin = (s.command[:, 0] - s.robot.root_lin_vel_b[:, 0]).abs()
         ang = (s.command[:, 2] - s.robot.root_ang_vel_b[:, 2]).abs()
-        return {"lin_vel": lin, "ang_vel": ang}
+        return {"lin_vel": lin, "lin_vel_xy": lin_xy, "ang_vel": ang}
 
     def _accumulate(
         self,
@@ -272,7 +342,8 @@ class MultiMorphEnv:
         healthy: torch.Tensor,
     ) -> None:
         step = {"return": rewards, "steps": torch.ones_like(rewards), "healthy_steps": healthy,
-                "lin_vel_error": errors["lin_vel"] * healthy, "ang_vel_error": errors["ang_vel"] * healthy,
+                "lin_vel_error": errors["lin_vel"] * healthy, "lin_vel_xy_error": errors["lin_vel_xy"] * healthy,
+                "ang_vel_error": errors["ang_vel"] * healthy,
                 **{f"reward/{name}": value for name, value in terms.items()}}  # fmt: skip
         for key, value in step.items():
             if key not in self._episode:
@@ -287,6 +358,7 @@ class MultiMorphEnv:
             "return": ep["return"],
             "length": ep["steps"],
             "lin_vel_mae": ep["lin_vel_error"] / healthy_steps,
+            "lin_vel_xy_mae": ep["lin_vel_xy_error"] / healthy_steps,
             "ang_vel_mae": ep["ang_vel_error"] / healthy_steps,
         }
         out.update({k: v for k, v in ep.items() if k.startswith("reward/")})
@@ -294,8 +366,9 @@ class MultiMorphEnv:
         return out
 
     def _reset_envs(self, env_ids: torch.Tensor) -> None:
-        """Standing pose with arm-joint noise and a random yaw for ``env_ids``; their buffers, module
-        order and command start afresh.  Other envs are untouched."""
+        """Standing pose with arm-joint noise, a random yaw and a small random root velocity for
+        ``env_ids``; their buffers, targets, module order and command start afresh.  Other envs are
+        untouched."""
         n = env_ids.numel()
         rs, gen = self.cfg.resets, self._generators["resets"]
         low, high = rs.yaw_range
@@ -304,12 +377,20 @@ class MultiMorphEnv:
         joint_pos = self.morph.default_joint_pos[env_ids].clone()
         noise = torch.rand(joint_pos[..., list(ARM_JOINTS)].shape, generator=gen, device=self.device)
         joint_pos[..., list(ARM_JOINTS)] += rs.joint_pos_noise * (2.0 * noise - 1.0)
+        joint_pos[..., ARM] = torch.minimum(torch.maximum(joint_pos[..., ARM], self.limits.arm_lower[env_ids]),
+                                            self.limits.arm_upper[env_ids])  # fmt: skip
+        half = torch.tensor([*rs.root_lin_vel_noise, *rs.root_ang_vel_noise], device=self.device)
+        root_vel = half * (2.0 * torch.rand(n, 6, generator=gen, device=self.device) - 1.0)
         group_of = self.morph_ids[env_ids]
         for i, (g, rows) in enumerate(zip(self.groups, self._rows)):
             mine = group_of == i
             if mine.any():
                 m = g.num_modules
-                g.reset(env_ids[mine] - rows.start, None, root_quat[mine], joint_pos[mine, :m], None)
+                g.reset(env_ids[mine] - rows.start, None, root_quat[mine], joint_pos[mine, :m], None, root_vel[mine])
+
+        self.arm_target[env_ids] = joint_pos[..., ARM]
+        low, high = self.cfg.pushes.interval_s
+        self.push_time_left[env_ids] = low + (high - low) * torch.rand(n, generator=gen, device=self.device)
 
         self.module_order[env_ids] = self._draw_module_order(env_ids)
         self.action[env_ids] = 0.0
@@ -328,6 +409,3 @@ class MultiMorphEnv:
         keys = torch.where(self.morph.mask[env_ids], keys, 1.0 + identity.to(keys.dtype))
         return keys.argsort(dim=1)
 
-
-LocomotionEnv = MultiMorphEnv
-"""A scene of one morphology is the one-group case of :class:`MultiMorphEnv`."""

@@ -43,10 +43,15 @@ def initial_pose(s: TaskState, cfg: RewardsConfig) -> torch.Tensor:
     """``exp(-(mean|q_leg − q_leg^0| / 0.25)²)``: 1 in the morphology's standing pose.
 
     Table II writes ``mean(q − q^0)``; a signed mean would let offsets of opposite sign cancel, so
-    the mean is of absolute offsets.  ``q^0`` is the standing pose, not the noised reset pose.
+    the mean is of absolute offsets (as the original code does).  ``q^0`` is the standing pose, not
+    the noised reset pose.  With ``pose_frees_entry_joint`` each module's entry joint is left out.
     """
-    offset = _legs((s.robot.joint_pos - s.morph.default_joint_pos).abs(), s, cfg)
-    count = (s.morph.num_modules * len(cfg.leg_joints)).clamp_min(1).to(offset.dtype)
+    mask = s.morph.mask.unsqueeze(-1).expand_as(s.robot.joint_pos).clone()
+    mask[..., [j for j in range(mask.shape[-1]) if j not in cfg.leg_joints]] = False
+    if cfg.pose_frees_entry_joint:
+        mask &= ~s.morph.entry_joint
+    offset = (s.robot.joint_pos - s.morph.default_joint_pos).abs() * mask.to(s.robot.joint_pos.dtype)
+    count = mask.flatten(1).sum(dim=1).clamp_min(1).to(offset.dtype)
     return torch.exp(-(offset.sum(dim=(1, 2)) / count / cfg.pose_scale).square())
 
 

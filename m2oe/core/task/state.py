@@ -40,6 +40,8 @@ class MorphologyBatch:
     default_joint_pos: torch.Tensor  # [E, M, 9] rad, the standing pose
     default_root_height: torch.Tensor  # [E] m, standing height of the root above the ground
     wheel_radius: torch.Tensor  # [E, M] m (zero for padding)
+    entry_joint: torch.Tensor  # [E, M, 9] bool: the arm joint nearest the robot's root, per module
+    base_contact: torch.Tensor  # [E, B_max] bool: which undesired-contact bodies are base bodies
 
     @property
     def num_modules(self) -> torch.Tensor:

@@ -1,5 +1,5 @@
-"""Why an episode ends: a fall, an undesired contact (if configured), a non-finite simulator state,
-or the time-out.  Each reason is one function of the state; :func:`compute_terminations` combines
+"""Why an episode ends: a base contact, a fall, an undesired contact (if configured), a non-finite
+simulator state, or the time-out.  Each reason is one function of the state; :func:`compute_terminations` combines
 them.  A time-out is reported only for envs that did not also terminate, since the trainer
 bootstraps the value of a timed-out env and a fallen one has none to bootstrap.
 """
@@ -19,6 +19,7 @@ from m2oe.core.task.state import TaskState
 class Terminations:
     """``[E]`` bool per reason."""
 
+    base_contact: torch.Tensor
     fall: torch.Tensor
     undesired_contact: torch.Tensor
     nonfinite: torch.Tensor
@@ -26,15 +27,15 @@ class Terminations:
 
     @property
     def terminated(self) -> torch.Tensor:
-        return self.fall | self.undesired_contact | self.nonfinite
+        return self.base_contact | self.fall | self.undesired_contact | self.nonfinite
 
     @property
     def done(self) -> torch.Tensor:
         return self.terminated | self.time_out
 
     def as_dict(self) -> dict[str, torch.Tensor]:
-        return {"fall": self.fall, "undesired_contact": self.undesired_contact, "nonfinite": self.nonfinite,
-                "time_out": self.time_out}  # fmt: skip
+        return {"base_contact": self.base_contact, "fall": self.fall, "undesired_contact": self.undesired_contact,
+                "nonfinite": self.nonfinite, "time_out": self.time_out}  # fmt: skip
 
 
 def fallen(s: TaskState, cfg: TerminationsConfig) -> torch.Tensor:
@@ -43,6 +44,14 @@ def fallen(s: TaskState, cfg: TerminationsConfig) -> torch.Tensor:
     tilted = s.robot.projected_gravity_b[:, 2] > -math.cos(cfg.max_tilt)
     low = s.robot.root_pos_w[:, 2] < cfg.min_height_fraction * s.morph.default_root_height
     return tilted | low
+
+
+def base_contact(s: TaskState, cfg: TerminationsConfig) -> torch.Tensor:
+    """A base body (the root, or a limb's middle links) pushes on the ground with more than
+    ``base_contact_force`` N (only when ``terminate_on_base_contact``): the robot collapsed."""
+    if not cfg.terminate_on_base_contact:
+        return torch.zeros_like(s.robot.nonfinite)
+    return ((s.robot.undesired_contact_force > cfg.base_contact_force) & s.morph.base_contact).any(dim=-1)
 
 
 def undesired_contact(s: TaskState, cfg: TerminationsConfig) -> torch.Tensor:
@@ -58,8 +67,10 @@ def compute_terminations(
 ) -> Terminations:
     """All reasons for the envs at this step; ``episode_length`` ``[E]`` counts control steps."""
     nonfinite = s.robot.nonfinite
+    base = base_contact(s, cfg) & ~nonfinite
     fall = fallen(s, cfg) & ~nonfinite
     contact = undesired_contact(s, cfg) & ~nonfinite
-    terminated = fall | contact | nonfinite
+    terminated = base | fall | contact | nonfinite
     time_out = (episode_length >= max_episode_length) & ~terminated
-    return Terminations(fall=fall, undesired_contact=contact, nonfinite=nonfinite, time_out=time_out)
+    return Terminations(base_contact=base, fall=fall, undesired_contact=contact, nonfinite=nonfinite,
+                        time_out=time_out)

@@ -102,6 +102,7 @@ def build_model(morphology: Morphology, spec: SceneSpec) -> tuple[mujoco.MjModel
     mj.compiler.degree = False  # joint ranges are given in radians
     mj.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     mj.option.timestep = spec.dt
+    mj.option.gravity = [0.0, 0.0, -spec.gravity]
     # An env that blows up must stay visible as non-finite, not be silently put back at qpos0.
     mj.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     for name, value in {**DEFAULT_OPTIONS, **spec.solver}.items():

@@ -177,7 +177,8 @@ class MujocoRobotGroup(RobotGroup):
         self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_envs, -1).numpy()
 
     def reset(self, env_ids: torch.Tensor, root_pos: torch.Tensor | None = None, root_quat: torch.Tensor | None = None,
-              joint_pos: torch.Tensor | None = None, joint_vel: torch.Tensor | None = None) -> None:
+              joint_pos: torch.Tensor | None = None, joint_vel: torch.Tensor | None = None,
+              root_vel: torch.Tensor | None = None) -> None:
         ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
         if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
             raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
@@ -200,11 +201,18 @@ class MujocoRobotGroup(RobotGroup):
         state[:, self._root_q] = np.concatenate([pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)], axis=1)
         state[:, self._joint_q] = q
         state[:, self._joint_v] = qd
+        if root_vel is not None:  # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
+            state[:, self._root_v] = given(root_vel, np.zeros(6), "root_vel")
         self._state[ids] = state
         self._ctrl[ids] = np.where(self._arm, q, 0.0)
         self._nonfinite[ids] = False
         self._evaluate(ids)
         self._refresh()
+
+
+    def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
+        ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
+        self._state[ids[:, None], self._root_v[:3]] += lin_vel_w.detach().to("cpu", torch.float64).numpy()
 
 
 class MujocoScene(Scene):
