@@ -4,7 +4,7 @@ as output, one row per checkpoint (all evaluated on one scene, each from the sam
 ``--terrain wave`` is the zero-shot wave-terrain test of Fig. 8; ``--morphs`` evaluates other
 morphologies (an unseen module count, zero-shot).  On a GPU the protocol is the paper's (64 envs
 × 3000 steps); on a CPU, where that takes half an hour, it is 16 envs × 1000 steps (one full
-20 s episode each, a few minutes); ``--envs``/``--steps`` choose.  The table is printed and
+20 s episode each: 3 minutes on a shared 2-core CPU); ``--envs``/``--steps`` choose.  The table is printed and
 written to ``--out`` as Markdown and CSV, named by terrain, morphologies, checkpoints and sizes so
 that evaluations never overwrite each other.
 """

@@ -6,7 +6,7 @@
 
 Without ``--record`` the rollout still runs and its tracking errors are printed; with only
 ``--export-onnx`` no scene is built.  One env per morphology and 500 steps (10 s) by default, on
-a CPU as on a GPU (about a minute on a 2-core CPU with the kernels compiled).
+a CPU as on a GPU (33 s on a shared 2-core CPU with the kernels compiled).
 """
 
 from __future__ import annotations
