@@ -19,7 +19,8 @@ from m2oe.core.task.env import Observations
 from m2oe.core.learn.policies import build_actor_critic
 from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
-from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, PRESETS
+from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
+from m2oe.morph import JOINTS_PER_MODULE, PRESETS
 
 ROUNDS = 20
 COUNTS = [m.num_modules for m in PRESETS.values()]  # modules of each preset: 1, 2, 3

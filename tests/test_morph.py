@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pxr import Usd, UsdGeom, UsdPhysics
 
-from m2oe.morph import (DRAGON, MAX_MODULES, MINIMAL, PRESETS, TRICYCLE, compose, morphology_from_string)
+from m2oe.core.task.observations import obs_dim
+from m2oe.morph import DRAGON, MAX_MODULES, MINIMAL, PRESETS, TRICYCLE, compose, morphology_from_string
 from m2oe.morph.arm import ASSET_PATH, JOINT_NAMES, arm_asset_text
 
 
@@ -42,14 +43,14 @@ def check_stage(m):
             assert _world(stage, wheel).ExtractTranslation()[2] == pytest.approx(module.wheel_radius, abs=1e-6)
     for body in bodies:
         assert _world(stage, body).ExtractTranslation()[2] > -1e-6
-    assert m.obs_dim == 12 + 33 * m.num_modules and m.action_dim == 9 * m.num_modules
+    assert obs_dim(m) == 12 + 33 * m.num_modules and m.action_dim == 9 * m.num_modules
     assert m.default_joint_pos.shape == (m.num_modules, 9)
     assert np.isfinite(m.default_joint_pos).all()
 
 
 @pytest.mark.parametrize("m, modules, obs, act", [(MINIMAL, 1, 45, 9), (DRAGON, 2, 78, 18), (TRICYCLE, 3, 111, 27)])
 def test_presets_match_table_one(m, modules, obs, act):
-    assert (m.num_modules, m.obs_dim, m.action_dim) == (modules, obs, act)
+    assert (m.num_modules, obs_dim(m), m.action_dim) == (modules, obs, act)
     check_stage(m)
 
 

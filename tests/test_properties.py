@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from m2oe.cli import checks, parse
 from m2oe.core.learn.config import PPOConfig, from_dict, to_dict
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.observations import obs_dim
 from m2oe.morph import compose, morphology_from_string
 from m2oe.morph.compose import TOPOLOGIES
 
@@ -33,7 +34,7 @@ def test_compose_builds_what_it_documents_or_refuses(names, topology):
         return
     assert set(names) == {"arm"} and 1 <= len(names) <= 8
     assert m.num_modules == len(names) and m.action_dim == 9 * len(names)
-    assert m.obs_dim == morphology_from_string(",".join(names) + (f":{m.topology}")).obs_dim
+    assert obs_dim(m) == obs_dim(morphology_from_string(",".join(names) + (f":{m.topology}")))
 
 
 @FAST

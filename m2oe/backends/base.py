@@ -28,7 +28,12 @@ from typing import Any, Literal, Sequence
 import torch
 
 from m2oe.morph import Morphology
+from m2oe.morph.arm import ARM_JOINTS, JOINT_NAMES
 
+ARM = slice(0, len(ARM_JOINTS))
+"""A module's seven arm joints (position drives) within its nine, in every ``[E, M, 9]`` tensor."""
+WHEELS = slice(len(ARM_JOINTS), len(JOINT_NAMES))
+"""A module's left and right wheel (velocity drives) within its nine."""
 TerrainKind = Literal["flat", "wave"]
 
 LUNAR_GRAVITY = 1.62
@@ -86,9 +91,37 @@ class TerrainSpec:
 
 
 @dataclass
+class PhysicsRandomization:
+    """Physical parameters drawn once per world and robot when the scene is built (the original
+    code's startup events): every wheel's friction coefficient uniform in ``wheel_friction`` and
+    the root body's mass (and inertia) scaled by a factor uniform in ``base_mass_scale``.
+
+    MuJoCo has one sliding friction per contact, so the original's static (0.8–1.2) and dynamic
+    (0.4–0.9) ranges become the static one: a rolling wheel grips with static friction.
+    """
+
+    wheel_friction: tuple[float, float] = (0.8, 1.2)
+    base_mass_scale: tuple[float, float] = (0.8, 1.2)
+
+    def __post_init__(self) -> None:
+        for name in ("wheel_friction", "base_mass_scale"):
+            value = getattr(self, name)
+            value = tuple(value) if isinstance(value, list) else value
+            ok = (isinstance(value, tuple) and len(value) == 2
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+                  and 0 < value[0] <= value[1])  # fmt: skip
+            if not ok:
+                raise ValueError(f"PhysicsRandomization.{name} = {value!r} is invalid; expected a (low, high) "
+                                 "pair of finite numbers with 0 < low <= high")  # fmt: skip
+            setattr(self, name, (float(value[0]), float(value[1])))
+
+
+@dataclass
 class SceneSpec:
     """What to simulate.  Defaults are the paper's: 200 Hz physics, control at 50 Hz, and its
-    code's lunar ``gravity`` (m/s², the magnitude of gravity along −z)."""
+    code's lunar ``gravity`` (m/s², the magnitude of gravity along −z).  ``randomization`` (None:
+    the authored values) draws wheel friction and base masses per world and robot, seeded by
+    ``seed``."""
 
     morphologies: Sequence[Morphology]
     num_envs: int = 1
@@ -100,6 +133,7 @@ class SceneSpec:
     seed: int = 0
     differentiable: bool = False
     gravity: float = LUNAR_GRAVITY
+    randomization: PhysicsRandomization | None = None
 
     def __post_init__(self) -> None:
         if len(self.morphologies) == 0:
@@ -208,11 +242,6 @@ class RobotGroup(abc.ABC):
     @abc.abstractmethod
     def projected_gravity_b(self) -> torch.Tensor:
         """Unit gravity direction in the root frame, ``[E, 3]`` (``(0, 0, -1)`` when level)."""
-
-    @property
-    def wheel_vel(self) -> torch.Tensor:
-        """Wheel spin rates (rad/s), ``[E, M, 2]`` (left, right)."""
-        return self.joint_vel[..., 7:9]
 
     # --- contacts and health ------------------------------------------------------------------
     @property

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from m2oe.morph import MINIMAL, morphology_from_string
+from m2oe.morph import morphology_from_string
 
 if TYPE_CHECKING:  # newton and warp load only when a calibration runs, not for ``m2oe --help``
     from m2oe.backends.newton.diff import DiffRollout
@@ -152,7 +152,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "descent through the differentiable Newton simulator. The recorded trajectory is simulated "
                     "here with the --true-* parameters, so that the recovery can be checked; the fit starts from "
                     "the --init-* values.")  # fmt: skip
-    parser.add_argument("--morphology", default=MINIMAL.name, help="a preset or module list (default: minimal)")
+    parser.add_argument("--morphology", default="minimal", help="a preset or module list (default: minimal)")
     parser.add_argument("--body", default=None, help="the body whose mass is calibrated (default: module 0's wheel body)")
     parser.add_argument("--true-friction", type=float, default=1.0,
                         help="wheel friction coefficient of the recorded trajectory (default: 1.0)")

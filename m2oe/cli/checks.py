@@ -120,12 +120,14 @@ def check_output_file(option: str, value: Path | str, suffixes: Sequence[str]) -
 
 def estimated_bytes(morphologies: Sequence[Any], num_envs: int, rollout_steps: int) -> int:
     """A lower bound on the memory ``num_envs`` worlds of ``morphologies`` take (see the constants)."""
+    from m2oe.core.task.observations import obs_dim  # here: torch, which `m2oe --help` does not need
+
     max_modules = max(m.num_modules for m in morphologies)
     per_world = 0
     for m in morphologies:
         dofs = m.action_dim + 6  # the joints and the floating base
         per_world += SIM_BYTES_PER_BODY * len(m.body_paths) + SIM_BYTES_PER_DOF_SQUARED * dofs * dofs
-        token_floats = max_modules * (m.obs_dim // m.num_modules)  # padded to M_max, as the batch is
+        token_floats = max_modules * (obs_dim(m) // m.num_modules)  # padded to M_max, as the batch is
         action_floats = max_modules * (m.action_dim // m.num_modules)
         per_world += rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)  # actor + critic, action + mean
     return per_world * num_envs

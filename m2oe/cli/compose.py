@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from m2oe.morph.compose import PRESET_MODULES, PRESETS, TOPOLOGIES, check_usd_output, compose
+from m2oe.core.task.observations import obs_dim
+from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, check_usd_output, compose, preset
 from m2oe.morph.modules import MODULE_TYPES
 
 
@@ -15,8 +16,8 @@ def _run(args: argparse.Namespace) -> int:
             print(f"  {t.name:10s} {t.description}  ({t.asset_path})")
         print("presets:")
         for name, modules in PRESET_MODULES.items():
-            m = PRESETS[name]
-            print(f"  {name:10s} {' '.join(modules):16s} {m.topology:6s} obs {m.obs_dim}, actions {m.action_dim}, "
+            m = preset(name)
+            print(f"  {name:10s} {' '.join(modules):16s} {m.topology:6s} obs {obs_dim(m)}, actions {m.action_dim}, "
                   f"{m.total_mass:.1f} kg")
         print(f"topologies: {', '.join(TOPOLOGIES)}")
         return 0
@@ -26,7 +27,7 @@ def _run(args: argparse.Namespace) -> int:
         check_usd_output(args.output)  # a bad -o is refused before anything is composed
     morphology = compose(args.modules, args.topology, args.name)
     out = morphology.save(f"{morphology.name}.usda" if args.output is None else args.output, flatten=args.flatten)
-    print(f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {morphology.obs_dim}, "
+    print(f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
           f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}")
     return 0
 

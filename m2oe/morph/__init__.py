@@ -1,16 +1,25 @@
 """The robot: Moonbot modules as USD prims and their composition into morphologies.
 
-Nothing here knows about simulation or learning; see :func:`compose`.
+Nothing here knows about simulation or learning; see :func:`compose`.  The presets ``MINIMAL``,
+``DRAGON``, ``TRICYCLE`` (and ``PRESETS``) are composed on first access, so importing this
+package builds no USD stage.
 """
 
+from m2oe.morph import compose as _compose  # the module; the name `compose` below is its function
 from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec
-from m2oe.morph.compose import (DRAGON, GENERAL_OBS_DIM, JOINTS_PER_MODULE, MAX_MODULES, MINIMAL, MODULE_OBS_DIM,
-                                PRESET_MODULES, PRESETS, TOPOLOGIES, TRICYCLE, ModuleLayout, Morphology, compose,
-                                morphology_from_string)
+from m2oe.morph.compose import (JOINTS_PER_MODULE, MAX_MODULES, PRESET_MODULES, TOPOLOGIES, ModuleLayout, Morphology,
+                                compose, morphology_from_string, preset)
 from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
 
 __all__ = [
-    "ARM", "ArmSpec", "DRAGON", "GENERAL_OBS_DIM", "JOINTS_PER_MODULE", "JOINT_NAMES", "MAX_MODULES", "MINIMAL",
-    "MODULE_OBS_DIM", "MODULE_TYPES", "ModuleLayout", "ModuleType", "Morphology", "PRESETS", "PRESET_MODULES",
-    "TOPOLOGIES", "TRICYCLE", "compose", "morphology_from_string", "register_module_type",
+    "ARM", "ArmSpec", "DRAGON", "JOINTS_PER_MODULE", "JOINT_NAMES", "MAX_MODULES", "MINIMAL", "MODULE_TYPES",
+    "ModuleLayout", "ModuleType", "Morphology", "PRESETS", "PRESET_MODULES", "TOPOLOGIES", "TRICYCLE", "compose",
+    "morphology_from_string", "preset", "register_module_type",
 ]
+
+
+def __getattr__(attr: str) -> object:
+    """The lazily built presets, from :mod:`m2oe.morph.compose`."""
+    if attr in _compose.PRESET_CONSTANTS or attr == "PRESETS":
+        return getattr(_compose, attr)
+    raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")

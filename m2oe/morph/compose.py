@@ -17,6 +17,7 @@ kinematics through the authored joints (:mod:`m2oe.morph.kinematics`).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -36,8 +37,6 @@ from m2oe.morph.modules import module_type
 MAX_MODULES = 8
 TOPOLOGIES = ("single", "chain", "star")
 JOINTS_PER_MODULE = len(JOINT_NAMES)
-MODULE_OBS_DIM = 33  # Table I: joint pos 9, joint vel 9, module base pos 3, end-effector pos 3, last action 9
-GENERAL_OBS_DIM = 12  # Table I: base lin vel 3, base ang vel 3, command 3, projected gravity 3
 
 HUB_RADIUS = 0.2
 HUB_THICKNESS = 0.10
@@ -92,10 +91,6 @@ class Morphology:
         return len(self.modules)
 
     @property
-    def obs_dim(self) -> int:
-        return GENERAL_OBS_DIM + MODULE_OBS_DIM * self.num_modules
-
-    @property
     def action_dim(self) -> int:
         return JOINTS_PER_MODULE * self.num_modules
 
@@ -132,7 +127,7 @@ class Morphology:
 
     def __repr__(self) -> str:
         return (f"Morphology({self.name!r}, modules={list(self.module_types)}, topology={self.topology!r}, "
-                f"obs_dim={self.obs_dim}, action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)")
+                f"action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)")
 
     def save(self, path: str | os.PathLike, flatten: bool = False) -> Path:
         """Write the stage to ``path`` (``.usda`` text, ``.usdc`` binary, ``.usd`` either) atomically.
@@ -399,18 +394,35 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
 
 
 PRESET_MODULES = {"minimal": ["arm"], "dragon": ["arm"] * 2, "tricycle": ["arm"] * 3}
-MINIMAL = compose(PRESET_MODULES["minimal"])
-DRAGON = compose(PRESET_MODULES["dragon"])
-TRICYCLE = compose(PRESET_MODULES["tricycle"])
-PRESETS = {"minimal": MINIMAL, "dragon": DRAGON, "tricycle": TRICYCLE}
+PRESET_CONSTANTS = {"MINIMAL": "minimal", "DRAGON": "dragon", "TRICYCLE": "tricycle"}
+"""The module attributes that name a preset (``morph.TRICYCLE``), built on first access."""
+
+
+@functools.cache
+def preset(name: str) -> Morphology:
+    """The preset ``name`` (``"minimal"``, ``"dragon"``, ``"tricycle"``), composed on first use and
+    then shared: composing builds a USD stage, which importing :mod:`m2oe.morph` (and so ``m2oe
+    --help`` or ``import m2oe.backends``) must not pay for."""
+    if name not in PRESET_MODULES:
+        raise ValueError(f"preset {name!r} is unknown; expected one of {sorted(PRESET_MODULES)}")
+    return compose(PRESET_MODULES[name])
+
+
+def __getattr__(attr: str) -> object:
+    """``MINIMAL``, ``DRAGON``, ``TRICYCLE`` and ``PRESETS`` (name → morphology), built lazily."""
+    if attr in PRESET_CONSTANTS:
+        return preset(PRESET_CONSTANTS[attr])
+    if attr == "PRESETS":
+        return {name: preset(name) for name in PRESET_MODULES}
+    raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")
 
 
 def morphology_from_string(text: str) -> Morphology:
     """A preset name (``tricycle``) or a comma-separated module list, optionally with a topology
     after a colon (``arm,arm,arm,arm:chain``) — the form the command line takes."""
-    if text in PRESETS:
-        return PRESETS[text]
+    if text in PRESET_MODULES:
+        return preset(text)
     modules, _, topology = text.partition(":")
     if not modules or any(not m for m in modules.split(",")):
-        raise ValueError(f"morphology {text!r} is neither a preset {sorted(PRESETS)} nor a module list like 'arm,arm'")
+        raise ValueError(f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)} nor a module list like 'arm,arm'")
     return compose(modules.split(","), topology or None)

@@ -233,6 +233,7 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
         observations=dataclasses.replace(base.observations, add_noise=False),
         resets=resets,
         pushes=dataclasses.replace(base.pushes, enabled=False),
+        randomization=None,
         seed=protocol.seed,
     )
 
@@ -247,7 +248,8 @@ def evaluation_scene(
     Refused before it is built if one of the policies cannot drive one of the morphologies."""
     # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import LUNAR_GRAVITY, SceneSpec, TerrainSpec, load
-    from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, morphology_from_string
+    from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
+    from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
 
     if morphs is None:
         trained_on = {tuple(t.train_morphs) for t in trained}

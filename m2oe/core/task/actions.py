@@ -14,11 +14,10 @@ from dataclasses import dataclass
 
 import torch
 
+from m2oe.backends.base import ARM, WHEELS
 from m2oe.core.task.config import ActionsConfig
 
-ARM = slice(0, 7)
-"""A module's seven arm joints within its nine (then the left and right wheel)."""
-WHEELS = slice(7, 9)
+__all__ = ["ARM", "WHEELS", "DriveLimits", "drive_targets", "sanitize"]  # ARM, WHEELS: the contract's slices
 
 
 @dataclass

@@ -17,10 +17,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from m2oe.backends.base import ARM, PhysicsRandomization
 from m2oe.core.validation import check, integer, non_negative, positive, unit_interval
 from m2oe.morph import JOINTS_PER_MODULE
 
-ARM_JOINTS: tuple[int, ...] = tuple(range(7))
+ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
 """Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
 
 ROLLING_MODES: tuple[str, ...] = ("speed", "table")
@@ -327,8 +328,10 @@ class PushConfig:
 @dataclass
 class TaskConfig:
     """The whole locomotion task.  ``randomize_module_order`` shuffles the module order of every
-    env at every reset (Sec. III: "module ordering is randomized"); ``seed`` seeds the task's own
-    random streams (commands, resets, noise, module order)."""
+    env at every reset (Sec. III: "module ordering is randomized"); ``randomization`` is the
+    physics drawn per world when the training scene is built (None: none; evaluation builds its
+    scene without it); ``seed`` seeds the task's own random streams (commands, resets, noise,
+    module order, pushes)."""
 
     commands: CommandsConfig = field(default_factory=CommandsConfig)
     observations: ObservationsConfig = field(default_factory=ObservationsConfig)
@@ -337,6 +340,7 @@ class TaskConfig:
     resets: ResetsConfig = field(default_factory=ResetsConfig)
     actions: ActionsConfig = field(default_factory=ActionsConfig)
     pushes: PushConfig = field(default_factory=PushConfig)
+    randomization: PhysicsRandomization | None = field(default_factory=PhysicsRandomization)
     randomize_module_order: bool = True
     seed: int = 0
 
@@ -345,5 +349,7 @@ class TaskConfig:
                           ("rewards", RewardsConfig), ("terminations", TerminationsConfig),
                           ("resets", ResetsConfig), ("actions", ActionsConfig), ("pushes", PushConfig)):  # fmt: skip
             setattr(self, name, _sub(cls, getattr(self, name)))
+        if self.randomization is not None:
+            self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
         integer("TaskConfig", "seed", self.seed)

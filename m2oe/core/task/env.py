@@ -29,12 +29,13 @@ from m2oe.backends.base import Scene
 from m2oe.core.task.actions import ARM, DriveLimits, drive_targets, sanitize
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
-from m2oe.core.task.observations import critic_observation, general_observation, module_observation
+from m2oe.core.task.observations import (GENERAL_OBS_DIM, MODULE_OBS_DIM, critic_observation, general_observation,
+                                         module_observation)
 from m2oe.core.task.rewards import compute_rewards
-from m2oe.core.task.config import ARM_JOINTS, TaskConfig
+from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import Terminations, compute_terminations
-from m2oe.morph import GENERAL_OBS_DIM, JOINTS_PER_MODULE, MODULE_OBS_DIM, Morphology
+from m2oe.morph import JOINTS_PER_MODULE, Morphology
 from m2oe.morph.modules import module_type
 
 _MODULE_FIELDS = {"joint_pos": 9, "joint_vel": 9, "joint_torque": 9, "module_base_pos_b": 3, "ee_pos_b": 3}
@@ -375,8 +376,8 @@ class MultiMorphEnv:
         yaw = low + (high - low) * torch.rand(n, generator=gen, device=self.device)
         root_quat = quat_mul(quat_from_yaw(yaw), self._default_root_quat[env_ids])
         joint_pos = self.morph.default_joint_pos[env_ids].clone()
-        noise = torch.rand(joint_pos[..., list(ARM_JOINTS)].shape, generator=gen, device=self.device)
-        joint_pos[..., list(ARM_JOINTS)] += rs.joint_pos_noise * (2.0 * noise - 1.0)
+        noise = torch.rand(joint_pos[..., ARM].shape, generator=gen, device=self.device)
+        joint_pos[..., ARM] += rs.joint_pos_noise * (2.0 * noise - 1.0)
         joint_pos[..., ARM] = torch.minimum(torch.maximum(joint_pos[..., ARM], self.limits.arm_lower[env_ids]),
                                             self.limits.arm_upper[env_ids])  # fmt: skip
         half = torch.tensor([*rs.root_lin_vel_noise, *rs.root_ang_vel_noise], device=self.device)

@@ -21,12 +21,11 @@ from typing import Callable
 
 import torch
 
-from m2oe.core.task.math_utils import wrap_to_pi
+from m2oe.backends.base import ARM, WHEELS
 from m2oe.core.task.config import ObservationNoiseConfig
+from m2oe.core.task.math_utils import wrap_to_pi
 from m2oe.core.task.state import TaskState
-from m2oe.morph import GENERAL_OBS_DIM, MODULE_OBS_DIM
-
-CRITIC_OBS_DIM = GENERAL_OBS_DIM + 1
+from m2oe.morph import Morphology
 
 
 @dataclass(frozen=True)
@@ -40,7 +39,7 @@ def joint_pos(s: TaskState) -> torch.Tensor:
     """``[E, M, 9]``: arm joints relative to the standing pose (rad); wheel angles wrapped to
     ``[-π, π)``, since a wheel's absolute turn count carries no information."""
     rel = s.robot.joint_pos - s.morph.default_joint_pos
-    return torch.cat([rel[..., :7], wrap_to_pi(rel[..., 7:])], dim=-1)
+    return torch.cat([rel[..., ARM], wrap_to_pi(rel[..., WHEELS])], dim=-1)
 
 
 def joint_vel(s: TaskState) -> torch.Tensor:
@@ -96,10 +95,19 @@ GENERAL_TERMS: tuple[ObservationTerm, ...] = (
     ObservationTerm("velocity_command", velocity_command, 3),
     ObservationTerm("projected_gravity", projected_gravity, 3),
 )
-for _terms, _dim in ((MODULE_TERMS, MODULE_OBS_DIM), (GENERAL_TERMS, GENERAL_OBS_DIM)):
-    if sum(t.dim for t in _terms) != _dim:
-        raise RuntimeError(f"observation terms {[t.name for t in _terms]} add up to {sum(t.dim for t in _terms)}, "
-                           f"Table I says {_dim}")
+MODULE_OBS_DIM = sum(t.dim for t in MODULE_TERMS)
+"""Values per module token (Table I: 33), the width every policy's module input has."""
+GENERAL_OBS_DIM = sum(t.dim for t in GENERAL_TERMS)
+"""Values of the general observation (Table I: 12)."""
+CRITIC_OBS_DIM = GENERAL_OBS_DIM + 1
+"""The privileged critic observation: the exact general observation and the root height."""
+
+
+def obs_dim(morphology: Morphology) -> int:
+    """Length of the morphology's flat observation (Eq. 1; Table I: 45/78/111 for 1/2/3 modules).
+    The layout is the task's, not the robot's, so it is computed here rather than on
+    :class:`~m2oe.morph.Morphology`."""
+    return GENERAL_OBS_DIM + MODULE_OBS_DIM * morphology.num_modules
 
 
 def _assemble(

@@ -16,6 +16,7 @@ from typing import Callable
 
 import torch
 
+from m2oe.backends.base import WHEELS
 from m2oe.core.task.config import RewardsConfig, RewardWeights
 from m2oe.core.task.state import TaskState
 
@@ -64,7 +65,7 @@ def wheel_rolling(s: TaskState, cfg: RewardsConfig) -> torch.Tensor:
     magnitude because Table II's signed difference, with weight −1, would pay for spinning wheels
     backwards.  ``"table"``: Table II's ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
     """
-    rim = s.robot.joint_vel[..., 7:9] * s.morph.wheel_radius.unsqueeze(-1)  # [E, M, 2] m/s
+    rim = s.robot.joint_vel[..., WHEELS] * s.morph.wheel_radius.unsqueeze(-1)  # [E, M, 2] m/s
     if cfg.rolling_mode == "speed":
         rim = rim.abs()
     mean_rim = rim.sum(dim=(1, 2)) / (2 * s.morph.num_modules).clamp_min(1).to(rim.dtype)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from m2oe.backends.base import SceneSpec, TerrainSpec
+from m2oe.backends.base import ARM, WHEELS, SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe_mujoco import MujocoBackend
 from m2oe_mujoco.scene import MujocoScene
@@ -25,7 +25,7 @@ def scene():
 def _readings(group) -> dict[str, torch.Tensor]:
     names = ["joint_pos", "joint_vel", "joint_torque", "module_base_pos_b", "ee_pos_b", "root_pos_w", "root_quat_w",
              "root_lin_vel_w", "root_ang_vel_w", "root_lin_vel_b", "root_ang_vel_b", "projected_gravity_b",
-             "undesired_contact_force", "wheel_vel"]
+             "undesired_contact_force"]
     return {n: getattr(group, n).clone() for n in names}
 
 
@@ -35,8 +35,7 @@ def test_tensors_have_the_contract_shapes_and_start_at_the_default_state(scene):
         shapes = {"joint_pos": (E, m, 9), "joint_vel": (E, m, 9), "joint_torque": (E, m, 9),
                   "module_base_pos_b": (E, m, 3), "ee_pos_b": (E, m, 3), "root_pos_w": (E, 3), "root_quat_w": (E, 4),
                   "root_lin_vel_w": (E, 3), "root_ang_vel_w": (E, 3), "root_lin_vel_b": (E, 3),
-                  "root_ang_vel_b": (E, 3), "projected_gravity_b": (E, 3), "undesired_contact_force": (E, b),
-                  "wheel_vel": (E, m, 2)}
+                  "root_ang_vel_b": (E, 3), "projected_gravity_b": (E, 3), "undesired_contact_force": (E, b)}
         readings = _readings(g)
         assert {n: tuple(t.shape) for n, t in readings.items()} == shapes
         assert all(t.device.type == "cpu" and t.dtype == torch.float32 for t in readings.values())
@@ -53,7 +52,7 @@ def test_tensors_have_the_contract_shapes_and_start_at_the_default_state(scene):
 def test_robots_stand_and_wheels_follow_their_velocity_targets(scene):
     for g in scene.groups:
         targets = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32).repeat(E, 1, 1)
-        targets[0, :, 7:] = 1.0
+        targets[0, :, WHEELS] = 1.0
         g.set_targets(targets)
     for _ in range(50):  # 1 s
         scene.step()
@@ -62,9 +61,10 @@ def test_robots_stand_and_wheels_follow_their_velocity_targets(scene):
         assert g.root_pos_w[:, 2].sub(g.morphology.default_root_pos[2]).abs().max() < 0.08
         assert (g.projected_gravity_b[:, 2] < -0.98).all()  # upright
         # damping-only drives: wheels that drag (Minimal's foot, Tricycle's opposed spokes) lag their target
-        assert (g.wheel_vel[0] > 0.3).all() and g.wheel_vel[1:].abs().max() < 0.15
+        wheels = g.joint_vel[..., WHEELS]
+        assert (wheels[0] > 0.3).all() and wheels[1:].abs().max() < 0.15
         # holding the pose against gravity loads the arm, within the drives' 150 N·m
-        arm = g.joint_torque[..., :7].abs()
+        arm = g.joint_torque[..., ARM].abs()
         assert arm.max() > 5.0 and arm.max() <= 150.0 + 1e-3
 
 
