@@ -13,7 +13,7 @@ from m2oe.core.task import observations as obs
 from m2oe.core.task import rewards as rw
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
-from m2oe.core.task.config import (ActionsConfig, CommandsConfig, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
+from m2oe.core.task.config import (ActionsConfig, CommandsConfig, FixedCommand, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
                                    TerminationsConfig)
 from m2oe.core.task.actions import DriveLimits, drive_targets, sanitize
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
@@ -320,10 +320,11 @@ def test_commands_are_resampled_when_their_timer_runs_out() -> None:
     assert not torch.equal(c.command, first)
 
 
-def test_set_fixed_fixes_every_env() -> None:
-    c = VelocityCommand(5, CommandsConfig(), torch.device("cpu"), torch.Generator().manual_seed(0))
+def test_a_fixed_command_fixes_every_env() -> None:
+    cfg = CommandsConfig(fixed_command=FixedCommand(0.8))
+    assert cfg.fixed_command == (0.8, 0.0, 0.0) and CommandsConfig(fixed_command=[0.8, 0, 0]).fixed_command == cfg.fixed_command
+    c = VelocityCommand(5, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
     c.resample(torch.arange(5))
-    c.set_fixed((0.8, 0.0, 0.0))
     c.update(0.02, torch.zeros(5))
     torch.testing.assert_close(c.command, torch.tensor([[0.8, 0.0, 0.0]]).expand(5, 3))
 

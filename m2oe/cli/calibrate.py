@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from m2oe.backends.base import WHEELS
 from m2oe.morph import morphology_from_string
 
 if TYPE_CHECKING:  # newton and warp load only when a calibration runs, not for ``m2oe --help``
@@ -87,7 +88,7 @@ def excitation(sim: DiffRollout, wheel_speed: float = 12.0, swing: float = 0.3) 
     actions = sim.default_actions()
     phase = torch.linspace(0.0, 2 * math.pi, sim.horizon)
     actions[:, :, 1] += swing * torch.sin(phase)[:, None]
-    actions[:, :, 7:] = wheel_speed
+    actions[:, :, WHEELS] = wheel_speed
     return actions
 
 

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from m2oe.backends.base import LUNAR_GRAVITY, SceneSpec
+from m2oe.backends.base import ARM, LUNAR_GRAVITY, WHEELS, SceneSpec
 from m2oe.backends.newton.robot import import_robot
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 
@@ -122,7 +122,6 @@ def _wheel_contacts_on_axis(
     margin1[tid] = b[3]
 
 
-ARM_JOINTS = 7  # per module: arm position targets first, then the two wheel velocity targets
 # Featherstone keeps its system matrices (6D mass M, Jacobian J, J·M product P, joint-space mass H
 # and its Cholesky factor L) on the solver and overwrites them every step, so a tape of many steps
 # would run every step's adjoint with the last step's matrices.  Each step gets its own set.
@@ -278,7 +277,7 @@ class DiffRollout:
     def default_actions(self) -> torch.Tensor:
         """Hold the standing pose with wheels still, ``[H, M, 9]``."""
         hold = torch.tensor(self.morphology.default_joint_pos, dtype=torch.float32, device=self.device)
-        hold[:, ARM_JOINTS:] = 0.0
+        hold[:, WHEELS] = 0.0
         return hold.expand(self.horizon, -1, -1).clone()
 
     def default_parameters(self) -> dict[str, torch.Tensor]:
@@ -337,8 +336,8 @@ class DiffRollout:
         target_q = np.zeros(model.joint_coord_count, dtype=np.float32)
         target_qd = np.zeros(model.joint_dof_count, dtype=np.float32)
         for control, action in zip(self.controls, actions):
-            target_q[self.joint_coords[:, :ARM_JOINTS]] = action[:, :ARM_JOINTS]
-            target_qd[self.joint_dofs[:, ARM_JOINTS:]] = action[:, ARM_JOINTS:]
+            target_q[self.joint_coords[:, ARM]] = action[:, ARM]
+            target_qd[self.joint_dofs[:, WHEELS]] = action[:, WHEELS]
             control.joint_target_q.assign(target_q)
             control.joint_target_qd.assign(target_qd)
 
@@ -393,8 +392,8 @@ class DiffRollout:
         tape.backward()
         g_actions = np.zeros((self.horizon, self.num_modules, JOINTS_PER_MODULE), dtype=np.float32)
         for k, control in enumerate(self.controls):
-            g_actions[k, :, :ARM_JOINTS] = control.joint_target_q.grad.numpy()[self.joint_coords[:, :ARM_JOINTS]]
-            g_actions[k, :, ARM_JOINTS:] = control.joint_target_qd.grad.numpy()[self.joint_dofs[:, ARM_JOINTS:]]
+            g_actions[k, :, ARM] = control.joint_target_q.grad.numpy()[self.joint_coords[:, ARM]]
+            g_actions[k, :, WHEELS] = control.joint_target_qd.grad.numpy()[self.joint_dofs[:, WHEELS]]
         grads = (
             g_actions,
             self.states[0].joint_q.grad.numpy().copy(),

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from m2oe.backends.base import RobotGroup
+from m2oe.backends.base import ARM, WHEELS, RobotGroup
 from m2oe.backends.newton.robot import RobotIndices
 from m2oe.morph import Morphology
 
@@ -73,8 +73,8 @@ class NewtonRobotGroup(RobotGroup):
         self._root_dofs = t(indices.root_dofs)
         self._coords = t(indices.joint_coords.reshape(-1))
         self._dofs = t(indices.joint_dofs.reshape(-1))
-        self._arm_coords = t(indices.joint_coords[:, :7].reshape(-1))
-        self._wheel_dofs = t(indices.joint_dofs[:, 7:].reshape(-1))
+        self._arm_coords = t(indices.joint_coords[:, ARM].reshape(-1))
+        self._wheel_dofs = t(indices.joint_dofs[:, WHEELS].reshape(-1))
         self._root_body = int(indices.root_body)
         self._base_bodies = t(indices.base_bodies)
         self._ee_bodies = t(indices.ee_bodies)
@@ -167,8 +167,8 @@ class NewtonRobotGroup(RobotGroup):
         if tuple(targets.shape) != expected:
             raise ValueError(f"targets for {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}")
         targets = targets.to(device=self.device, dtype=torch.float32)
-        self._views.target_q[:, self._arm_coords] = targets[..., :7].reshape(self.num_envs, -1)
-        self._views.target_qd[:, self._wheel_dofs] = targets[..., 7:].reshape(self.num_envs, -1)
+        self._views.target_q[:, self._arm_coords] = targets[..., ARM].reshape(self.num_envs, -1)
+        self._views.target_qd[:, self._wheel_dofs] = targets[..., WHEELS].reshape(self.num_envs, -1)
 
     def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
         # MuJoCo-Warp takes the Newton state's joint velocities at every step, so writing the free

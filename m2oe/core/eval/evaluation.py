@@ -45,9 +45,9 @@ from m2oe.core.learn.checkpoint import atomic_write_text, latest_checkpoint, loa
 from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorCritic, ActorOutput, build_actor_critic
-from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.config import FixedCommand, TaskConfig
 
-PAPER_COMMAND = (0.8, 0.0, 0.0)
+PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
 """``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
 CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
 
@@ -58,7 +58,7 @@ class EvalProtocol:
 
     num_envs: int = 64
     num_steps: int = 3000
-    command: tuple[float, float, float] = PAPER_COMMAND
+    command: FixedCommand = PAPER_COMMAND
     terrain: str = "flat"
     seed: int = 0
 
@@ -69,6 +69,7 @@ class EvalProtocol:
                 raise ValueError(f"evaluation {name} = {value!r} is invalid; expected a positive integer")
         if len(self.command) != 3 or not all(math.isfinite(float(c)) for c in self.command):
             raise ValueError(f"evaluation command {self.command!r} is invalid; expected finite (v_x, v_y, heading)")
+        object.__setattr__(self, "command", FixedCommand(*(float(c) for c in self.command)))
         if self.terrain not in ("flat", "wave"):
             raise ValueError(f"evaluation terrain {self.terrain!r} is unknown; expected 'flat' or 'wave'")
 
@@ -229,7 +230,7 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
                                  yaw_range=(0.0, 0.0), root_lin_vel_noise=(0.0,) * 3, root_ang_vel_noise=(0.0,) * 3)
     return dataclasses.replace(
         base,
-        commands=dataclasses.replace(base.commands, fixed_command=tuple(float(c) for c in protocol.command)),
+        commands=dataclasses.replace(base.commands, fixed_command=protocol.command),
         observations=dataclasses.replace(base.observations, add_noise=False),
         resets=resets,
         pushes=dataclasses.replace(base.pushes, enabled=False),

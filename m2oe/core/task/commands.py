@@ -2,13 +2,11 @@
 
 Each env holds ``(v_x, v_y, ω_z)``.  It is drawn at reset and again whenever the env's resampling
 timer runs out.  Heading envs draw a heading target instead of ``ω_z`` and turn towards it with a
-proportional yaw command; standing envs are commanded zero.  An evaluation can fix the command
-(:meth:`VelocityCommand.set_fixed`), e.g. the paper's (0.8, 0) m/s with the heading along world X.
+proportional yaw command; standing envs are commanded zero.  An evaluation fixes the command
+(``CommandsConfig.fixed_command``), e.g. the paper's (0.8, 0) m/s with the heading along world X.
 """
 
 from __future__ import annotations
-
-import dataclasses
 
 import torch
 
@@ -65,12 +63,6 @@ class VelocityCommand:
         turn = (self.cfg.heading_stiffness * error).clamp(low, high)
         self.command[:, 2] = torch.where(self.is_heading, turn, self.command[:, 2])
         self.command[self.is_standing] = 0.0
-
-    def set_fixed(self, command: tuple[float, float, float] | None) -> None:
-        """Fix every env's command to ``(v_x, v_y, heading)`` from now on (``None``: sample again).
-        The new command takes effect at once; ``ω_z`` follows at the next :meth:`update`."""
-        self.cfg = dataclasses.replace(self.cfg, fixed_command=command)
-        self.resample(torch.arange(self.command.shape[0], device=self.device))
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"command": self.command.clone(), "heading_target": self.heading_target.clone(),

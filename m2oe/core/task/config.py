@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from m2oe.backends.base import ARM, PhysicsRandomization
 from m2oe.core.validation import check, integer, non_negative, positive, unit_interval
@@ -25,6 +25,16 @@ ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
 """Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
 
 ROLLING_MODES: tuple[str, ...] = ("speed", "table")
+
+
+class FixedCommand(NamedTuple):
+    """A command held by every env: ``(v_x, v_y)`` m/s in the root frame while turning towards
+    world yaw ``heading`` (rad).  Not the command tensor's ``(v_x, v_y, ω_z)``: the yaw rate follows
+    from the heading every step.  A tuple, so it reads and writes as a JSON list."""
+
+    v_x: float
+    v_y: float = 0.0
+    heading: float = 0.0
 
 
 def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[float, float]:
@@ -80,8 +90,8 @@ class CommandsConfig:
     ``lin_vel_y`` defaults to zero: every module's wheels roll along the root's x axis, so a
     wheeled Moonbot can only move sideways by first turning; widen it to train lateral commands.
 
-    ``fixed_command`` ``(v_x, v_y, heading)`` replaces sampling for evaluation (also settable with
-    :meth:`m2oe.core.task.env.MultiMorphEnv.set_fixed_command`).
+    ``fixed_command`` (a :class:`FixedCommand`; any ``(v_x, v_y, heading)`` triple is converted)
+    replaces sampling for evaluation.
     """
 
     lin_vel_x: tuple[float, float] = (-1.2, 1.2)
@@ -92,7 +102,7 @@ class CommandsConfig:
     heading_stiffness: float = 0.5
     rel_standing_envs: float = 0.1
     resampling_time_s: tuple[float, float] = (10.0, 10.0)
-    fixed_command: tuple[float, float, float] | None = None
+    fixed_command: FixedCommand | None = None
 
     def __post_init__(self) -> None:
         o = "CommandsConfig"
@@ -107,7 +117,7 @@ class CommandsConfig:
             ok = isinstance(value, tuple) and len(value) == 3 and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
             check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
-            self.fixed_command = tuple(float(v) for v in value)
+            self.fixed_command = FixedCommand(*(float(v) for v in value))
 
 
 @dataclass

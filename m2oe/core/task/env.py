@@ -219,11 +219,6 @@ class MultiMorphEnv:
         }
         return self._observe(robot), rewards, done, extras
 
-    def set_fixed_command(self, vx: float, vy: float = 0.0, heading: float = 0.0) -> None:
-        """Command every env ``(vx, vy)`` m/s in its root frame, turning towards world yaw
-        ``heading`` (rad), from now on; the paper's evaluation is ``(0.8, 0.0, 0.0)``."""
-        self.commands.set_fixed((float(vx), float(vy), float(heading)))
-
     def state_dict(self) -> dict[str, Any]:
         """The task's random streams and buffers (not the simulator's state)."""
         return {
