@@ -136,3 +136,18 @@ def test_bad_policy_config_names_the_field() -> None:
         PolicyConfig(gate_dim=30)
     with pytest.raises(ValueError, match=r"PolicyConfig.num_experts = 0"):
         PolicyConfig(num_experts=0)
+
+
+def test_a_registered_kind_builds_and_declares_its_capabilities(monkeypatch):
+    """Adding a kind is its PolicySpec and one registry entry: config, builder and capabilities follow."""
+    from m2oe.core.learn.policies import POLICIES, PolicySpec, policy_spec
+    from m2oe.core.learn.policies.blocks import AttentionCritic
+    from m2oe.core.learn.policies.transformer import TransformerActor
+
+    assert {k: (s.has_gates, s.fixed_module_count, s.exportable) for k, s in POLICIES.items()} == {
+        "m2oe": (True, False, True), "jointmlp": (False, True, True), "transformer": (False, False, True)}
+    monkeypatch.setitem(POLICIES, "tiny", PolicySpec("tiny", actor=TransformerActor, critic=AttentionCritic))
+    policy = build_actor_critic(PolicyConfig(kind="tiny", transformer_layers=1), max_modules=3)
+    assert policy.kind == "tiny" and not policy_spec("tiny").has_gates
+    with pytest.raises(ValueError, match="unknown"):
+        policy_spec("nope")

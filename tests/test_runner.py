@@ -141,7 +141,8 @@ def evaluation_returns(runner: Runner) -> torch.Tensor:
     obs, total = env.reset(), torch.zeros(env.num_envs)
     with torch.no_grad():
         for _ in range(env.episode_length):
-            obs, reward, _, _ = env.step(runner.policy.act_inference(runner.normalizer(obs)))
+            normalized = runner.normalizer(obs)
+            obs, reward, _, _ = env.step(runner.policy.actor(normalized.tokens, normalized.general, normalized.mask).mean)
             total += reward
     return torch.stack([total[env.morph_ids == i].mean() for i in range(3)])
 

@@ -35,6 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, load_trained_policy, name_part, output_stem
+    from m2oe.core.learn.policies import policy_spec
     from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
                                  query_tsne_figure, save_figure)  # fmt: skip
 
@@ -46,16 +47,16 @@ def run(args: argparse.Namespace) -> int:
     written = [save_figure(learning_curves_figure(runs, args.span), out / f"{curves}.png")]
     checkpoint = args.checkpoint
     if checkpoint is None:
-        checkpoint = next((r.run_dir for r in runs if r.policy_kind == "m2oe"), None)
+        checkpoint = next((r.run_dir for r in runs if policy_spec(r.policy_kind).has_gates), None)
     if args.no_gates or checkpoint is None:
         if not args.no_gates:
             print("no M2oE run or --checkpoint given: skipping the expert utilization and t-SNE figures")
     else:
         protocol = protocol_from(args, device)
         trained = load_trained_policy(checkpoint, device)
-        if trained.kind != "m2oe":  # before a scene is built for nothing
+        if not trained.spec.has_gates:  # before a scene is built for nothing
             raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
-                             "figures need an M2oE checkpoint")  # fmt: skip
+                             "figures need a policy with gates (an M2oE checkpoint)")  # fmt: skip
         building_status(args.morphs, protocol, device)
         env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
         try:

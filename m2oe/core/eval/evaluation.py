@@ -44,7 +44,7 @@ import torch
 from m2oe.core.learn.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import ActorCritic, ActorOutput, build_actor_critic
+from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
 from m2oe.core.task.config import FixedCommand, TaskConfig
 
 PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
@@ -88,7 +88,7 @@ class InferenceActor(torch.nn.Module):
         super().__init__()
         self.actor = policy.actor
         self.normalizer = normalizer
-        self.pad_to = max_modules if policy.kind == "jointmlp" else None
+        self.pad_to = max_modules if policy_spec(policy.kind).fixed_module_count else None
 
     def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> ActorOutput:
         num_modules = tokens.shape[1]
@@ -125,6 +125,11 @@ class TrainedPolicy:
     @property
     def kind(self) -> str:
         return self.policy.kind
+
+    @property
+    def spec(self) -> PolicySpec:
+        """What its kind can do (gates, a fixed module count, ONNX export)."""
+        return policy_spec(self.kind)
 
     @property
     def max_modules(self) -> int:
@@ -205,18 +210,18 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
 def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int,
                      action_dim: int) -> None:  # fmt: skip
     """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
-    (JointMLP only: its input is padded to a fixed size) more modules than it was trained with."""
+    (kinds of a fixed module count, whose input is padded to that size) more modules than it was trained with."""
     ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}
     for key, value in ours.items():
         if int(trained.dims[key]) != value:
             raise ValueError(
                 f"checkpoint {str(trained.path)!r} has {key} = {trained.dims[key]}, but the env has {value}"
             )
-    if trained.kind == "jointmlp":
+    if trained.spec.fixed_module_count:
         too_many = [f"{m.name} ({m.num_modules} modules)" for m in morphologies if m.num_modules > trained.max_modules]
         if too_many:
             raise ValueError(
-                f"the JointMLP of {str(trained.path)!r} was trained for at most {trained.max_modules} modules "
+                f"the {trained.kind} policy of {str(trained.path)!r} was trained for at most {trained.max_modules} modules "
                 f"(its input is padded to that size); it cannot drive {', '.join(too_many)}"
             )
 
@@ -483,8 +488,8 @@ def evaluate(
 
     ``gates`` also gathers M2oE's gate record, sampling about ``max_query_points`` query features.
     """
-    if gates and trained.kind != "m2oe":
-        raise ValueError(f"gate statistics need an M2oE policy; {str(trained.path)!r} holds a {trained.kind!r} policy")
+    if gates and not trained.spec.has_gates:
+        raise ValueError(f"gate statistics need a policy with gates (M2oE); {str(trained.path)!r} holds a {trained.kind!r} policy")
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     points_per_step = int(env.morph.mask.sum())
     stride = math.ceil(protocol.num_steps * points_per_step / max(1, max_query_points))

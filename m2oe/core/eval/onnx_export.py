@@ -55,8 +55,10 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
     num_modules = trained.max_modules if num_modules is None else num_modules
     if num_modules < 1 or batch < 1:
         raise ValueError(f"ONNX export needs num_modules >= 1 and batch >= 1, got {num_modules} and {batch}")
-    if trained.kind == "jointmlp" and num_modules > trained.max_modules:
-        raise ValueError(f"the JointMLP was trained for at most {trained.max_modules} modules, not {num_modules}")
+    if not trained.spec.exportable:
+        raise ValueError(f"a {trained.kind} policy does not export to ONNX")
+    if trained.spec.fixed_module_count and num_modules > trained.max_modules:
+        raise ValueError(f"the {trained.kind} policy was trained for at most {trained.max_modules} modules, not {num_modules}")
     graph = ActionGraph(trained.inference).eval()
     buffer = io.BytesIO()
     # Not under no_grad: without autograd, torch's Transformer layers in eval mode take a fused

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
+from m2oe.core.learn.policies import POLICIES
 from m2oe.core.validation import check, integer, non_negative, positive, positive_int, unit_interval
 
-PolicyKind = Literal["m2oe", "jointmlp", "transformer"]
-POLICY_KINDS: tuple[str, ...] = ("m2oe", "jointmlp", "transformer")
+POLICY_KINDS: tuple[str, ...] = tuple(POLICIES)
 
 
 def _layer_sizes(owner: str, name: str, value: Any) -> None:
@@ -90,7 +90,7 @@ class PolicyConfig:
                 value = tuple(value)
                 setattr(self, name, value)
             _layer_sizes(o, name, value)
-        check(o, "kind", self.kind, self.kind in POLICY_KINDS, f"one of {POLICY_KINDS}")
+        check(o, "kind", self.kind, self.kind in POLICIES, f"one of {tuple(POLICIES)}")
         positive(o, "init_noise_std", self.init_noise_std)
         positive(o, "gate_temperature", self.gate_temperature)
         check(o, "gate_learn_temperature", self.gate_learn_temperature,

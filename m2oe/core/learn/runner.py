@@ -44,7 +44,7 @@ from m2oe.core.learn.checkpoint import (
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, to_dict
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import build_actor_critic, gate_entropy
+from m2oe.core.learn.policies import build_actor_critic, gate_entropy, policy_spec
 from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
 
@@ -377,7 +377,7 @@ class Runner:
             for row, name in enumerate(ROLLOUT_MEANS + ROLLOUT_COUNTS):
                 if name != "gate_entropy":
                     metrics[f"rollout/{name}/{morph}"] = rollout[row][i]
-                elif self.policy_cfg.kind == "m2oe":
+                elif policy_spec(self.policy_cfg.kind).has_gates:
                     metrics[f"gate/entropy/{morph}"] = rollout[row][i]
         metrics.update(merged_episode_means(self.dist.all_gather_object(self.stats.state_dict()), self.morph_names))
         return metrics
