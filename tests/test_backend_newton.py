@@ -211,8 +211,33 @@ def test_wave_terrain_changes_root_height(wave_scene):
     assert torch.all(heights.max(0).values - heights.min(0).values > amplitude), "root height did not follow the wave"
     # the wheel axle rides the analytic surface: the root height tracks h(x) at the robot's position
     origin = scene.env_origins[0]
-    surface = scene.terrain.height((xs + origin[:, 0]).numpy(), origin[:, 1].numpy()[None, :])
+    surface = scene.terrain.spec.height((xs + origin[:, 0]).numpy(), origin[:, 1].numpy()[None, :])
     corr = np.corrcoef(heights[:, 0].numpy(), surface[:, 0])[0, 1]
     assert corr > 0.5, f"root height correlates {corr:.2f} with the terrain below it"
     scene.check_overflow()
     assert not scene.overflow_seen.any()
+
+
+def test_randomization_draws_wheel_friction_and_base_mass_per_world(presets):
+    from m2oe.backends import PhysicsRandomization, SceneSpec, load
+
+    r = PhysicsRandomization(wheel_friction=(0.5, 0.7), base_mass_scale=(1.5, 2.0))
+    scene = load("newton").build(SceneSpec(presets[:1], num_envs=3, device="cpu", randomization=r, seed=1))
+    plain = load("newton").build(SceneSpec(presets[:1], num_envs=3, device="cpu"))
+    try:
+        morphology, model = presets[0], scene.model
+        labels, shape_body = list(model.body_label), model.shape_body.numpy()
+        per_world = len(labels) // 3
+        root = labels.index(morphology.root_body)
+        masses = model.body_mass.numpy()[[root + w * per_world for w in range(3)]]
+        authored = plain.model.body_mass.numpy()[root]
+        assert np.all((masses >= 1.5 * authored - 1e-4) & (masses <= 2.0 * authored + 1e-4))
+        assert len(set(np.round(masses, 4))) == 3  # drawn per world
+        wheel = labels.index(morphology.modules[0].wheel_bodies[0])
+        mu = model.shape_material_mu.numpy()[np.isin(shape_body, [wheel + w * per_world for w in range(3)])]
+        assert np.all((mu >= 0.5) & (mu <= 0.7)) and len(set(np.round(mu, 4))) == 3
+        mjw_mass = scene.solver.mjw_model.body_mass.numpy()  # [worlds, bodies]: the solver simulates them
+        assert mjw_mass.shape[0] == 3 and not np.allclose(mjw_mass[0], mjw_mass[1])
+    finally:
+        scene.close()
+        plain.close()

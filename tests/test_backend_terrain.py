@@ -35,6 +35,6 @@ def test_wave_samples_the_analytic_surface():
     hf = t._heightfield(hx, hy)
     z = hf.min_z + np.asarray(hf.data) * (hf.max_z - hf.min_z)
     xs, ys = np.linspace(-hx, hx, hf.ncol), np.linspace(-hy, hy, hf.nrow)
-    assert np.allclose(z, t.height(xs[None, :], ys[:, None]), atol=1e-6)
+    assert np.allclose(z, t.spec.height(xs[None, :], ys[:, None]), atol=1e-6)
     assert z.max() == pytest.approx(spec.amplitude, rel=0.03)
-    assert np.allclose(t.height(t.env_xy[:, 0], t.env_xy[:, 1]), 0.0, atol=1e-12)  # origins on zero crossings
+    assert np.allclose(t.spec.height(t.env_xy[:, 0], t.env_xy[:, 1]), 0.0, atol=1e-12)  # origins on zero crossings

@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, Sequence
 
+import numpy as np
 import torch
 
 from m2oe.morph import Morphology
@@ -88,6 +89,37 @@ class TerrainSpec:
         starts inside the terrain: env origins lie on the surface, but a robot's wheels a metre
         away may stand up to the wave's peak-to-trough ``2·amplitude`` higher.  0 on flat ground."""
         return 2.0 * self.amplitude if self.kind == "wave" else 0.0
+
+    SAMPLES_PER_WAVELENGTH = 16
+    """Heightfield samples per wavelength: the sampled wave's peak within 2 % of the analytic one
+    (cos(π/16) = 0.98), few enough that a 2048-world layer stays a few MiB."""
+
+    @property
+    def heightfield_cell(self) -> float | None:
+        """Heightfield sample spacing (m) every backend samples :meth:`height` at; ``None`` when flat."""
+        return self.wavelength / self.SAMPLES_PER_WAVELENGTH if self.kind == "wave" else None
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Ground height at ``(x, y)`` (m) above the layer's base: the analytic field every backend
+        samples (written once here, so the backends' terrains cannot drift apart)."""
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        if self.kind == "flat":
+            return np.zeros(np.broadcast(x, y).shape)
+        k = 2.0 * math.pi / self.wavelength
+        return self.amplitude * np.sin(k * x) * np.cos(k * y)
+
+    def grid_shape(self, num_worlds: int) -> tuple[int, int]:
+        """``(rows, cols)`` of the grid of ``num_worlds`` env origins: as square as possible, filled row by row."""
+        cols = math.ceil(math.sqrt(num_worlds))
+        return math.ceil(num_worlds / cols), cols
+
+    def env_xy(self, num_worlds: int) -> np.ndarray:
+        """Env origins in the horizontal plane, ``[E, 2]`` (m), centred on ``(0, 0)``."""
+        rows, cols = self.grid_shape(num_worlds)
+        idx = np.arange(num_worlds)
+        x = (idx % cols - (cols - 1) / 2.0) * self.env_spacing
+        y = (idx // cols - (rows - 1) / 2.0) * self.env_spacing
+        return np.stack([x, y], axis=1)
 
 
 @dataclass

@@ -17,7 +17,7 @@ import torch
 import warp as wp
 from newton.sensors import SensorContact
 
-from m2oe.backends.base import Scene, SceneSpec
+from m2oe.backends.base import PhysicsRandomization, Scene, SceneSpec
 from m2oe.backends.newton.group import NewtonRobotGroup, StateViews
 from m2oe.backends.newton.robot import RobotIndices, import_robot
 from m2oe.backends.newton.solver import OverflowMonitor, make_solver
@@ -45,7 +45,9 @@ class NewtonScene(Scene):
 
         self.model, world_indices, counts = self._build_model()
         self._check_layout(counts)
-        self.solver = make_solver(self.model, e, spec.solver, self.terrain.heightfield_cell)
+        if spec.randomization is not None:
+            self._randomize(spec.randomization, world_indices, counts[2])
+        self.solver = make_solver(self.model, e, spec.solver, spec.terrain.heightfield_cell)
         kinds = self.solver.ObservableKind
         self.collision = self._make_collision_pipeline()
         self.contacts = self.collision.contacts() if self.collision is not None else newton.Contacts(
@@ -107,12 +109,39 @@ class NewtonScene(Scene):
         newton.solvers.SolverMuJoCo.register_custom_attributes(scene)
         self.terrain_shapes = self.terrain.add_to(scene)  # one per layer
         origin_xy = self.terrain.env_xy
-        origin_z = self.terrain.height(origin_xy[:, 0], origin_xy[:, 1])
+        origin_z = self.terrain.spec.height(origin_xy[:, 0], origin_xy[:, 1])
         xforms = [wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)]
         scene.replicate(world, copy_count=len(xforms), xforms=xforms)
         model = scene.finalize(device=self.wp_device)
         model.set_gravity((0.0, 0.0, -self.spec.gravity))
         return model, indices, counts
+
+    def _randomize(self, r: PhysicsRandomization, indices: list[RobotIndices], bodies_per_world: int) -> None:
+        """Draw every wheel's friction and scale every root body's mass and inertia, per world and
+        robot, in the model arrays the solver is then built from (MuJoCo-Warp keeps them per world)."""
+        rng = np.random.default_rng(self.spec.seed)
+        e, m = self.spec.num_envs, self.model
+        world_offset = np.arange(e)[:, None] * bodies_per_world
+        shape_body = m.shape_body.numpy()
+        mu = m.shape_material_mu.numpy()
+        mass, inv_mass = m.body_mass.numpy(), m.body_inv_mass.numpy()
+        inertia, inv_inertia = m.body_inertia.numpy(), m.body_inv_inertia.numpy()
+        for morphology, idx in zip(self.spec.morphologies, indices):
+            wheel_paths = {w for module in morphology.modules for w in module.wheel_bodies}
+            wheels = [b for b, path in zip(idx.bodies, morphology.body_paths) if path in wheel_paths]
+            wheel_bodies = (world_offset + np.asarray(wheels)[None, :]).ravel()
+            friction = dict(zip(wheel_bodies.tolist(), rng.uniform(*r.wheel_friction, wheel_bodies.size)))
+            for shape in np.flatnonzero(np.isin(shape_body, wheel_bodies)):
+                mu[shape] = friction[int(shape_body[shape])]
+            roots = world_offset[:, 0] + idx.root_body
+            scale = rng.uniform(*r.base_mass_scale, e)
+            mass[roots] *= scale
+            inv_mass[roots] /= scale
+            inertia[roots] *= scale[:, None, None]
+            inv_inertia[roots] /= scale[:, None, None]
+        for array, values in ((m.shape_material_mu, mu), (m.body_mass, mass), (m.body_inv_mass, inv_mass),
+                              (m.body_inertia, inertia), (m.body_inv_inertia, inv_inertia)):  # fmt: skip
+            array.assign(values)
 
     def _check_layout(self, counts: tuple[int, int, int]) -> None:
         """The views below assume contiguous homogeneous worlds and no global bodies or joints."""

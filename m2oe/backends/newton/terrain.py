@@ -22,9 +22,6 @@ import warp as wp
 
 from m2oe.backends.base import TerrainSpec
 
-# Heightfield samples per wavelength: enough that the sampled wave's peak is within 2 % of the
-# analytic one (cos(pi / 16) = 0.98), few enough that a 2048-env layer stays a few MiB.
-_SAMPLES_PER_WAVELENGTH = 16
 # A flat layer is a box this thick (m): deep enough that nothing tunnels through it in one step.
 _FLAT_THICKNESS = 1.0
 
@@ -55,18 +52,13 @@ class TerrainLayers:
     # --- layout ---------------------------------------------------------------------------
     @property
     def grid_shape(self) -> tuple[int, int]:
-        """``(rows, cols)`` of the env grid: as square as possible, filled row by row."""
-        cols = math.ceil(math.sqrt(self.num_envs))
-        return math.ceil(self.num_envs / cols), cols
+        """``(rows, cols)`` of the env grid (:meth:`TerrainSpec.grid_shape`)."""
+        return self.spec.grid_shape(self.num_envs)
 
     @property
     def env_xy(self) -> np.ndarray:
         """Env origins in the horizontal plane, ``[E, 2]`` (m), centred on ``(0, 0)``."""
-        rows, cols = self.grid_shape
-        idx = np.arange(self.num_envs)
-        x = (idx % cols - (cols - 1) / 2.0) * self.spec.env_spacing
-        y = (idx // cols - (rows - 1) / 2.0) * self.spec.env_spacing
-        return np.stack([x, y], axis=1)
+        return self.spec.env_xy(self.num_envs)
 
     @property
     def layer_z(self) -> np.ndarray:
@@ -81,23 +73,10 @@ class TerrainLayers:
         hy = (rows - 1) / 2.0 * self.spec.env_spacing + self.spec.border
         return hx, hy
 
-    @property
-    def heightfield_cell(self) -> float | None:
-        """Heightfield sample spacing (m), or ``None`` for flat layers (boxes)."""
-        return self.spec.wavelength / _SAMPLES_PER_WAVELENGTH if self.spec.kind == "wave" else None
-
-    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Surface height above the layer base at ``(x, y)`` (m), the analytic field the layer samples."""
-        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-        if self.spec.kind == "flat":
-            return np.zeros(np.broadcast(x, y).shape)
-        k = 2.0 * math.pi / self.spec.wavelength
-        return self.spec.amplitude * np.sin(k * x) * np.cos(k * y)
-
     def env_origins(self) -> np.ndarray:
         """Origin of every env on every layer, ``[L, E, 3]`` (m): the grid point on the surface."""
         xy = self.env_xy
-        z = self.height(xy[:, 0], xy[:, 1])
+        z = self.spec.height(xy[:, 0], xy[:, 1])
         origins = np.empty((self.num_layers, self.num_envs, 3))
         origins[:, :, :2] = xy
         origins[:, :, 2] = self.layer_z[:, None] + z[None, :]
@@ -128,12 +107,12 @@ class TerrainLayers:
 
     def _heightfield(self, hx: float, hy: float) -> newton.Heightfield:
         """Sample the wave on a regular grid; rows run along y and columns along x."""
-        step = self.heightfield_cell
+        step = self.spec.heightfield_cell
         ncol = int(math.ceil(2.0 * hx / step)) + 1
         nrow = int(math.ceil(2.0 * hy / step)) + 1
         xs = np.linspace(-hx, hx, ncol)
         ys = np.linspace(-hy, hy, nrow)
-        data = self.height(xs[None, :], ys[:, None]).astype(np.float32)
+        data = self.spec.height(xs[None, :], ys[:, None]).astype(np.float32)
         # No explicit min_z/max_z: Newton normalises the samples by their own range and maps that
         # range back, so explicit +-amplitude would stretch a grid that misses the exact peaks.
         return newton.Heightfield(data=data, nrow=nrow, ncol=ncol, hx=hx, hy=hy)

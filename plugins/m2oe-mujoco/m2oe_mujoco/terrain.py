@@ -6,8 +6,8 @@ backend's (square as possible, filled row by row, centred on the origin, ``env_s
 so env ``i`` stands on the same patch of a wave in both simulators.
 
 * ``flat``: a plane (a half-space in MuJoCo, harmless here since nothing lies under it).
-* ``wave``: a heightfield sampling ``h = amplitude · sin(2πx/λ) · cos(2πy/λ)`` over the grid plus
-  ``border``, 16 samples per wavelength (the sampled peak within 2 % of the analytic one).
+* ``wave``: a heightfield sampling :meth:`TerrainSpec.height` over the grid plus ``border`` at
+  :attr:`TerrainSpec.heightfield_cell` (as the Newton backend does).
 """
 
 from __future__ import annotations
@@ -20,33 +20,13 @@ import numpy as np
 from m2oe.backends.base import TerrainSpec
 from m2oe_mujoco.model import ROBOT_CONTYPE
 
-SAMPLES_PER_WAVELENGTH = 16
 _HFIELD_BASE = 1.0  # depth (m) of the heightfield's solid base below its lowest point
-
-
-def env_xy(spec: TerrainSpec, num_envs: int) -> np.ndarray:
-    """Env origins in the horizontal plane, ``[E, 2]`` (m)."""
-    cols = math.ceil(math.sqrt(num_envs))
-    rows = math.ceil(num_envs / cols)
-    idx = np.arange(num_envs)
-    x = (idx % cols - (cols - 1) / 2.0) * spec.env_spacing
-    y = (idx // cols - (rows - 1) / 2.0) * spec.env_spacing
-    return np.stack([x, y], axis=1)
-
-
-def height(spec: TerrainSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Ground height at ``(x, y)`` (m): the analytic field the terrain samples."""
-    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    if spec.kind == "flat":
-        return np.zeros(np.broadcast(x, y).shape)
-    k = 2.0 * math.pi / spec.wavelength
-    return spec.amplitude * np.sin(k * x) * np.cos(k * y)
 
 
 def env_origins(spec: TerrainSpec, num_envs: int) -> np.ndarray:
     """Where each env starts, ``[E, 3]`` (m): its grid point on the ground."""
-    xy = env_xy(spec, num_envs)
-    return np.concatenate([xy, height(spec, xy[:, 0], xy[:, 1])[:, None]], axis=1)
+    xy = spec.env_xy(num_envs)
+    return np.concatenate([xy, spec.height(xy[:, 0], xy[:, 1])[:, None]], axis=1)
 
 
 def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_envs: int) -> None:
@@ -55,16 +35,16 @@ def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_envs: int) -> None:
     if spec.kind == "flat":
         mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 1.0], **common)
         return
-    xy = env_xy(spec, num_envs)
+    xy = spec.env_xy(num_envs)
     hx, hy = np.abs(xy).max(axis=0) + spec.border
-    step = spec.wavelength / SAMPLES_PER_WAVELENGTH
+    step = spec.heightfield_cell
     ncol, nrow = int(math.ceil(2.0 * hx / step)) + 1, int(math.ceil(2.0 * hy / step)) + 1
     # MuJoCo heightfield rows run along y from -hy, columns along x from -hx; elevations are
     # stored in [0, 1] and scaled by size[2] above the geom's z.
     xs, ys = np.linspace(-hx, hx, ncol), np.linspace(-hy, hy, nrow)
     a = spec.amplitude
     span = max(2.0 * a, 1e-6)
-    data = (height(spec, xs[None, :], ys[:, None]) + a) / span
+    data = (spec.height(xs[None, :], ys[:, None]) + a) / span
     mj.add_hfield(name="terrain", size=[hx, hy, span, _HFIELD_BASE], nrow=nrow, ncol=ncol,
                   userdata=data.ravel().tolist())
     mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0.0, 0.0, -a], **common)

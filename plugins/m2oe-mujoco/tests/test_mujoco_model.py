@@ -11,7 +11,7 @@ from m2oe.backends.base import SceneSpec, TerrainSpec
 from m2oe.morph import JOINTS_PER_MODULE, PRESETS
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
-from m2oe_mujoco.terrain import SAMPLES_PER_WAVELENGTH, env_origins, height
+from m2oe_mujoco.terrain import env_origins
 
 
 @pytest.fixture(scope="module", params=list(PRESETS))
@@ -101,9 +101,9 @@ def test_wave_terrain_follows_the_formula_and_env_origins_lie_on_it():
     model, _ = build_model(morphology, SceneSpec([morphology], num_envs=4, terrain=terrain))
     rng = np.random.default_rng(0)
     # linear interpolation between samples a wavelength/16 apart is off by at most a(kh)²/8 ≈ 1.6 mm
-    tolerance = terrain.amplitude * (2 * math.pi / SAMPLES_PER_WAVELENGTH) ** 2 / 8 * 2
+    tolerance = terrain.amplitude * (2 * math.pi / TerrainSpec.SAMPLES_PER_WAVELENGTH) ** 2 / 8 * 2
     for x, y in rng.uniform(-6.0, 6.0, size=(20, 2)):
-        assert _ground_height(model, x, y) == pytest.approx(float(height(terrain, x, y)), abs=tolerance)
+        assert _ground_height(model, x, y) == pytest.approx(float(terrain.height(x, y)), abs=tolerance)
     for x, y, z in env_origins(terrain, 4):
         assert _ground_height(model, x, y) == pytest.approx(z, abs=tolerance)
 
