@@ -129,8 +129,8 @@ def scene(worlds):
 @pytest.fixture
 def env(scene):
     """The training task on ``scene``, freshly reset."""
-    from m2oe.core.task.env import MultiMorphEnv
     from m2oe.core.task.config import TaskConfig
+    from m2oe.core.task.env import MultiMorphEnv
 
     task = MultiMorphEnv(scene, TaskConfig())
     task.reset()

@@ -22,8 +22,8 @@ from conftest import WORLDS, build_scene, synchronize
 from torch.profiler import ProfilerActivity, profile
 
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.task.env import MultiMorphEnv
 from m2oe.core.learn.runner import Runner
+from m2oe.core.task.env import MultiMorphEnv
 
 # Operations that only make a view (no kernel on a GPU).
 VIEWS = {"aten::view", "aten::slice", "aten::select", "aten::expand", "aten::unsqueeze", "aten::squeeze",

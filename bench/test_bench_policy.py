@@ -15,10 +15,10 @@ import pytest
 import torch
 
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.task.env import Observations
 from m2oe.core.learn.policies import build_actor_critic
 from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
+from m2oe.core.task.env import Observations
 from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
 from m2oe.morph import JOINTS_PER_MODULE, PRESETS
 

@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_reliability import SMALL, small_env_of
 
 import m2oe.cli.train as train_cli
 from m2oe.cli import main
-from test_reliability import SMALL, small_env_of
 
 
 @pytest.fixture

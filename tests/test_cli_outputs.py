@@ -10,12 +10,12 @@ import sys
 
 import pytest
 import torch
+from test_eval_metrics import make_result
+from test_eval_plots import png, write_run
 
 from m2oe.cli import build_parser, main
 from m2oe.cli.eval import CPU_DEFAULTS, DEFAULTS, prepare, protocol_from
 from m2oe.core.eval.evaluation import EvalProtocol, output_stem, write_tables
-from test_eval_metrics import make_result
-from test_eval_plots import png, write_run
 
 
 def stem(checkpoints=("runs/a/model_000010.pt",), morphs=("minimal", "dragon"), **protocol):

@@ -10,14 +10,25 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from m2oe.core.learn.config import PolicyConfig
-from m2oe.core.task.env import Observations
-from m2oe.core.eval.evaluation import (EvalProtocol, EvalResult, GateStatistics, InferenceActor, MorphologyResult, Step,
-                                  TrackingStatistics, evaluation_task, table_csv, table_markdown, to_module_order)
-from m2oe.core.learn.normalizer import ObservationNormalizer
+from m2oe.core.eval.evaluation import (
+    EvalProtocol,
+    EvalResult,
+    GateStatistics,
+    InferenceActor,
+    MorphologyResult,
+    Step,
+    TrackingStatistics,
+    evaluation_task,
+    table_csv,
+    table_markdown,
+    to_module_order,
+)
 from m2oe.core.eval.plots import ema
+from m2oe.core.learn.config import PolicyConfig
+from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorOutput, build_actor_critic
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.env import Observations
 
 B = torch.tensor
 

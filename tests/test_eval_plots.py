@@ -12,8 +12,14 @@ import pytest
 
 from m2oe.cli import main
 from m2oe.core.eval.evaluation import GateRecord
-from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
-                             query_tsne_figure, save_figure)  # fmt: skip
+from m2oe.core.eval.plots import (
+    expert_heatmap_figure,
+    learning_curves_figure,
+    load_run,
+    query_embedding,
+    query_tsne_figure,
+    save_figure,
+)
 
 MORPHS = ["minimal", "dragon", "tricycle"]
 

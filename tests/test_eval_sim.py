@@ -14,17 +14,24 @@ import numpy as np
 import pytest
 import torch
 from pxr import Usd, UsdGeom
-
-from m2oe.cli import main
-from m2oe.core.learn.config import PPOConfig, RunnerConfig
-from m2oe.core.task.env import MultiMorphEnv
-from m2oe.core.eval.evaluation import (EvalProtocol, build_evaluation_env, check_drivable, evaluate, evaluation_env,
-                                  load_trained_policy, write_tables)  # fmt: skip
-from m2oe.core.learn.runner import Runner
-from m2oe.core.task.config import TaskConfig
-from m2oe.morph import morphology_from_string
 from test_eval_metrics import small_policy
 from test_policies import single_thread  # noqa: F401 (autouse fixture)
+
+from m2oe.cli import main
+from m2oe.core.eval.evaluation import (
+    EvalProtocol,
+    build_evaluation_env,
+    check_drivable,
+    evaluate,
+    evaluation_env,
+    load_trained_policy,
+    write_tables,
+)
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.runner import Runner
+from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.env import MultiMorphEnv
+from m2oe.morph import morphology_from_string
 
 PROTOCOL = EvalProtocol(num_envs=2, num_steps=12)
 

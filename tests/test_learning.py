@@ -15,11 +15,11 @@ and shedding that noise takes far more than 30 iterations of 384 samples.
 
 import torch
 
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.cli.train import build_env
 from m2oe.core.eval.evaluation import InferenceActor
+from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import CommandsConfig, TaskConfig
-from m2oe.cli.train import build_env
 
 ITERATIONS, ENVS, EPISODE = 30, 16, 100
 COMMAND = (0.5, 0.0, 0.0)  # v_x (m/s), v_y, heading

@@ -6,11 +6,11 @@ limb end), its arm drives holding the pose with less torque than the real HERO's
 All three presets share one model (placed apart on one plane) so the solver compiles once.
 """
 
+import newton
 import numpy as np
 import pytest
 import warp as wp
 
-import newton
 from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.morph import PRESETS
 from m2oe.morph.arm import ARM_EFFORT_LIMIT_REAL, ARM_JOINTS

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from test_policies import Obs, random_obs, single_thread  # noqa: F401 (autouse fixture)
 
 from m2oe.core.learn.config import PolicyConfig, PPOConfig
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import PolicyEvaluation, build_actor_critic
 from m2oe.core.learn.ppo import PPO, gaussian_kl
 from m2oe.core.learn.storage import Batch, RolloutStorage, generalized_advantages
-from test_policies import Obs, random_obs, single_thread  # noqa: F401 (autouse fixture)
 
 
 def test_gae_matches_a_hand_computed_rollout() -> None:

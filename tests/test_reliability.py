@@ -19,13 +19,13 @@ from importlib import metadata
 from pathlib import Path
 
 import pytest
+from test_runner import ReachTargetsEnv
 
 import m2oe.cli.train as train_cli
 from m2oe.backends import BackendLoadError, registry
 from m2oe.cli import main
 from m2oe.cli.rundir import LOCK_NAME, RunLock
 from m2oe.core.learn.checkpoint import atomic_write_text, checkpoint_path, checkpoints, load_checkpoint
-from test_runner import ReachTargetsEnv
 
 TESTS = Path(__file__).parent
 SMALL = ["--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu", "--save-every", "1"]

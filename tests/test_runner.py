@@ -12,15 +12,15 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
+from test_policies import single_thread  # noqa: F401 (autouse fixture)
 
 import m2oe.cli.train as train_cli
-from m2oe.morph import morphology_from_string
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.runner import Runner
-from test_policies import single_thread  # noqa: F401 (autouse fixture)
+from m2oe.morph import morphology_from_string
 
 
 @dataclass

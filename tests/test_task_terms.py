@@ -11,11 +11,19 @@ import torch
 
 from m2oe.core.task import observations as obs
 from m2oe.core.task import rewards as rw
-from m2oe.core.task.commands import VelocityCommand
-from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
-from m2oe.core.task.config import (ActionsConfig, CommandsConfig, FixedCommand, ObservationNoiseConfig, RewardsConfig, RewardWeights, TaskConfig,
-                                   TerminationsConfig)
 from m2oe.core.task.actions import DriveLimits, drive_targets, sanitize
+from m2oe.core.task.commands import VelocityCommand
+from m2oe.core.task.config import (
+    ActionsConfig,
+    CommandsConfig,
+    FixedCommand,
+    ObservationNoiseConfig,
+    RewardsConfig,
+    RewardWeights,
+    TaskConfig,
+    TerminationsConfig,
+)
+from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import compute_terminations
 

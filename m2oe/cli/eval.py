@@ -93,8 +93,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import (evaluate, evaluation_env, evaluation_scene, load_trained_policy, table_markdown,
-                                      write_tables)  # fmt: skip
+    from m2oe.core.eval.evaluation import (
+        evaluate,
+        evaluation_env,
+        evaluation_scene,
+        load_trained_policy,
+        table_markdown,
+        write_tables,
+    )
 
     device = prepare(args)
     protocol = protocol_from(args, device)

@@ -35,9 +35,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, load_trained_policy, name_part, output_stem
+    from m2oe.core.eval.plots import (
+        expert_heatmap_figure,
+        learning_curves_figure,
+        load_run,
+        query_embedding,
+        query_tsne_figure,
+        save_figure,
+    )
     from m2oe.core.learn.policies import policy_spec
-    from m2oe.core.eval.plots import (expert_heatmap_figure, learning_curves_figure, load_run, query_embedding,
-                                 query_tsne_figure, save_figure)  # fmt: skip
 
     device = prepare(args)
     runs = [load_run(r) for r in args.runs]

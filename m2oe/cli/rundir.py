@@ -20,7 +20,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any, IO
+from typing import IO, Any
 
 from m2oe.core.learn.checkpoint import TEMP_PATTERN, checkpoints, newest_intact_checkpoint, set_aside
 

@@ -7,8 +7,17 @@ package builds no USD stage.
 
 from m2oe.morph import compose as _compose  # the module; the name `compose` below is its function
 from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec
-from m2oe.morph.compose import (JOINTS_PER_MODULE, MAX_MODULES, PRESET_MODULES, TOPOLOGIES, ModuleLayout, Morphology,
-                                compose, morphology_from_string, preset)
+from m2oe.morph.compose import (
+    JOINTS_PER_MODULE,
+    MAX_MODULES,
+    PRESET_MODULES,
+    TOPOLOGIES,
+    ModuleLayout,
+    Morphology,
+    compose,
+    morphology_from_string,
+    preset,
+)
 from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
 
 __all__ = [

@@ -93,7 +93,7 @@ class ArmSpec:
 
     def joint_offsets(self) -> np.ndarray:
         """z of each arm joint (7) and of the limb end (8th) above the axle at zero angles."""
-        return self.mount_height + np.concatenate([[0.0], np.cumsum([l.length for l in self.links])])
+        return self.mount_height + np.concatenate([[0.0], np.cumsum([link.length for link in self.links])])
 
 
 ARM = ArmSpec()
@@ -251,7 +251,7 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     # arm joints, once per direction
     vset = root.GetVariantSets().AddVariantSet("jointDirection")
     flip = Gf.Quatf(0.0, 1.0, 0.0, 0.0)  # half a turn about x: joint axis y or z reversed
-    parents = ["/Arm/wheel_body"] + [f"/Arm/{l.name}" for l in spec.links[:-1]]
+    parents = ["/Arm/wheel_body"] + [f"/Arm/{link.name}" for link in spec.links[:-1]]
     parent_z = [0.0] + list(z[:-2])
     for direction in (BASE_TO_TIP, TIP_TO_BASE):
         vset.AddVariant(direction)

@@ -29,8 +29,18 @@ from typing import Sequence
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdUtils
 
-from m2oe.morph.arm import (BASE_TO_TIP, JOINT_NAMES, PORT_LIMB_END, PORT_OUT, TIP_TO_BASE, ArmSpec,
-                            collide, define_body, define_port, port_rotation)
+from m2oe.morph.arm import (
+    BASE_TO_TIP,
+    JOINT_NAMES,
+    PORT_LIMB_END,
+    PORT_OUT,
+    TIP_TO_BASE,
+    ArmSpec,
+    collide,
+    define_body,
+    define_port,
+    port_rotation,
+)
 from m2oe.morph.kinematics import joint_tree_poses, matrix_to_quat, transform
 from m2oe.morph.modules import module_type
 

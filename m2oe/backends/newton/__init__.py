@@ -24,7 +24,6 @@ import warp as wp
 from m2oe.backends.base import Backend, SceneSpec
 from m2oe.backends.newton.scene import NewtonScene
 
-
 CUDA_DRIVER_WARNING = "Could not find or load the NVIDIA CUDA driver"
 HEIGHTFIELD_WARNING = "Heightfield-vs-heightfield collision is not supported"
 

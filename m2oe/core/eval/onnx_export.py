@@ -20,8 +20,8 @@ from pathlib import Path
 import onnx
 import torch
 
-from m2oe.core.learn.checkpoint import atomic_write
 from m2oe.core.eval.evaluation import InferenceActor, TrainedPolicy
+from m2oe.core.learn.checkpoint import atomic_write
 
 INPUT_NAMES = ("tokens", "general", "mask")
 OUTPUT_NAMES = ("actions",)

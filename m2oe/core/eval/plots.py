@@ -25,8 +25,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from m2oe.core.learn.checkpoint import atomic_write
 from m2oe.core.eval.evaluation import GateRecord
+from m2oe.core.learn.checkpoint import atomic_write
 
 EMA_SPAN = 50
 CURVE_METRICS = {

@@ -18,7 +18,7 @@ import random
 import re
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, IO
+from typing import IO, Any, Callable
 
 import numpy as np
 import torch

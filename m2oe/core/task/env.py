@@ -28,11 +28,16 @@ import torch
 from m2oe.backends.base import Scene
 from m2oe.core.task.actions import ARM, DriveLimits, drive_targets, sanitize
 from m2oe.core.task.commands import VelocityCommand
-from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
-from m2oe.core.task.observations import (GENERAL_OBS_DIM, MODULE_OBS_DIM, critic_observation, general_observation,
-                                         module_observation)
-from m2oe.core.task.rewards import compute_rewards
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
+from m2oe.core.task.observations import (
+    GENERAL_OBS_DIM,
+    MODULE_OBS_DIM,
+    critic_observation,
+    general_observation,
+    module_observation,
+)
+from m2oe.core.task.rewards import compute_rewards
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import Terminations, compute_terminations
 from m2oe.morph import JOINTS_PER_MODULE, Morphology

@@ -26,8 +26,8 @@ import torch
 from pxr import Usd, UsdGeom
 
 from m2oe.backends import SceneSpec, TerrainSpec, load
-from m2oe.core.task.config import TaskConfig
 from m2oe.cli.train import build_env
+from m2oe.core.task.config import TaskConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
@@ -187,7 +187,7 @@ def test_the_task_sees_the_same_robots_on_both_backends(task_observations):
     """Measured: identical at reset (3e-6); after 0.5 s, module tokens within 0.013 and the general
     observation within 0.002 (the largest gaps were 0.086 / 0.066 in the first control step, while
     the robots settle onto their wheels)."""
-    (first_n, obs_n, reward_n), (first_m, obs_m, reward_m) = task_observations["newton"], task_observations["mujoco"]
+    (first_n, obs_n, _), (first_m, obs_m, reward_m) = task_observations["newton"], task_observations["mujoco"]
     torch.testing.assert_close(first_m.tokens, first_n.tokens, atol=1e-4, rtol=0)
     torch.testing.assert_close(first_m.general, first_n.general, atol=1e-4, rtol=0)
     assert torch.isfinite(obs_m.tokens).all() and torch.isfinite(reward_m).all()
