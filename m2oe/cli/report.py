@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         trained = load_trained_policy(checkpoint, device)
         if not trained.spec.has_gates:  # before a scene is built for nothing
             raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
-                             "figures need a policy with gates (an M2oE checkpoint)")  # fmt: skip
+                             "figures need an M2oE checkpoint (a policy with gates)")  # fmt: skip
         building_status(args.morphs, protocol, device)
         env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
         try:
