@@ -16,8 +16,9 @@ cd "$(dirname "$0")/.."
 run=${1:?usage: gpu_campaign.sh RUN MINUTES [m2oe train options]}
 minutes=${2:?usage: gpu_campaign.sh RUN MINUTES [m2oe train options]}
 shift 2
-out=${OUT:?OUT must name the folder the results go to}/$run
-mkdir -p "$out"
+top=${OUT:?OUT must name the folder the results go to}/$run
+out=$top/run
+mkdir -p "$top"
 site=${M2OE_SITE:-/root/site}
 export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/root/warp-cache
 
@@ -32,7 +33,7 @@ fi
 given=campaign/$run
 mkdir -p "$WARP_CACHE_PATH"
 [ -f "$given/warp-cache.tar" ] && tar xf "$given/warp-cache.tar" -C "$WARP_CACHE_PATH"
-log=$out/train.log
+log=$top/train.log
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$log"
 git log -1 --format='commit %H' 2>/dev/null | tee -a "$log"
 
@@ -48,6 +49,6 @@ python3 -m m2oe.cli train "$@" --keep-checkpoints 1 --max-minutes "$minutes" 2>&
 rm -f "$out"/events.out.tfevents.*  # progress.csv is the record; one events file a call would crowd $OUT
 echo "train exited with ${PIPESTATUS[0]}" | tee -a "$log"
 tar cf /tmp/warp-cache.tar -C "$WARP_CACHE_PATH" .
-if [ "$(stat -c %s /tmp/warp-cache.tar)" -le 16000000 ]; then mv /tmp/warp-cache.tar "$out"/
+if [ "$(stat -c %s /tmp/warp-cache.tar)" -le 16000000 ]; then mv /tmp/warp-cache.tar "$top"/
 else echo "warp cache over 16 MB: not sent back" | tee -a "$log"; fi
 ls -la "$out" | tee -a "$log"

@@ -48,5 +48,6 @@ def test_cli_writes_the_result(tmp_path, capsys) -> None:
     out = tmp_path / "calibration.json"
     assert main(["calibrate", "--horizon", "3", "--evaluations", "2", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
-    assert result["body"] == BODY and len(result["losses"]) == 2
+    # L-BFGS's strong-Wolfe line search may overrun its evaluation budget by its last search
+    assert result["body"] == BODY and 2 <= len(result["losses"]) <= 4
     assert "relative error" in capsys.readouterr().out

@@ -14,18 +14,22 @@ from typing import Callable
 import pytest
 import torch
 
-from m2oe.backends.base import SceneSpec, TerrainSpec
+from m2oe.backends.base import EARTH_GRAVITY, SceneSpec, TerrainSpec
 from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
 
 HORIZON = 5
 RTOL = 0.03
-FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1, "joint_damping": 1.0, "wheel_friction": 0.02}
+# joint_damping: a step of 5 on the wheels' 100 N·m·s/rad, so that the end-effector's change stands
+# well above float32 resolution
+FD_EPS = {"actions": 0.03, "joint_qd0": 0.03, "body_mass": 0.1, "joint_damping": 5.0, "wheel_friction": 0.02}
 
 
 @pytest.fixture(scope="module")
 def setup() -> tuple[DiffRollout, dict[str, torch.Tensor]]:
-    sim = DiffRollout(MINIMAL, dt=2e-3, substeps=10, horizon=HORIZON)
+    # Earth gravity: six times the wheel load makes every gradient, the drive damping's among them,
+    # stand well above the finite differences' noise over this short horizon
+    sim = DiffRollout(MINIMAL, dt=2e-3, substeps=10, horizon=HORIZON, gravity=EARTH_GRAVITY)
     actions = sim.default_actions()
     actions[:, 0, 7:] = 2.0
     q, qd = sim.default_joint_q(), sim.default_joint_qd()

@@ -15,6 +15,7 @@ and shedding that noise takes far more than 30 iterations of 384 samples.
 
 import torch
 
+from m2oe.backends import LUNAR_GRAVITY
 from m2oe.cli.train import build_env
 from m2oe.core.eval.evaluation import InferenceActor
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
@@ -44,7 +45,7 @@ def test_ppo_on_newton_learns_to_drive_forward(tmp_path):
     torch.set_num_threads(1)
     torch.manual_seed(0)
     task = TaskConfig(commands=CommandsConfig(fixed_command=COMMAND), seed=0)
-    env = build_env(["minimal"], ENVS, "newton", "cpu", task)
+    env = build_env(["minimal"], ENVS, "newton", "cpu", task, LUNAR_GRAVITY)
     runner = Runner(env, PolicyConfig(kind="m2oe", init_noise_std=0.3), PPOConfig(),
                     RunnerConfig(max_iterations=ITERATIONS, seed=0), tmp_path)
     before, speed_before = deterministic_return(runner)

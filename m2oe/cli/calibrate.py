@@ -112,7 +112,8 @@ def _parameters(sim: DiffRollout, body_index: int, friction: torch.Tensor, mass:
 
 def calibrate(sim: DiffRollout, truth: Physical, initial: Physical, body: str,
               evaluations: int = 20) -> CalibrationResult:
-    """Record with ``truth``, then fit from ``initial`` with at most ``evaluations`` rollouts,
+    """Record with ``truth``, then fit from ``initial`` with about ``evaluations`` rollouts (torch's
+    L-BFGS checks its budget between line searches, so the last search may run a few more),
     each followed by its backward pass.  ``result.losses``/``estimates`` hold every evaluation,
     line-search trials included, and ``estimate`` is the best one."""
     if body not in sim.body_labels:

@@ -85,7 +85,8 @@ def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_
     from m2oe.morph import morphology_from_string
 
     morphologies = [morphology_from_string(m) for m in morphs]
-    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed, gravity=gravity)
+    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed, gravity=gravity,
+                     randomization=task_cfg.randomization)
     return MultiMorphEnv(load(backend).build(spec), task_cfg)
 
 

@@ -202,7 +202,9 @@ class MujocoRobotGroup(RobotGroup):
         state[:, self._joint_q] = q
         state[:, self._joint_v] = qd
         if root_vel is not None:  # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
-            state[:, self._root_v] = given(root_vel, np.zeros(6), "root_vel")
+            vel = given(root_vel, np.zeros(6), "root_vel")
+            state[:, self._root_v[:3]] = vel[:, :3]
+            state[:, self._root_v[3:]] = _rotate_inverse(state[:, self._root_q[3:]], vel[:, 3:])
         self._state[ids] = state
         self._ctrl[ids] = np.where(self._arm, q, 0.0)
         self._nonfinite[ids] = False
@@ -223,6 +225,9 @@ class MujocoScene(Scene):
             raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
         if spec.differentiable:
             raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False")
+        if spec.randomization is not None:
+            raise ValueError("the mujoco backend builds one model per morphology for all envs, so it cannot draw "
+                             f"physics per env; got randomization={spec.randomization!r}, expected None")
         self.spec = spec
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

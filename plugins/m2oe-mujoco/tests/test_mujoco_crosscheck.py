@@ -25,9 +25,9 @@ import pytest
 import torch
 from pxr import Usd, UsdGeom
 
-from m2oe.backends import SceneSpec, TerrainSpec, load
+from m2oe.backends import EARTH_GRAVITY, LUNAR_GRAVITY, SceneSpec, TerrainSpec, load
 from m2oe.cli.train import build_env
-from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.config import ResetsConfig, TaskConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
@@ -66,7 +66,10 @@ def _yaw(quat_xyzw: np.ndarray) -> np.ndarray:
 
 
 def _run(backend: str, terrain: str) -> dict:
-    scene = load(backend).build(SceneSpec(list(MORPHOLOGIES), num_envs=2, terrain=TerrainSpec(kind=terrain)))
+    # Earth gravity: the open-loop tolerances below were set on the six times larger wheel loads,
+    # under which neither solver's contact slips at these wheel speeds
+    spec = SceneSpec(list(MORPHOLOGIES), num_envs=2, terrain=TerrainSpec(kind=terrain), gravity=EARTH_GRAVITY)
+    scene = load(backend).build(spec)
     if terrain == "wave":
         # The env origin sits on the wave but the wheels, a metre away, would start up to 6 cm
         # inside it, and how a solver resolves a deep initial overlap is no fair comparison.
@@ -173,7 +176,11 @@ def task_observations():
     zero actions (holding the standing pose), same seed, so the same reset noise and commands."""
     out = {}
     for backend in ("newton", "mujoco"):
-        env = build_env([m.name for m in MORPHOLOGIES], 2, backend, "cpu", TaskConfig(seed=0))
+        # No physics randomization: the plugin keeps one model for all envs.  Arm offsets of 0.05 rad
+        # instead of the training's 0.3: larger ones drop the robots onto their wheels in the first
+        # 0.5 s, a phase of hard contacts where any two solvers part ways.
+        task = TaskConfig(seed=0, randomization=None, resets=ResetsConfig(joint_pos_noise=0.05))
+        env = build_env([m.name for m in MORPHOLOGIES], 2, backend, "cpu", task, LUNAR_GRAVITY)
         first = env.reset()
         zeros = torch.zeros(env.num_envs, env.max_modules, env.module_action_dim)
         for _ in range(25):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from m2oe.backends.base import ARM, WHEELS, SceneSpec, TerrainSpec
+from m2oe.backends.base import ARM, EARTH_GRAVITY, WHEELS, SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe_mujoco import MujocoBackend
 from m2oe_mujoco.scene import MujocoScene
@@ -17,7 +17,8 @@ E = 3
 
 @pytest.fixture
 def scene():
-    scene = MujocoBackend().build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=E))
+    # Earth gravity: the thresholds on speeds and contact forces below were set on its loads
+    scene = MujocoBackend().build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=E, gravity=EARTH_GRAVITY))
     yield scene
     scene.close()
 
