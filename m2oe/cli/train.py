@@ -26,6 +26,7 @@ from typing import Any
 import torch
 
 from m2oe.backends.base import LUNAR_GRAVITY, parse_gravity
+from m2oe.cli import overrides
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
@@ -56,7 +57,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
                    f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)")
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
-    p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
     p.add_argument("--gravity", type=parse_gravity, metavar="G",
                    help=f"moon, earth or m/s² along −z (default: moon, {LUNAR_GRAVITY} m/s², as the paper's code)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
@@ -73,6 +74,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-minutes", type=float, metavar="M",
                    help="stop cleanly (checkpoint and report) after the iteration that crosses M minutes of "
                         "training; Ctrl-C and SIGTERM stop the same way (default: no limit)")  # fmt: skip
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="a TOML (.toml) or YAML (.yaml, .yml) file of config sections (policy, ppo, runner, task) "
+                        "setting any of their fields; over the options above (default: none)")  # fmt: skip
+    p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
+                   help="set any config field by its dotted key, over --config, e.g. task.actions.arm_scale=0.1 "
+                        "ppo.entropy_coef=0.001 runner.save_interval=50 policy.gate_temperature=0.5; "
+                        "--print-config lists every key (default: none)")  # fmt: skip
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved config (policy, ppo, runner, task) as YAML, which --config reads "
+                        "back, and exit without building a scene")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -94,6 +105,37 @@ def _resolve(args: argparse.Namespace, saved: dict[str, Any]) -> dict[str, Any]:
     """Each resumable option: the command line's, else the resumed run's, else the default."""
     train = saved.get("train", {})
     return {k: v if (v := getattr(args, k)) is not None else train.get(k, default) for k, default in RESUMABLE.items()}
+
+
+def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool) -> dict[str, Any]:
+    """The run's ``{"policy", "ppo", "runner", "task"}`` configs: the defaults (a resumed run's own),
+    then the named options, then ``--config``, then ``--set`` (:mod:`m2oe.cli.overrides`).  A
+    resumed run keeps its checkpoint's policy config, so an override of it is refused."""
+    from m2oe.core.task.config import TaskConfig
+
+    opts = _resolve(args, saved)
+    policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
+    if on_cpu and not saved:
+        policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
+    ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
+    runner_fields = dict(saved["runner"]) if saved else {}
+    runner_fields["seed"] = opts["seed"]
+    if args.iterations is not None:
+        runner_fields["max_iterations"] = args.iterations
+    if args.save_every is not None:
+        runner_fields["save_interval"] = args.save_every
+    if args.keep_checkpoints is not None:
+        runner_fields["keep_checkpoints"] = args.keep_checkpoints
+    runner_cfg = from_dict(RunnerConfig, runner_fields)
+    saved_task = saved.get("train", {}).get("task")
+    task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"])
+
+    layers = [overrides.read_config_file(args.config)] if args.config is not None else []
+    layers += overrides.parse_dotlist(args.set or [])
+    if saved and (policy_sources := [source for source, layer in layers if "policy" in layer]):
+        raise ValueError(f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
+                         "override (other sections may change)")  # fmt: skip
+    return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
 
 
 def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
@@ -146,7 +188,6 @@ def run(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
     from m2oe.core.learn.runner import Runner
-    from m2oe.core.task.config import TaskConfig
 
     if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
         raise ValueError(f"--max-minutes {args.max_minutes!r} is invalid; expected a number of minutes > 0")
@@ -166,23 +207,14 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         # The simulator steps on one thread; torch's intra-op threads then fight it and each other
         # (one thread updated the policy 5-10x faster than two on the 2-core CI machine).
         torch.set_num_threads(1)
-    opts = _resolve(args, saved)
+    configs = build_configs(args, saved, on_cpu)
+    if args.print_config:
+        print(overrides.to_yaml(configs), end="")
+        return 0
+    policy_cfg, ppo_cfg, runner_cfg, task_cfg = (configs[k] for k in ("policy", "ppo", "runner", "task"))
+    opts = {**_resolve(args, saved), "policy": policy_cfg.kind, "seed": runner_cfg.seed}  # --set may name them
     dist = from_environment(device)
     device = rank_device(device, dist)
-
-    policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
-    if on_cpu and not saved:
-        policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
-    ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
-    runner_fields = dict(saved["runner"]) if saved else {}
-    runner_fields["seed"] = opts["seed"]
-    if args.iterations is not None:
-        runner_fields["max_iterations"] = args.iterations
-    if args.save_every is not None:
-        runner_fields["save_interval"] = args.save_every
-    if args.keep_checkpoints is not None:
-        runner_fields["keep_checkpoints"] = args.keep_checkpoints
-    runner_cfg = from_dict(RunnerConfig, runner_fields)
 
     run_dir = _run_dir(args, opts["policy"], dist)
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
@@ -190,8 +222,7 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     if args.resume is not None:
         checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
         _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
-    saved_task = saved.get("train", {}).get("task")
-    task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"] + dist.rank)
+    task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
     env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
     train_record = {**opts, "device": device, "task": asdict(task_cfg)}
     try:
