@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import signal
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -306,3 +307,33 @@ def test_two_ranks_share_one_policy_and_all_reduce_gradients(tmp_path: Path) -> 
     # the policy moved away from rank 0's initialization in both ranks identically
     init = Runner(ReachTargetsEnv(worlds=4), small_policy("m2oe"), PPOConfig(), RunnerConfig(seed=0)).policy
     assert any(not torch.equal(a, r0["params"][k]) for k, a in init.state_dict().items())
+
+
+def test_max_minutes_stops_cleanly_after_the_crossing_iteration(tmp_path: Path) -> None:
+    runner = make_runner(tmp_path)
+    rows = runner.learn(max_iterations=1000, max_minutes=1e-6)  # crossed during the first iteration
+    assert len(rows) == 1 and runner.stop_reason == "--max-minutes 1e-06 reached"
+    assert checkpoint_path(tmp_path, 1).exists() and (tmp_path / "report.md").exists()
+    resumed = make_runner(tmp_path)
+    resumed.load(checkpoint_path(tmp_path, 1))
+    resumed.learn(max_iterations=3)
+    assert [r["iteration"] for r in read_csv(tmp_path / "progress.csv")] == ["1", "2", "3"]  # no gap, no duplicate
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_training_after_the_current_iteration(tmp_path: Path, signum: int) -> None:
+    runner = make_runner(tmp_path)
+    iterate = runner.iterate
+
+    def iterate_then_signal() -> dict:
+        metrics = iterate()
+        if runner.iteration == 2:
+            signal.raise_signal(signum)  # as Ctrl-C or a scheduler would, mid-run
+        return metrics
+
+    runner.iterate = iterate_then_signal
+    before = signal.getsignal(signum)
+    rows = runner.learn(max_iterations=1000)
+    assert len(rows) == 2 and runner.stop_reason == f"{signal.Signals(signum).name} received"
+    assert checkpoint_path(tmp_path, 2).exists() and (tmp_path / "report.md").exists()
+    assert signal.getsignal(signum) is before  # the previous handler is back
