@@ -282,8 +282,9 @@ class MultiMorphEnv:
         self.push_time_left = torch.where(due.squeeze(-1) > 0, interval, self.push_time_left)
 
     def _gather(self) -> RobotState:
-        """Every group's tensors in one padded batch; any row holding a non-finite value is zeroed
-        and flagged, whatever the backend reported."""
+        """Every group's tensors in one padded batch.  Non-finite state is the backend's to catch:
+        by the contract (:attr:`m2oe.backends.base.RobotGroup.nonfinite`) such an env reads zeros
+        and is flagged, so nothing here scrubs again."""
         E, M = self.num_envs, self.max_modules
         values: dict[str, torch.Tensor] = {}
         for name, width in _MODULE_FIELDS.items():
@@ -300,11 +301,6 @@ class MultiMorphEnv:
             force = g.undesired_contact_force
             values["undesired_contact_force"][rows, : force.shape[1]] = force
             nonfinite[rows] = g.nonfinite
-        for x in values.values():
-            nonfinite |= ~torch.isfinite(x).flatten(1).all(dim=1)
-        keep = (~nonfinite).to(torch.float32)
-        for name, x in values.items():
-            values[name] = torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) * keep.view(-1, *([1] * (x.dim() - 1)))
         return RobotState(**values, nonfinite=nonfinite)
 
     def _task_state(self, robot: RobotState) -> TaskState:
