@@ -15,6 +15,7 @@ import torch
 
 from m2oe.backends import SceneSpec, load
 from m2oe.core.task.config import ActionsConfig, CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
+from m2oe.morph.arm import ARM as ARM_SPEC
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.core.task.math_utils import yaw_from_quat
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
@@ -62,13 +63,7 @@ def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
     env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC, actions=actions_cfg))
     env.reset()
     env.module_order[2:] = torch.tensor([[1, 0, 2], [0, 1, 2], [2, 0, 1], [1, 2, 0]])  # Dragon, Tricycle rows
-    received = {}
-    for g in scene.groups:
-        def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
-            received[name] = targets.clone()
-            send(targets)
-
-        monkeypatch.setattr(g, "set_targets", spy)
+    received = spy_targets(scene, monkeypatch)
     rank = torch.arange(1.0, 4.0).view(1, 3, 1)  # token k carries k + 1
     actions = torch.cat([0.1 * rank.expand(6, 3, 7), 0.2 * rank.expand(6, 3, 2)], dim=-1).contiguous()
     obs, *_ = env.step(actions)
@@ -220,3 +215,46 @@ def test_a_robot_on_its_side_reports_the_undesired_contact_its_reward_term_count
         env.step(zeros(env))
     assert scene.group("minimal").undesired_contact_force[1].max() > 1.0
     assert scene.group("minimal").undesired_contact_force[0].max() <= 1.0  # the standing one: only its feet touch
+
+
+def test_broken_and_huge_actions_reach_the_backend_as_targets_within_the_drive_limits(scene, monkeypatch) -> None:
+    env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC))
+    env.reset()
+    received = spy_targets(scene, monkeypatch)
+    actions = torch.full((env.num_envs, env.max_modules, env.module_action_dim), 1e38)
+    actions[0] = float("nan")
+    actions[1, :, 7] = -float("inf")
+    _, _, _, extras = env.step(actions)
+    assert extras["nonfinite_actions"][0] > 0 and extras["nonfinite_actions"][2] == 0
+    check_targets_within_limits(scene, received, env.dt)
+
+
+def test_a_zero_quaternion_at_reset_is_refused(scene) -> None:
+    with pytest.raises(ValueError, match="zero or non-finite quaternion"):
+        scene.group("minimal").reset(torch.tensor([0]), root_quat=torch.zeros(1, 4))
+
+
+def spy_targets(scene, monkeypatch) -> dict[str, torch.Tensor]:
+    """The targets each group receives, by morphology name."""
+    received: dict[str, torch.Tensor] = {}
+    for g in scene.groups:
+        def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
+            received[name] = targets.clone()
+            send(targets)
+
+        monkeypatch.setattr(g, "set_targets", spy)
+    return received
+
+
+def check_targets_within_limits(scene, received: dict[str, torch.Tensor], dt: float) -> None:
+    """Finite targets, arm ones within their joint range and one control step's velocity limit of
+    the standing pose (the last targets after the deterministic reset), wheels within ±5 rad/s."""
+    spec = ARM_SPEC
+    limit = torch.tensor([link.limit for link in spec.links])
+    for g in scene.groups:
+        t = received[g.morphology.name]
+        default = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32)
+        assert torch.isfinite(t).all()
+        assert (t[..., :7].abs() <= limit + 1e-6).all()
+        assert ((t[..., :7] - default[..., :7]).abs() <= spec.arm_velocity_limit * dt + 1e-5).all()
+        assert (t[..., 7:].abs() <= spec.wheel_velocity_limit + 1e-6).all()

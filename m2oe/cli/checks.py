@@ -43,6 +43,16 @@ def flag(parser: argparse.ArgumentParser, dest: str) -> str:
     return "--" + dest.replace("_", "-")
 
 
+def gravity_argument(value: str) -> float:
+    """``--gravity``'s type: ``moon``, ``earth`` or m/s², with the contract's message on a bad value."""
+    from m2oe.backends.base import parse_gravity
+
+    try:
+        return parse_gravity(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def check_device(option: str, value: str) -> str:
     """``value`` if it names a device torch can use here: ``cpu``, ``cuda``, or ``cuda:N`` that exists."""
     match = DEVICE_PATTERN.fullmatch(value)

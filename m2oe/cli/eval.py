@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from m2oe.cli.checks import check_output_dir
+from m2oe.cli.checks import check_output_dir, gravity_argument
 from m2oe.core.eval.evaluation import EvalProtocol
 
 DEFAULTS = EvalProtocol()
@@ -37,6 +37,8 @@ def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); on a CPU torch uses "
                                     "one thread, which leaves the core to the simulator")  # fmt: skip
     p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="seed of the task's random streams (default: 0)")
+    p.add_argument("--gravity", type=gravity_argument, metavar="G",
+                   help="moon, earth or m/s² along −z (default: the gravity the checkpoint was trained under)")
     p.add_argument("--verbose", action="store_true",
                    help="show Warp's and Newton's own messages (banner, kernel module loads, CUDA driver warning)")
 
@@ -108,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = check_output_dir("--out", args.out or (first if first.is_dir() else first.parent))  # before the rollouts
     trained = [load_trained_policy(c, device) for c in args.checkpoints]
     building_status(args.morphs, protocol, device)
-    scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device)
+    scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device, args.gravity)
     try:
         results = [evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=True) for t in trained]
     finally:

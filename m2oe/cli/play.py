@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
             return 0
     protocol = EvalProtocol(num_envs=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
-    env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
+    env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
     try:
         recording = None
         if args.record is not None:

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
                              "figures need an M2oE checkpoint (a policy with gates)")  # fmt: skip
         building_status(args.morphs, protocol, device)
-        env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device)
+        env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
         try:
             record = evaluate(env, trained, protocol, gates=True, progress=True).gates
         finally:

@@ -202,7 +202,11 @@ class NewtonRobotGroup(RobotGroup):
 
         pos = given(root_pos, self._default_root_pos, (n, 3), "root_pos") + self.origins[env_ids]
         quat = given(root_quat, self._default_root_quat, (n, 4), "root_quat")
-        quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
+        norm = torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
+        if root_quat is not None and not bool((torch.isfinite(norm) & (norm > 1e-6)).all()):
+            raise ValueError(f"reset root_quat for {self.morphology.name!r} holds a zero or non-finite quaternion; "
+                             "expected (x, y, z, w) of non-zero length")  # fmt: skip
+        quat = quat / norm
         q = given(joint_pos, self._default_joint_pos, (n, m, 9), "joint_pos").reshape(n, -1)
         qd = given(joint_vel, torch.zeros(m, 9, device=self.device), (n, m, 9), "joint_vel").reshape(n, -1)
         root_qd = given(root_vel, torch.zeros(6, device=self.device), (n, 6), "root_vel")

@@ -195,6 +195,10 @@ class MujocoRobotGroup(RobotGroup):
 
         pos = given(root_pos, self._default_root_pos, "root_pos") + self._origins[ids]
         quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
+        norm = np.linalg.norm(quat, axis=1)
+        if not (np.isfinite(norm) & (norm > 1e-6)).all():
+            raise ValueError(f"reset root_quat for {m.name!r} holds a zero or non-finite quaternion; "
+                             "expected (x, y, z, w) of non-zero length")
         q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
         qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
         state = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()

@@ -215,3 +215,32 @@ def test_results_do_not_depend_on_the_thread_count():
         scene.close()
     for a, b in zip(*finals):
         assert torch.equal(a, b)
+
+
+def test_the_task_keeps_broken_actions_and_quaternions_out_of_the_plugin(monkeypatch):
+    """As on Newton: NaN, inf and huge actions reach the plugin as finite targets within the drive
+    limits, and a zero quaternion at reset is refused."""
+    from m2oe.core.task.config import TaskConfig
+    from m2oe.core.task.env import MultiMorphEnv
+    from m2oe.morph.arm import ARM as SPEC
+
+    scene = MujocoBackend().build(SceneSpec([MINIMAL, TRICYCLE], num_envs=2))
+    env = MultiMorphEnv(scene, TaskConfig(randomization=None))
+    env.reset()
+    received = {}
+    for g in scene.groups:
+        def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
+            received[name] = targets.clone()
+            send(targets)
+
+        monkeypatch.setattr(g, "set_targets", spy)
+    actions = torch.full((env.num_envs, env.max_modules, 9), 1e38)
+    actions[0], actions[3, :, 8] = float("nan"), -float("inf")
+    env.step(actions)
+    limit = torch.tensor([link.limit for link in SPEC.links])
+    for t in received.values():
+        assert torch.isfinite(t).all() and (t[..., ARM].abs() <= limit + 1e-6).all()
+        assert (t[..., WHEELS].abs() <= SPEC.wheel_velocity_limit + 1e-6).all()
+    with pytest.raises(ValueError, match="zero or non-finite quaternion"):
+        scene.group("minimal").reset(torch.tensor([0]), root_quat=torch.zeros(1, 4))
+    scene.close()
