@@ -25,8 +25,9 @@ from typing import Any
 
 import torch
 
-from m2oe.backends.base import LUNAR_GRAVITY, parse_gravity
+from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.cli import overrides
+from m2oe.cli.checks import gravity_argument
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
@@ -37,11 +38,14 @@ PAPER_NUM_ENVS = 2048
 # options a resumed run takes from its config.json's "train" section unless given, with their defaults
 RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0,
              "gravity": LUNAR_GRAVITY}
-# `m2oe train` on a CPU, with no sizes given: a short real run that ends within minutes (the main job).
-# It starts with action noise std 0.3 instead of rsl_rl's 1.0: random ±0.5 rad arm targets every
-# 20 ms make the joint-acceleration and -velocity penalties dwarf the tracking terms, and a short
-# run cannot shed them (tests/test_learning.py measures what 30 iterations learn from 0.3).
-CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 8, 60, 0.3
+# `m2oe train` on a CPU, with no sizes given: a short real run that ends within 10 minutes (the main
+# job).  Measured on the 2-core machine (seed 0): 16 worlds × 150 iterations took 7.5 min, and the
+# per-step rollout reward rose for all three morphologies (0.138→0.160, 0.134→0.178, 0.107→0.151,
+# first vs last 10 iterations) while their fall shares fell; 8 worlds × 60 iterations was too
+# short and noisy (Dragon's reward fell).  It starts with action noise std 0.3 instead of the 1.0
+# of rsl_rl and the paper's code: at 1.0 every wheel target is a random ±10 rad/s and every arm
+# target jumps by ±0.1 rad each 20 ms, noise that a run of this size cannot shed.
+CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 16, 150, 0.3
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -58,7 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)")
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
-    p.add_argument("--gravity", type=parse_gravity, metavar="G",
+    p.add_argument("--gravity", type=gravity_argument, metavar="G",
                    help=f"moon, earth or m/s² along −z (default: moon, {LUNAR_GRAVITY} m/s², as the paper's code)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
