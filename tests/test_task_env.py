@@ -15,10 +15,10 @@ import torch
 
 from m2oe.backends import SceneSpec, load
 from m2oe.core.task.config import ActionsConfig, CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
-from m2oe.morph.arm import ARM as ARM_SPEC
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.core.task.math_utils import yaw_from_quat
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+from m2oe.morph.arm import ARM as ARM_SPEC
 
 N = 2  # envs per morphology
 DETERMINISTIC = ResetsConfig(yaw_range=(0.0, 0.0), joint_pos_noise=0.0, random_initial_episode_length=False,

@@ -14,16 +14,11 @@ the resumed run repeats the uninterrupted one bit for bit (on CPU).
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import math
 import random
-import signal
-import threading
 import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +38,12 @@ from m2oe.core.learn.checkpoint import (
 )
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, to_dict
 from m2oe.core.learn.distributed import Distributed
+from m2oe.core.learn.log import CsvLog, training_report
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import build_actor_critic, gate_entropy, policy_spec
 from m2oe.core.learn.ppo import PPO
+from m2oe.core.learn.statistics import ROLLOUT_COUNTS, ROLLOUT_MEANS, MorphologyStatistics, merged_episode_means
+from m2oe.core.learn.stop import StopSignals
 from m2oe.core.learn.storage import RolloutStorage
 
 OBS_FIELDS = ("tokens", "general", "mask", "critic")
@@ -65,205 +63,6 @@ def _to_cpu(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return type(obj)(_to_cpu(v) for v in obj)
     return obj
-
-
-class StopSignals:
-    """While active, SIGINT and SIGTERM ask the training loop to stop after the current iteration
-    (``received`` names the signal) instead of raising inside a simulator call; a second SIGINT
-    raises ``KeyboardInterrupt`` as usual.  Outside the main thread it does nothing."""
-
-    def __init__(self) -> None:
-        self.received: str | None = None
-        self._previous: dict[int, Any] = {}
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.received is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.received = signal.Signals(signum).name
-        print(f"\n{self.received}: stopping after this iteration (checkpoint and report follow)", flush=True)
-
-    def __enter__(self) -> "StopSignals":
-        if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
-                self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-
-
-ROLLOUT_MEANS = ("reward", "gate_entropy", "lin_vel_error", "ang_vel_error")
-"""Per-step means over an iteration's rollout, per morphology (``rollout/<name>/<morph>``)."""
-ROLLOUT_COUNTS = ("episodes", "falls")
-"""Counts over an iteration's rollout: episodes that ended, and those that ended other than by time-out."""
-
-
-class MorphologyStatistics:
-    """Per-morphology metrics: rollout means and counts of the current iteration, and finished-
-    episode values over a sliding window.
-
-    Rollout metrics accumulate on the device, step by step, and are read once per iteration: the
-    step reward, M2oE's gate entropy, the tracking errors ``|v_x − v_x*|`` and ``|ω_z − ω_z*|``
-    under the commands being trained on, and how many episodes ended and how many of them failed
-    (the fall share).  Episode metrics (``return``, ``length``, ``lin_vel_mae``, ``ang_vel_mae``,
-    ``reward/<term>`` — whatever the env reports in ``extras["finished"]``) are kept for the last
-    ``window`` episodes of each morphology, as rsl_rl keeps its reward buffer.
-    """
-
-    def __init__(self, morph_names: list[str], morph_ids: torch.Tensor, window: int) -> None:
-        self.morph_names = morph_names
-        self.morph_ids = morph_ids
-        self.window = window
-        self.episodes: dict[str, dict[str, deque[float]]] = {name: {} for name in morph_names}
-        rows = len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS)
-        self._rollout_sums = torch.zeros(rows, len(morph_names), device=morph_ids.device)
-        self._steps = 0
-        counts = torch.bincount(morph_ids, minlength=len(morph_names)).to(self._rollout_sums.dtype)
-        self._env_counts = counts.clamp_min(1.0)
-
-    def add_step(self, rewards: torch.Tensor, gate_entropy_per_env: torch.Tensor | None,
-                 extras: dict[str, Any] | None = None, dones: torch.Tensor | None = None) -> None:  # fmt: skip
-        """One env step: its rewards ``[E]``, gate entropies, and the env's extras and dones."""
-        columns = [rewards, gate_entropy_per_env]
-        errors = (extras or {}).get("tracking_error", {})
-        columns += [errors.get("lin_vel"), errors.get("ang_vel")]
-        if dones is not None:
-            time_outs = (extras or {}).get("time_outs")
-            failed = dones if time_outs is None else dones & ~time_outs
-            columns += [dones, failed]
-        else:
-            columns += [None, None]
-        for row, value in enumerate(columns):
-            if value is not None:
-                self._rollout_sums[row].index_add_(0, self.morph_ids, value.to(self._rollout_sums.dtype))
-        self._steps += 1
-
-    def add_finished(self, finished: dict[str, torch.Tensor]) -> None:
-        env_ids = finished.get("env_ids")
-        if env_ids is None or env_ids.numel() == 0:
-            return
-        morphs = self.morph_ids[env_ids].tolist()
-        for key, values in finished.items():
-            if key == "env_ids":
-                continue
-            for morph, value in zip(morphs, values.tolist()):
-                buffers = self.episodes[self.morph_names[morph]]
-                buffers.setdefault(key, deque(maxlen=self.window)).append(float(value))
-
-    def rollout_totals(self) -> torch.Tensor:
-        """``[len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS), n_morph]``: per-step means (rows of
-        ``ROLLOUT_MEANS``), then counts summed over the rollout (rows of ``ROLLOUT_COUNTS``)."""
-        n = len(ROLLOUT_MEANS)
-        means = self._rollout_sums[:n] / (self._env_counts * max(self._steps, 1))
-        return torch.cat([means, self._rollout_sums[n:]])
-
-    def reset_rollout(self) -> None:
-        self._rollout_sums.zero_()
-        self._steps = 0
-
-    def state_dict(self) -> dict[str, dict[str, list[float]]]:
-        return {m: {k: list(v) for k, v in d.items()} for m, d in self.episodes.items()}
-
-    def load_state_dict(self, state: dict[str, dict[str, list[float]]]) -> None:
-        self.episodes = {m: {k: deque(v, maxlen=self.window) for k, v in state[m].items()} for m in self.morph_names}
-
-
-def merged_episode_means(per_rank: list[dict[str, dict[str, list[float]]]], morph_names: list[str]) -> dict[str, float]:
-    """``episode/<metric>/<morph>`` means over every rank's windows."""
-    out: dict[str, float] = {}
-    for morph in morph_names:
-        keys = sorted({k for rank in per_rank for k in rank[morph]})
-        for key in keys:
-            values = [v for rank in per_rank for v in rank[morph].get(key, [])]
-            out[f"episode/{key}/{morph}"] = sum(values) / len(values) if values else math.nan
-    return out
-
-
-class CsvLog:
-    """``progress.csv``: one row per iteration.  Columns are the union of every row's keys; when a
-    new one appears (a reward term first reported), the file is rewritten with the wider header."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.rows: list[dict[str, Any]] = []
-        self.columns: list[str] = []
-
-    def resume(self, up_to_iteration: int) -> None:
-        """Reload the rows of a resumed run, dropping those after the checkpoint's iteration."""
-        if not self.path.exists():
-            return
-        with self.path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            self.columns = list(reader.fieldnames or [])
-            self.rows = [r for r in reader if int(r["iteration"]) <= up_to_iteration]
-        self._rewrite()
-
-    def append(self, row: dict[str, Any]) -> None:
-        self.rows.append(row)
-        new = [k for k in row if k not in self.columns]
-        if new or not self.path.exists():
-            self.columns += new
-            self._rewrite()
-            return
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.columns, restval="").writerow(row)
-
-    def _rewrite(self) -> None:
-        buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, self.columns, restval="")
-        writer.writeheader()
-        writer.writerows(self.rows)
-        atomic_write_text(self.path, buffer.getvalue())
-
-
-def _cell(row: dict[str, Any], key: str) -> float:
-    value = row.get(key)
-    return math.nan if value is None or value == "" else float(value)
-
-
-def window_summary(rows: list[dict[str, Any]], morph: str) -> dict[str, float]:
-    """Over consecutive iterations ``rows``: per-step rollout reward and tracking errors (means of
-    the iterations' means) and the fall share (falls / ended episodes, NaN if none ended)."""
-    out = {name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
-           for name in ("reward", "lin_vel_error", "ang_vel_error")}  # fmt: skip
-    episodes = float(np.nansum([_cell(r, f"rollout/episodes/{morph}") for r in rows]))
-    falls = float(np.nansum([_cell(r, f"rollout/falls/{morph}") for r in rows]))
-    out["episodes"] = episodes
-    out["fall_share"] = falls / episodes if episodes > 0 else math.nan
-    return out
-
-
-def _span(rows: list[dict[str, Any]]) -> str:
-    return f"{int(rows[0]['iteration'])}–{int(rows[-1]['iteration'])}"
-
-
-def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: str, window: int | None = None) -> str:
-    """Markdown: per morphology, the first and the last ``window`` iterations compared (default a
-    third of the run, at most 10): per-step rollout reward, tracking errors at the commands being
-    trained on, and the share of ended episodes that failed.  Whole windows, not episode returns,
-    so that short runs and random initial episode lengths do not flatter the result."""
-    if not rows:
-        return f"# {title}\n\nNo iteration ran.\n"
-    w = window or max(1, min(10, len(rows) // 3))
-    first, last = rows[:w], rows[-w:]
-    lines = [f"# {title}", "",
-             f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
-             "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
-             "", "| morphology | metric | first | last | change |", "|---|---|---|---|---|"]  # fmt: skip
-    verdicts = []
-    for morph in morph_names:
-        a, b = window_summary(first, morph), window_summary(last, morph)
-        for key, label in (("reward", "reward per step"), ("lin_vel_error", "|v_x − v_x*| (m/s)"),
-                           ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"), ("fall_share", "fall share")):  # fmt: skip
-            lines.append(f"| {morph} | {label} | {a[key]:.4g} | {b[key]:.4g} | {b[key] - a[key]:+.4g} |")
-        lines.append(f"| {morph} | episodes ended | {a['episodes']:.0f} | {b['episodes']:.0f} | |")
-        rose = b["reward"] > a["reward"]
-        falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
-        verdicts.append(f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
-                        f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
-                        f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})")
-    return "\n".join(lines + ["", *verdicts]) + "\n"
 
 
 class Runner:

@@ -1,0 +1,101 @@
+"""The training log: ``progress.csv`` (one row per iteration) and ``report.md`` (first against last
+iterations, per morphology).  TensorBoard events are written by the runner through torch's
+``SummaryWriter``."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from m2oe.core.learn.checkpoint import atomic_write_text
+
+
+class CsvLog:
+    """``progress.csv``: one row per iteration.  Columns are the union of every row's keys; when a
+    new one appears (a reward term first reported), the file is rewritten with the wider header."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+        self.columns: list[str] = []
+
+    def resume(self, up_to_iteration: int) -> None:
+        """Reload the rows of a resumed run, dropping those after the checkpoint's iteration."""
+        if not self.path.exists():
+            return
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            self.columns = list(reader.fieldnames or [])
+            self.rows = [r for r in reader if int(r["iteration"]) <= up_to_iteration]
+        self._rewrite()
+
+    def append(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        new = [k for k in row if k not in self.columns]
+        if new or not self.path.exists():
+            self.columns += new
+            self._rewrite()
+            return
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, self.columns, restval="").writerow(row)
+
+    def _rewrite(self) -> None:
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, self.columns, restval="")
+        writer.writeheader()
+        writer.writerows(self.rows)
+        atomic_write_text(self.path, buffer.getvalue())
+
+
+def _cell(row: dict[str, Any], key: str) -> float:
+    value = row.get(key)
+    return math.nan if value is None or value == "" else float(value)
+
+
+def window_summary(rows: list[dict[str, Any]], morph: str) -> dict[str, float]:
+    """Over consecutive iterations ``rows``: per-step rollout reward and tracking errors (means of
+    the iterations' means) and the fall share (falls / ended episodes, NaN if none ended)."""
+    out = {name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
+           for name in ("reward", "lin_vel_error", "ang_vel_error")}  # fmt: skip
+    episodes = float(np.nansum([_cell(r, f"rollout/episodes/{morph}") for r in rows]))
+    falls = float(np.nansum([_cell(r, f"rollout/falls/{morph}") for r in rows]))
+    out["episodes"] = episodes
+    out["fall_share"] = falls / episodes if episodes > 0 else math.nan
+    return out
+
+
+def _span(rows: list[dict[str, Any]]) -> str:
+    return f"{int(rows[0]['iteration'])}–{int(rows[-1]['iteration'])}"
+
+
+def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: str, window: int | None = None) -> str:
+    """Markdown: per morphology, the first and the last ``window`` iterations compared (default a
+    third of the run, at most 10): per-step rollout reward, tracking errors at the commands being
+    trained on, and the share of ended episodes that failed.  Whole windows, not episode returns,
+    so that short runs and random initial episode lengths do not flatter the result."""
+    if not rows:
+        return f"# {title}\n\nNo iteration ran.\n"
+    w = window or max(1, min(10, len(rows) // 3))
+    first, last = rows[:w], rows[-w:]
+    lines = [f"# {title}", "",
+             f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
+             "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
+             "", "| morphology | metric | first | last | change |", "|---|---|---|---|---|"]  # fmt: skip
+    verdicts = []
+    for morph in morph_names:
+        a, b = window_summary(first, morph), window_summary(last, morph)
+        for key, label in (("reward", "reward per step"), ("lin_vel_error", "|v_x − v_x*| (m/s)"),
+                           ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"), ("fall_share", "fall share")):  # fmt: skip
+            lines.append(f"| {morph} | {label} | {a[key]:.4g} | {b[key]:.4g} | {b[key] - a[key]:+.4g} |")
+        lines.append(f"| {morph} | episodes ended | {a['episodes']:.0f} | {b['episodes']:.0f} | |")
+        rose = b["reward"] > a["reward"]
+        falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
+        verdicts.append(f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
+                        f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
+                        f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})")
+    return "\n".join(lines + ["", *verdicts]) + "\n"
