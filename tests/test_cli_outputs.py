@@ -15,7 +15,8 @@ from test_eval_plots import png, write_run
 
 from m2oe.cli import build_parser, main
 from m2oe.cli.eval import CPU_DEFAULTS, DEFAULTS, prepare, protocol_from
-from m2oe.core.eval.evaluation import EvalProtocol, output_stem, write_tables
+from m2oe.core.eval.evaluation import EvalProtocol
+from m2oe.core.eval.tables import output_stem, write_tables
 
 
 def stem(checkpoints=("runs/a/model_000010.pt",), morphs=("minimal", "dragon"), **protocol):

@@ -14,16 +14,15 @@ from m2oe.core.eval.evaluation import (
     EvalProtocol,
     EvalResult,
     GateStatistics,
-    InferenceActor,
     MorphologyResult,
     Step,
     TrackingStatistics,
     evaluation_task,
-    table_csv,
-    table_markdown,
     to_module_order,
 )
+from m2oe.core.eval.inference import InferenceActor
 from m2oe.core.eval.plots import ema
+from m2oe.core.eval.tables import table_csv, table_markdown
 from m2oe.core.learn.config import PolicyConfig
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorOutput, build_actor_critic

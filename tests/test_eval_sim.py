@@ -18,15 +18,9 @@ from test_eval_metrics import small_policy
 from test_policies import single_thread  # noqa: F401 (autouse fixture)
 
 from m2oe.cli import main
-from m2oe.core.eval.evaluation import (
-    EvalProtocol,
-    build_evaluation_env,
-    check_drivable,
-    evaluate,
-    evaluation_env,
-    load_trained_policy,
-    write_tables,
-)
+from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate, evaluation_env
+from m2oe.core.eval.inference import check_drivable, load_trained_policy
+from m2oe.core.eval.tables import write_tables
 from m2oe.core.learn.config import PPOConfig, RunnerConfig
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import TaskConfig

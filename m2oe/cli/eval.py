@@ -95,14 +95,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import (
-        evaluate,
-        evaluation_env,
-        evaluation_scene,
-        load_trained_policy,
-        table_markdown,
-        write_tables,
-    )
+    from m2oe.core.eval.evaluation import evaluate, evaluation_env, evaluation_scene
+    from m2oe.core.eval.inference import load_trained_policy
+    from m2oe.core.eval.tables import table_markdown, write_tables
 
     device = prepare(args)
     protocol = protocol_from(args, device)

@@ -53,7 +53,8 @@ def play(env: Any, trained: Any, num_steps: int, recording: Any | None, progress
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, load_trained_policy
+    from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env
+    from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.recording import UsdRecording, check_recording_path
 
     if args.record is not None:

@@ -34,7 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, load_trained_policy, name_part, output_stem
+    from m2oe.core.eval.evaluation import build_evaluation_env, evaluate
+    from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.plots import (
         expert_heatmap_figure,
         learning_curves_figure,
@@ -43,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
         query_tsne_figure,
         save_figure,
     )
+    from m2oe.core.eval.tables import name_part, output_stem
     from m2oe.core.learn.policies import policy_spec
 
     device = prepare(args)

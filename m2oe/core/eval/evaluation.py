@@ -27,29 +27,20 @@ and gate query features of an M2oE policy are gathered on the way for Fig. 6 and
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import hashlib
-import io
-import json
 import math
-import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 import torch
 
-from m2oe.core.learn.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint
-from m2oe.core.learn.config import PolicyConfig, from_dict
-from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
+from m2oe.core.eval.inference import TrainedPolicy, check_drivable
+from m2oe.core.learn.policies import ActorOutput
 from m2oe.core.task.config import FixedCommand, TaskConfig
 
 PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
 """``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
-CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
 
 
 @dataclass(frozen=True)
@@ -75,155 +66,16 @@ class EvalProtocol:
 
 
 # --- the trained policy ---------------------------------------------------------------------------
-class InferenceActor(torch.nn.Module):
-    """The deployed policy: raw observations in, the actor's output (its mean is the action) out.
-
-    It normalizes the observations as training did (the actor's half of
-    :class:`~m2oe.core.learn.normalizer.ObservationNormalizer`: tokens and general obs; padded tokens
-    zero) and pads a JointMLP's input to the module count it was trained for (its input size is
-    fixed), cutting the actions back.  Evaluation, ``m2oe play`` and the ONNX export all run this.
-    """
-
-    def __init__(self, policy: ActorCritic, normalizer: ObservationNormalizer | None, max_modules: int) -> None:
-        super().__init__()
-        self.actor = policy.actor
-        self.normalizer = normalizer
-        self.pad_to = max_modules if policy_spec(policy.kind).fixed_module_count else None
-
-    def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> ActorOutput:
-        num_modules = tokens.shape[1]
-        if self.normalizer is not None:
-            tokens = self.normalizer.tokens(tokens) * mask.unsqueeze(-1).to(tokens.dtype)
-            general = self.normalizer.general(general)
-        pad = 0 if self.pad_to is None else self.pad_to - num_modules
-        if pad > 0:
-            tokens = torch.nn.functional.pad(tokens, (0, 0, 0, pad))
-            mask = torch.nn.functional.pad(mask, (0, pad), value=False)
-        out = self.actor(tokens, general, mask)
-        return ActorOutput(out.mean[:, :num_modules], out.gates, out.queries) if pad > 0 else out
 
 
-@dataclass
-class TrainedPolicy:
-    """A policy restored from a checkpoint, with what is needed to rebuild its task.
-
-    ``task`` is the task configuration of the training run (from ``config.json`` beside the
-    checkpoint) or ``None`` when the checkpoint travels alone; ``train_morphs`` are the
-    morphology strings it was trained on, in a form :func:`m2oe.morph.morphology_from_string` reads.
-    """
-
-    path: Path
-    policy: ActorCritic
-    inference: InferenceActor
-    dims: dict[str, int]
-    morph_names: list[str]
-    train_morphs: list[str]
-    task: TaskConfig | None
-    iteration: int
-    gravity: float | None = None  # m/s² of the training run (None: not recorded)
-
-    @property
-    def kind(self) -> str:
-        return self.policy.kind
-
-    @property
-    def spec(self) -> PolicySpec:
-        """What its kind can do (gates, a fixed module count, ONNX export)."""
-        return policy_spec(self.kind)
-
-    @property
-    def max_modules(self) -> int:
-        return int(self.dims["max_modules"])
-
-    @torch.no_grad()
-    def act(self, obs: Any) -> ActorOutput:
-        """The actor's output for an env's raw observations; its mean is the deterministic action."""
-        return self.inference(obs.tokens, obs.general, obs.mask)
 
 
-def _resolve_checkpoint(path: Path | str) -> Path:
-    path = Path(path)
-    if path.is_dir():
-        return latest_checkpoint(path)
-    if not path.exists():
-        raise ValueError(
-            f"checkpoint {str(path)!r} does not exist; expected a model_<iteration>.pt file or a run directory"
-        )
-    return path
 
 
-def _training_record(checkpoint_path: Path) -> dict[str, Any]:
-    """The ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
-    config = checkpoint_path.parent / "config.json"
-    if not config.exists():
-        return {}
-    return json.loads(config.read_text()).get("train", {})
 
 
-def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
-    """Restore the policy of a checkpoint (or of a run directory's latest one).
-
-    Refuses, naming the file and what is wrong: a missing path, a file that is not a checkpoint
-    of ``m2oe train``, and weights that do not fit the policy its own config describes.
-    """
-    path = _resolve_checkpoint(path)
-    try:
-        ckpt = load_checkpoint(path)
-    except Exception as exc:  # any unpickling failure means the same thing to the user
-        raise ValueError(f"checkpoint {str(path)!r} could not be read ({type(exc).__name__}: {exc})") from exc
-    missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
-    if missing:
-        raise ValueError(f"{str(path)!r} is not a checkpoint of `m2oe train`: it lacks {missing}")
-    dims = dict(ckpt["dims"])
-    cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
-    if cfg.kind != ckpt["policy_kind"]:
-        raise ValueError(
-            f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}"
-        )
-    policy = build_actor_critic(cfg, **dims)
-    try:
-        policy.load_state_dict(ckpt["model"])
-    except RuntimeError as exc:
-        raise ValueError(
-            f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}"
-        ) from exc
-    normalizer = None
-    if ckpt["normalizer"] is not None:
-        normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
-        normalizer.load_state_dict(ckpt["normalizer"])
-        normalizer.to(device)
-    record = _training_record(path)
-    policy = policy.to(device).eval()
-    return TrainedPolicy(
-        path=path,
-        policy=policy,
-        inference=InferenceActor(policy, normalizer, int(dims["max_modules"])).eval(),
-        dims=dims,
-        morph_names=list(ckpt["morph_names"]),
-        train_morphs=list(record.get("morphs", ckpt["morph_names"])),
-        task=TaskConfig(**record["task"]) if "task" in record else None,
-        iteration=int(ckpt.get("iteration", 0)),
-        gravity=record.get("gravity"),
-    )
 
 
-def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int,
-                     action_dim: int) -> None:  # fmt: skip
-    """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
-    (kinds of a fixed module count, whose input is padded to that size) more modules than it was trained with."""
-    ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}
-    for key, value in ours.items():
-        if int(trained.dims[key]) != value:
-            raise ValueError(
-                f"checkpoint {str(trained.path)!r} has {key} = {trained.dims[key]}, but the env has {value}"
-            )
-    if trained.spec.fixed_module_count:
-        too_many = [f"{m.name} ({m.num_modules} modules)" for m in morphologies if m.num_modules > trained.max_modules]
-        if too_many:
-            raise ValueError(
-                f"the {trained.kind} policy of {str(trained.path)!r} was trained for at most {trained.max_modules} modules "
-                f"(its input is padded to that size); it cannot drive {', '.join(too_many)}"
-            )
 
 
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
@@ -513,108 +365,3 @@ def evaluate(
 
 
 # --- Table III ------------------------------------------------------------------------------------
-def _title(name: str) -> str:
-    return name.replace("_", " ").title()
-
-
-def model_labels(results: list[EvalResult]) -> list[str]:
-    """Each result's row label: its policy kind, with its run directory where kinds repeat."""
-    kinds = [r.policy_kind for r in results]
-    return [k if kinds.count(k) == 1 else f"{k} ({Path(r.checkpoint).parent.name})" for k, r in zip(kinds, results)]
-
-
-def _check_comparable(results: list[EvalResult]) -> None:
-    if not results:
-        raise ValueError("a table needs at least one evaluation result")
-    names = [[m.name for m in r.morphologies] for r in results]
-    protocols = {r.protocol for r in results}
-    if any(n != names[0] for n in names) or len(protocols) > 1:
-        raise ValueError(f"results to tabulate together need the same morphologies and protocol; got {names} "
-                         f"under {len(protocols)} protocols")  # fmt: skip
-
-
-def table_markdown(results: list[EvalResult]) -> str:
-    """Table III's layout (one row per model, Lin./Ang. per morphology and their average), then
-    the fall rates with the episode counts behind them."""
-    _check_comparable(results)
-    p, morphs = results[0].protocol, [m.name for m in results[0].morphologies]
-    head = ["Model"] + [f"{_title(m)} {c}" for m in morphs for c in ("Lin.", "Ang.")] + ["Average Lin.", "Average Ang."]
-    fall_head = ["Model"] + [f"{_title(m)} fall rate (falls/episodes)" for m in morphs] + ["Average fall rate"]
-    lines = [
-        "# Evaluation",
-        "",
-        f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
-        f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
-        "",
-        "Average step error, Table III's metric as the paper's code computes it: Lin. = mean |v_x* − v_x| (m/s, "
-        "root frame), Ang. = mean |ω_z* − ω_z| (rad/s); the planar error's norm mean ‖v_xy* − v_xy‖ is in the CSV "
-        "(lin_vel_xy_mae):",
-        "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-    ]
-    labels = model_labels(results)
-    for label, r in zip(labels, results):
-        avg = r.average()
-        cells = [f"{v:.4f}" for m in r.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
-        cells += [f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]
-        lines.append("| " + " | ".join([label, *cells]) + " |")
-    lines += ["", "| " + " | ".join(fall_head) + " |", "|" + "---|" * len(fall_head)]
-    for label, r in zip(labels, results):
-        cells = [f"{m.fall_rate:.4f} ({m.falls}/{m.episodes})" for m in r.morphologies]
-        lines.append("| " + " | ".join([label, *cells, f"{r.average()['fall_rate']:.4f}"]) + " |")
-    lines += ["", "Checkpoints:", ""] + [f"- {label}: `{r.checkpoint}`" for label, r in zip(labels, results)]
-    return "\n".join(lines) + "\n"
-
-
-CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate",
-               "lin_vel_xy_mae", "falls", "episodes", "env_steps")  # fmt: skip
-"""``lin_vel_mae`` is mean |v_x* − v_x| (Table III's Lin.), ``lin_vel_xy_mae`` mean ‖v_xy* − v_xy‖."""
-
-
-def table_csv(results: list[EvalResult]) -> str:
-    """Per model, one row per morphology and an ``average`` row (counts summed)."""
-    _check_comparable(results)
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, CSV_COLUMNS)
-    writer.writeheader()
-    for label, r in zip(model_labels(results), results):
-        common = {"model": label, "checkpoint": r.checkpoint, "terrain": r.protocol.terrain}
-        for m in r.morphologies:
-            writer.writerow({**common, "morphology": m.name, **{k: getattr(m, k) for k in CSV_COLUMNS[4:]}})
-        counts = {k: sum(getattr(m, k) for m in r.morphologies) for k in ("falls", "episodes", "env_steps")}
-        writer.writerow({**common, "morphology": "average", **r.average(), **counts})
-    return buffer.getvalue()
-
-
-def name_part(items: list[str], noun: str, limit: int = 60) -> str:
-    """``items`` joined by ``+`` for a file name, file-name-safe; past ``limit`` characters their
-    count and a digest instead (still one name per distinct list)."""
-    joined = "+".join(re.sub(r"[^A-Za-z0-9._-]+", "-", item) for item in items)
-    if len(joined) <= limit:
-        return joined
-    return f"{len(items)}{noun}-{hashlib.sha1(joined.encode()).hexdigest()[:10]}"
-
-
-def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], protocol: EvalProtocol) -> str:
-    """``<prefix>_<terrain>_<morphologies>_<checkpoints>_<envs>x<steps>[_seed<N>]``: one file name per
-    distinct evaluation, so that evaluations of another terrain, morphology set, checkpoint or size
-    written into one directory never overwrite each other (the same evaluation again replaces its
-    own files).  A single checkpoint is named by its file (``model_000060``), several by their run
-    directories and files."""
-    paths = [Path(c) for c in checkpoints]
-    names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
-    stem = (f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
-            f"_{protocol.num_envs}x{protocol.num_steps}")  # fmt: skip
-    return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
-
-
-def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
-    """The Markdown and CSV tables in ``out_dir``, named by :func:`output_stem`, each written atomically."""
-    _check_comparable(results)
-    stem = output_stem("eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies],
-                       results[0].protocol)  # fmt: skip
-    md, csv_path = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.csv"
-    atomic_write_text(md, table_markdown(results))
-    atomic_write_text(csv_path, table_csv(results))
-    return md, csv_path

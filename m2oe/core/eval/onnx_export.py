@@ -20,7 +20,7 @@ from pathlib import Path
 import onnx
 import torch
 
-from m2oe.core.eval.evaluation import InferenceActor, TrainedPolicy
+from m2oe.core.eval.inference import InferenceActor, TrainedPolicy
 from m2oe.core.learn.checkpoint import atomic_write
 
 INPUT_NAMES = ("tokens", "general", "mask")

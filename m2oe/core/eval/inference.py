@@ -1,0 +1,171 @@
+"""A trained policy, loaded for inference: a checkpoint of ``m2oe train`` (or a run directory's
+latest) becomes an actor that maps raw observations to actions, with the normalizer and the task
+configuration it was trained with.  Evaluation, ``play``, ``report`` and ONNX export share it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from m2oe.core.learn.checkpoint import latest_checkpoint, load_checkpoint
+from m2oe.core.learn.config import PolicyConfig, from_dict
+from m2oe.core.learn.normalizer import ObservationNormalizer
+from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
+from m2oe.core.task.config import TaskConfig
+
+CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
+
+
+class InferenceActor(torch.nn.Module):
+    """The deployed policy: raw observations in, the actor's output (its mean is the action) out.
+
+    It normalizes the observations as training did (the actor's half of
+    :class:`~m2oe.core.learn.normalizer.ObservationNormalizer`: tokens and general obs; padded tokens
+    zero) and pads a JointMLP's input to the module count it was trained for (its input size is
+    fixed), cutting the actions back.  Evaluation, ``m2oe play`` and the ONNX export all run this.
+    """
+
+    def __init__(self, policy: ActorCritic, normalizer: ObservationNormalizer | None, max_modules: int) -> None:
+        super().__init__()
+        self.actor = policy.actor
+        self.normalizer = normalizer
+        self.pad_to = max_modules if policy_spec(policy.kind).fixed_module_count else None
+
+    def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> ActorOutput:
+        num_modules = tokens.shape[1]
+        if self.normalizer is not None:
+            tokens = self.normalizer.tokens(tokens) * mask.unsqueeze(-1).to(tokens.dtype)
+            general = self.normalizer.general(general)
+        pad = 0 if self.pad_to is None else self.pad_to - num_modules
+        if pad > 0:
+            tokens = torch.nn.functional.pad(tokens, (0, 0, 0, pad))
+            mask = torch.nn.functional.pad(mask, (0, pad), value=False)
+        out = self.actor(tokens, general, mask)
+        return ActorOutput(out.mean[:, :num_modules], out.gates, out.queries) if pad > 0 else out
+
+
+@dataclass
+class TrainedPolicy:
+    """A policy restored from a checkpoint, with what is needed to rebuild its task.
+
+    ``task`` is the task configuration of the training run (from ``config.json`` beside the
+    checkpoint) or ``None`` when the checkpoint travels alone; ``train_morphs`` are the
+    morphology strings it was trained on, in a form :func:`m2oe.morph.morphology_from_string` reads.
+    """
+
+    path: Path
+    policy: ActorCritic
+    inference: InferenceActor
+    dims: dict[str, int]
+    morph_names: list[str]
+    train_morphs: list[str]
+    task: TaskConfig | None
+    iteration: int
+    gravity: float | None = None  # m/s² of the training run (None: not recorded)
+
+    @property
+    def kind(self) -> str:
+        return self.policy.kind
+
+    @property
+    def spec(self) -> PolicySpec:
+        """What its kind can do (gates, a fixed module count, ONNX export)."""
+        return policy_spec(self.kind)
+
+    @property
+    def max_modules(self) -> int:
+        return int(self.dims["max_modules"])
+
+    @torch.no_grad()
+    def act(self, obs: Any) -> ActorOutput:
+        """The actor's output for an env's raw observations; its mean is the deterministic action."""
+        return self.inference(obs.tokens, obs.general, obs.mask)
+
+
+def _resolve_checkpoint(path: Path | str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        return latest_checkpoint(path)
+    if not path.exists():
+        raise ValueError(
+            f"checkpoint {str(path)!r} does not exist; expected a model_<iteration>.pt file or a run directory"
+        )
+    return path
+
+
+def _training_record(checkpoint_path: Path) -> dict[str, Any]:
+    """The ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
+    config = checkpoint_path.parent / "config.json"
+    if not config.exists():
+        return {}
+    return json.loads(config.read_text()).get("train", {})
+
+
+def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
+    """Restore the policy of a checkpoint (or of a run directory's latest one).
+
+    Refuses, naming the file and what is wrong: a missing path, a file that is not a checkpoint
+    of ``m2oe train``, and weights that do not fit the policy its own config describes.
+    """
+    path = _resolve_checkpoint(path)
+    try:
+        ckpt = load_checkpoint(path)
+    except Exception as exc:  # any unpickling failure means the same thing to the user
+        raise ValueError(f"checkpoint {str(path)!r} could not be read ({type(exc).__name__}: {exc})") from exc
+    missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
+    if missing:
+        raise ValueError(f"{str(path)!r} is not a checkpoint of `m2oe train`: it lacks {missing}")
+    dims = dict(ckpt["dims"])
+    cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
+    if cfg.kind != ckpt["policy_kind"]:
+        raise ValueError(
+            f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}"
+        )
+    policy = build_actor_critic(cfg, **dims)
+    try:
+        policy.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise ValueError(
+            f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}"
+        ) from exc
+    normalizer = None
+    if ckpt["normalizer"] is not None:
+        normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
+        normalizer.load_state_dict(ckpt["normalizer"])
+        normalizer.to(device)
+    record = _training_record(path)
+    policy = policy.to(device).eval()
+    return TrainedPolicy(
+        path=path,
+        policy=policy,
+        inference=InferenceActor(policy, normalizer, int(dims["max_modules"])).eval(),
+        dims=dims,
+        morph_names=list(ckpt["morph_names"]),
+        train_morphs=list(record.get("morphs", ckpt["morph_names"])),
+        task=TaskConfig(**record["task"]) if "task" in record else None,
+        iteration=int(ckpt.get("iteration", 0)),
+        gravity=record.get("gravity"),
+    )
+
+
+def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int,
+                     action_dim: int) -> None:  # fmt: skip
+    """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
+    (kinds of a fixed module count, whose input is padded to that size) more modules than it was trained with."""
+    ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}
+    for key, value in ours.items():
+        if int(trained.dims[key]) != value:
+            raise ValueError(
+                f"checkpoint {str(trained.path)!r} has {key} = {trained.dims[key]}, but the env has {value}"
+            )
+    if trained.spec.fixed_module_count:
+        too_many = [f"{m.name} ({m.num_modules} modules)" for m in morphologies if m.num_modules > trained.max_modules]
+        if too_many:
+            raise ValueError(
+                f"the {trained.kind} policy of {str(trained.path)!r} was trained for at most {trained.max_modules} modules "
+                f"(its input is padded to that size); it cannot drive {', '.join(too_many)}"
+            )

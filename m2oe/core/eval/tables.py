@@ -1,0 +1,120 @@
+"""Table III from evaluation results: the Markdown table in the paper's layout, the CSV, and
+output names that never collide (terrain, morphologies, checkpoints, sizes)."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import re
+from pathlib import Path
+
+from m2oe.core.eval.evaluation import EvalProtocol, EvalResult
+from m2oe.core.learn.checkpoint import atomic_write_text
+
+
+def _title(name: str) -> str:
+    return name.replace("_", " ").title()
+
+
+def model_labels(results: list[EvalResult]) -> list[str]:
+    """Each result's row label: its policy kind, with its run directory where kinds repeat."""
+    kinds = [r.policy_kind for r in results]
+    return [k if kinds.count(k) == 1 else f"{k} ({Path(r.checkpoint).parent.name})" for k, r in zip(kinds, results)]
+
+
+def _check_comparable(results: list[EvalResult]) -> None:
+    if not results:
+        raise ValueError("a table needs at least one evaluation result")
+    names = [[m.name for m in r.morphologies] for r in results]
+    protocols = {r.protocol for r in results}
+    if any(n != names[0] for n in names) or len(protocols) > 1:
+        raise ValueError(f"results to tabulate together need the same morphologies and protocol; got {names} "
+                         f"under {len(protocols)} protocols")  # fmt: skip
+
+
+def table_markdown(results: list[EvalResult]) -> str:
+    """Table III's layout (one row per model, Lin./Ang. per morphology and their average), then
+    the fall rates with the episode counts behind them."""
+    _check_comparable(results)
+    p, morphs = results[0].protocol, [m.name for m in results[0].morphologies]
+    head = ["Model"] + [f"{_title(m)} {c}" for m in morphs for c in ("Lin.", "Ang.")] + ["Average Lin.", "Average Ang."]
+    fall_head = ["Model"] + [f"{_title(m)} fall rate (falls/episodes)" for m in morphs] + ["Average fall rate"]
+    lines = [
+        "# Evaluation",
+        "",
+        f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
+        f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
+        "",
+        "Average step error, Table III's metric as the paper's code computes it: Lin. = mean |v_x* − v_x| (m/s, "
+        "root frame), Ang. = mean |ω_z* − ω_z| (rad/s); the planar error's norm mean ‖v_xy* − v_xy‖ is in the CSV "
+        "(lin_vel_xy_mae):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    labels = model_labels(results)
+    for label, r in zip(labels, results):
+        avg = r.average()
+        cells = [f"{v:.4f}" for m in r.morphologies for v in (m.lin_vel_mae, m.ang_vel_mae)]
+        cells += [f"{avg['lin_vel_mae']:.4f}", f"{avg['ang_vel_mae']:.4f}"]
+        lines.append("| " + " | ".join([label, *cells]) + " |")
+    lines += ["", "| " + " | ".join(fall_head) + " |", "|" + "---|" * len(fall_head)]
+    for label, r in zip(labels, results):
+        cells = [f"{m.fall_rate:.4f} ({m.falls}/{m.episodes})" for m in r.morphologies]
+        lines.append("| " + " | ".join([label, *cells, f"{r.average()['fall_rate']:.4f}"]) + " |")
+    lines += ["", "Checkpoints:", ""] + [f"- {label}: `{r.checkpoint}`" for label, r in zip(labels, results)]
+    return "\n".join(lines) + "\n"
+
+
+CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate",
+               "lin_vel_xy_mae", "falls", "episodes", "env_steps")  # fmt: skip
+"""``lin_vel_mae`` is mean |v_x* − v_x| (Table III's Lin.), ``lin_vel_xy_mae`` mean ‖v_xy* − v_xy‖."""
+
+
+def table_csv(results: list[EvalResult]) -> str:
+    """Per model, one row per morphology and an ``average`` row (counts summed)."""
+    _check_comparable(results)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, CSV_COLUMNS)
+    writer.writeheader()
+    for label, r in zip(model_labels(results), results):
+        common = {"model": label, "checkpoint": r.checkpoint, "terrain": r.protocol.terrain}
+        for m in r.morphologies:
+            writer.writerow({**common, "morphology": m.name, **{k: getattr(m, k) for k in CSV_COLUMNS[4:]}})
+        counts = {k: sum(getattr(m, k) for m in r.morphologies) for k in ("falls", "episodes", "env_steps")}
+        writer.writerow({**common, "morphology": "average", **r.average(), **counts})
+    return buffer.getvalue()
+
+
+def name_part(items: list[str], noun: str, limit: int = 60) -> str:
+    """``items`` joined by ``+`` for a file name, file-name-safe; past ``limit`` characters their
+    count and a digest instead (still one name per distinct list)."""
+    joined = "+".join(re.sub(r"[^A-Za-z0-9._-]+", "-", item) for item in items)
+    if len(joined) <= limit:
+        return joined
+    return f"{len(items)}{noun}-{hashlib.sha1(joined.encode()).hexdigest()[:10]}"
+
+
+def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], protocol: EvalProtocol) -> str:
+    """``<prefix>_<terrain>_<morphologies>_<checkpoints>_<envs>x<steps>[_seed<N>]``: one file name per
+    distinct evaluation, so that evaluations of another terrain, morphology set, checkpoint or size
+    written into one directory never overwrite each other (the same evaluation again replaces its
+    own files).  A single checkpoint is named by its file (``model_000060``), several by their run
+    directories and files."""
+    paths = [Path(c) for c in checkpoints]
+    names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
+    stem = (f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
+            f"_{protocol.num_envs}x{protocol.num_steps}")  # fmt: skip
+    return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
+
+
+def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
+    """The Markdown and CSV tables in ``out_dir``, named by :func:`output_stem`, each written atomically."""
+    _check_comparable(results)
+    stem = output_stem("eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies],
+                       results[0].protocol)  # fmt: skip
+    md, csv_path = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.csv"
+    atomic_write_text(md, table_markdown(results))
+    atomic_write_text(csv_path, table_csv(results))
+    return md, csv_path
