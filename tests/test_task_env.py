@@ -226,6 +226,7 @@ def test_broken_and_huge_actions_reach_the_backend_as_targets_within_the_drive_l
     actions[1, :, 7] = -float("inf")
     _, _, _, extras = env.step(actions)
     assert extras["nonfinite_actions"][0] > 0 and extras["nonfinite_actions"][2] == 0
+    assert (extras["limited_targets"] > 0).all()  # every env asked for targets beyond the limits
     check_targets_within_limits(scene, received, env.dt)
 
 

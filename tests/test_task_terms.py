@@ -377,9 +377,11 @@ def test_drive_targets_scale_actions_and_stay_within_the_drive_limits() -> None:
     default = torch.zeros(E, M, 9)
     default[1, :, :7] = 0.45
     action = torch.tensor([0.1, -0.1, 0.5, 1.0, 20.0, -20.0, 0.0, 0.3, -2.0]).expand(E, M, 9)
-    free = drive_targets(action, default, default[..., :7], limits, ActionsConfig(limit_targets=False), 0.02)
+    free, untouched = drive_targets(action, default, default[..., :7], limits, ActionsConfig(limit_targets=False), 0.02)
+    assert untouched.tolist() == [0, 0]
     torch.testing.assert_close(free[0, 0], torch.tensor([0.01, -0.01, 0.05, 0.1, 2.0, -2.0, 0.0, 3.0, -20.0]))
-    held = drive_targets(action, default, default[..., :7], limits, ActionsConfig(), 0.02)
+    held, limited = drive_targets(action, default, default[..., :7], limits, ActionsConfig(), 0.02)
+    assert limited[0] == 5  # four arm targets moved too fast, one wheel target too fast
     # the arm target moves at most 1 rad/s · 0.02 s from the last one and stays in its range; wheels clip at 5 rad/s
     torch.testing.assert_close(held[0, 0], torch.tensor([0.01, -0.01, 0.02, 0.02, 0.02, -0.02, 0.0, 3.0, -5.0]))
     assert held[1, 0, :7].max() <= 0.5 and held[1, 0, 4] == pytest.approx(0.47)

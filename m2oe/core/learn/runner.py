@@ -125,7 +125,7 @@ class Runner:
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
         """Fill the storage with ``num_steps_per_env`` steps of every env and compute GAE."""
-        nonfinite = 0
+        counts = {"nonfinite_resets": 0, "nonfinite_actions": 0, "limited_targets": 0}  # summed on the device
         gamma = self.ppo_cfg.gamma
         for _ in range(self.cfg.num_steps_per_env):
             obs = self._normalized(self.obs, update=True)
@@ -135,7 +135,8 @@ class Runner:
             entropy = None if out.gates is None else gate_entropy(out.gates, obs.mask)
             self.stats.add_step(rewards, entropy, extras, dones)
             self.stats.add_finished(extras.get("finished", {}))
-            nonfinite = nonfinite + extras.get("nonfinite_resets", 0)
+            for key in counts:
+                counts[key] = counts[key] + torch.as_tensor(extras.get(key, 0), device=self.device).sum()
             time_outs = extras.get("time_outs")
             if time_outs is not None:  # a timeout is not a terminal state: bootstrap its value
                 rewards = rewards + gamma * value * time_outs.to(rewards.dtype)
@@ -143,8 +144,9 @@ class Runner:
         last = self._normalized(self.obs, update=False)
         last_values = self.policy.critic(last.tokens, last.general, last.mask, last.critic)
         self.storage.compute_returns(last_values, gamma, self.ppo_cfg.lam)
-        nonfinite = torch.as_tensor(nonfinite, dtype=torch.float32, device=self.device)
-        return {"env/nonfinite_resets": float(self.dist.all_reduce_sum(nonfinite))}
+        totals = self.dist.all_reduce_sum(torch.stack([torch.as_tensor(v, device=self.device) for v in counts.values()])
+                                          .to(torch.float32)).tolist()  # fmt: skip
+        return {f"env/{key}": total for key, total in zip(counts, totals)}
 
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: collect, update; returns this iteration's metrics (all ranks agree)."""

@@ -43,16 +43,19 @@ def drive_targets(
     limits: DriveLimits,
     cfg: ActionsConfig,
     dt: float,
-) -> torch.Tensor:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``[E, M, 9]`` targets for the finite, module-ordered ``action``: arm position targets (rad)
-    around the standing pose, then wheel velocity targets (rad/s).  With ``cfg.limit_targets`` the
-    arm targets move from ``previous_arm_target`` at most at the joints' velocity limits and stay
-    in their ranges, and the wheel targets are clipped to the wheels' velocity limits."""
-    arm = default_joint_pos[..., ARM] + cfg.arm_scale * action[..., ARM]
-    wheels = cfg.wheel_scale * action[..., WHEELS]
-    if cfg.limit_targets:
-        step = limits.arm_velocity * dt
-        arm = torch.minimum(torch.maximum(arm, previous_arm_target - step), previous_arm_target + step)
-        arm = torch.minimum(torch.maximum(arm, limits.arm_lower), limits.arm_upper)
-        wheels = torch.minimum(torch.maximum(wheels, -limits.wheel_velocity), limits.wheel_velocity)
-    return torch.cat([arm, wheels], dim=-1)
+    around the standing pose, then wheel velocity targets (rad/s); and ``[E]`` counts of the
+    targets the limits changed.  With ``cfg.limit_targets`` the arm targets move from
+    ``previous_arm_target`` at most at the joints' velocity limits and stay in their ranges, and
+    the wheel targets are clipped to the wheels' velocity limits."""
+    asked = torch.cat([default_joint_pos[..., ARM] + cfg.arm_scale * action[..., ARM],
+                       cfg.wheel_scale * action[..., WHEELS]], dim=-1)  # fmt: skip
+    if not cfg.limit_targets:
+        return asked, torch.zeros(asked.shape[0], dtype=torch.long, device=asked.device)
+    step = limits.arm_velocity * dt
+    arm = torch.minimum(torch.maximum(asked[..., ARM], previous_arm_target - step), previous_arm_target + step)
+    arm = torch.minimum(torch.maximum(arm, limits.arm_lower), limits.arm_upper)
+    wheels = torch.minimum(torch.maximum(asked[..., WHEELS], -limits.wheel_velocity), limits.wheel_velocity)
+    targets = torch.cat([arm, wheels], dim=-1)
+    return targets, (targets != asked).flatten(1).sum(dim=1)

@@ -184,7 +184,8 @@ class MultiMorphEnv:
         envs were reset because their state went non-finite; ``tracking_error``, this step's
         ``lin_vel`` (``|v_x − v_x*|``, Table III's Lin. as the original computes it), ``lin_vel_xy``
         (``‖v_xy − v_xy*‖``) and ``ang_vel`` (``|ω_z − ω_z*|``) errors ``[E]``; ``nonfinite_actions``,
-        ``[E]`` counts of non-finite action entries replaced by zero.  Nothing here reads a tensor
+        ``[E]`` counts of non-finite action entries replaced by zero; ``limited_targets``, ``[E]``
+        counts of drive targets the drive limits changed.  Nothing here reads a tensor
         back to the host.
         """
         expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
@@ -192,7 +193,7 @@ class MultiMorphEnv:
             raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
         actions, nonfinite_actions = sanitize(actions.to(device=self.device, dtype=torch.float32))
         action = self._route(actions)
-        self._apply(action)
+        limited_targets = self._apply(action)
         self._push()
         self.scene.step()
         self.episode_length += 1
@@ -221,6 +222,7 @@ class MultiMorphEnv:
             "nonfinite_resets": terminations.nonfinite.sum(),
             "tracking_error": errors,
             "nonfinite_actions": nonfinite_actions,
+            "limited_targets": limited_targets,
         }
         return self._observe(robot), rewards, done, extras
 
@@ -256,13 +258,15 @@ class MultiMorphEnv:
         routed = torch.zeros_like(actions).scatter_(1, index, actions)
         return routed * self.morph.mask.unsqueeze(-1).to(routed.dtype)
 
-    def _apply(self, action: torch.Tensor) -> None:
-        """Arm position targets around the standing pose, wheel velocity targets, within limits."""
-        targets = drive_targets(action, self.morph.default_joint_pos, self.arm_target, self.limits,
-                                self.cfg.actions, self.dt)  # fmt: skip
+    def _apply(self, action: torch.Tensor) -> torch.Tensor:
+        """Arm position targets around the standing pose, wheel velocity targets, within limits;
+        returns ``[E]`` counts of the targets the limits changed."""
+        targets, limited = drive_targets(action, self.morph.default_joint_pos, self.arm_target, self.limits,
+                                         self.cfg.actions, self.dt)  # fmt: skip
         self.arm_target = targets[..., ARM]
         for g, rows in zip(self.groups, self._rows):
             g.set_targets(targets[rows, : g.num_modules])
+        return limited
 
     def _push(self) -> None:
         """Envs whose push clock ran out get a random planar velocity change and a new interval
