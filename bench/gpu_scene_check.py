@@ -59,18 +59,23 @@ def main() -> int:
     from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
     t0 = time.perf_counter()
-    spec = SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=args.num_envs, device=args.device,
-                     terrain=TerrainSpec(kind=args.terrain))
+    spec = SceneSpec(
+        [MINIMAL, DRAGON, TRICYCLE], num_envs=args.num_envs, device=args.device, terrain=TerrainSpec(kind=args.terrain)
+    )
     scene = load("newton").build(spec)
     wp.synchronize_device(args.device)
     build_s = time.perf_counter() - t0
     d = scene.solver.mjw_data
-    print(f"device: {wp.get_device(args.device).name}; {args.terrain} terrain; built {args.num_envs} envs in {build_s:.1f} s; "
-          f"graph captured: {scene.graph is not None}; nconmax/world={d.naconmax // args.num_envs} njmax={d.njmax}")
+    print(
+        f"device: {wp.get_device(args.device).name}; {args.terrain} terrain; built {args.num_envs} envs in {build_s:.1f} s; "
+        f"graph captured: {scene.graph is not None}; nconmax/world={d.naconmax // args.num_envs} njmax={d.njmax}"
+    )
 
     gen = torch.Generator(device=scene.torch_device).manual_seed(args.seed)
-    defaults = [torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32, device=scene.torch_device)
-                for g in scene.groups]
+    defaults = [
+        torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32, device=scene.torch_device)
+        for g in scene.groups
+    ]
 
     def random_targets(group, default):
         t = default.expand(group.num_envs, -1, -1).clone()
@@ -108,14 +113,20 @@ def main() -> int:
     free, total = torch.cuda.mem_get_info(scene.torch_device)
     env_steps = args.num_envs * args.steps / elapsed
     overflow_lines = [line for line in log.splitlines() if "overflow" in line.lower()]
-    print(f"{args.steps} control steps x {args.num_envs} envs in {elapsed:.1f} s: {env_steps:,.0f} env-steps/s "
-          f"({env_steps * scene.spec.decimation:,.0f} physics world-steps/s, 3 robots each)")
+    print(
+        f"{args.steps} control steps x {args.num_envs} envs in {elapsed:.1f} s: {env_steps:,.0f} env-steps/s "
+        f"({env_steps * scene.spec.decimation:,.0f} physics world-steps/s, 3 robots each)"
+    )
     print(f"GPU memory in use: {(total - free) / 2**30:.2f} GiB of {total / 2**30:.1f} GiB")
     print(f"non-finite env resets: {nonfinite} (of {args.num_envs * len(scene.groups)} robots)")
-    print(f"peak constraint rows per world: {peak_nefc} / njmax {d.njmax}; "
-          f"peak contacts (all worlds): {peak_contacts} / {scene.contacts.rigid_contact_max}")
-    print(f"overflow bits set in {int((overflow_bits != 0).sum())} worlds; "
-          f"overflow messages in the log: {len(overflow_lines)}")
+    print(
+        f"peak constraint rows per world: {peak_nefc} / njmax {d.njmax}; "
+        f"peak contacts (all worlds): {peak_contacts} / {scene.contacts.rigid_contact_max}"
+    )
+    print(
+        f"overflow bits set in {int((overflow_bits != 0).sum())} worlds; "
+        f"overflow messages in the log: {len(overflow_lines)}"
+    )
     for line in overflow_lines[:5]:
         print("  ", line)
     return 1 if overflow_lines or overflow_bits.any() else 0

@@ -26,9 +26,26 @@ from m2oe.core.learn.runner import Runner
 from m2oe.core.task.env import MultiMorphEnv
 
 # Operations that only make a view (no kernel on a GPU).
-VIEWS = {"aten::view", "aten::slice", "aten::select", "aten::expand", "aten::unsqueeze", "aten::squeeze",
-         "aten::as_strided", "aten::reshape", "aten::alias", "aten::t", "aten::transpose", "aten::permute",
-         "aten::flatten", "aten::unbind", "aten::lift_fresh", "aten::detach", "aten::split", "aten::chunk"}  # fmt: skip
+VIEWS = {
+    "aten::view",
+    "aten::slice",
+    "aten::select",
+    "aten::expand",
+    "aten::unsqueeze",
+    "aten::squeeze",
+    "aten::as_strided",
+    "aten::reshape",
+    "aten::alias",
+    "aten::t",
+    "aten::transpose",
+    "aten::permute",
+    "aten::flatten",
+    "aten::unbind",
+    "aten::lift_fresh",
+    "aten::detach",
+    "aten::split",
+    "aten::chunk",
+}
 # Operations that wait for the device: every .item(), int(), float(), bool() of a tensor reaches the
 # first; the second sizes its output from the data (also inside boolean-mask indexing).
 SYNCS = {"aten::_local_scalar_dense", "aten::nonzero"}
@@ -103,8 +120,12 @@ def main(steps: int) -> None:
         runner.storage.clear()
 
     rollout()  # warm-up
-    profile_ops(rollout, 1, "Runner.collect (policy, normalizer, storage, statistics and env.step), per step",
-                per=runner.cfg.num_steps_per_env)  # fmt: skip
+    profile_ops(
+        rollout,
+        1,
+        "Runner.collect (policy, normalizer, storage, statistics and env.step), per step",
+        per=runner.cfg.num_steps_per_env,
+    )
     sort = "self_cuda_time_total" if torch.cuda.is_available() else "self_cpu_time_total"
     print(prof.key_averages().table(sort_by=sort, row_limit=25))
 

@@ -17,8 +17,18 @@ from pathlib import Path
 
 ORDER = ("raw_step", "env_step", "policy_act", "policy_update", "ppo_iteration")
 TARGET_WORLDS = 2048
-COLUMNS = ("benchmark", "worlds", "policy", "batch", "median ms", "env-steps/s", "robot-steps/s", "samples/s",
-           "env/raw", "update share")  # fmt: skip
+COLUMNS = (
+    "benchmark",
+    "worlds",
+    "policy",
+    "batch",
+    "median ms",
+    "env-steps/s",
+    "robot-steps/s",
+    "samples/s",
+    "env/raw",
+    "update share",
+)
 
 
 def si(x: float | None) -> str:
@@ -47,10 +57,17 @@ def kind(bench: dict) -> str:
 def row(bench: dict) -> list[str]:
     x = bench["extra_info"]
     return [
-        kind(bench), str(x["worlds"]), x.get("policy", ""), str(x.get("batch", "")),
-        milliseconds(bench["stats"]["median"]), si(x.get("env_steps_per_s")), si(x.get("robot_steps_per_s")),
-        si(x.get("samples_per_s")), fraction(x.get("ratio_to_raw")), fraction(x.get("update_share")),
-    ]  # fmt: skip
+        kind(bench),
+        str(x["worlds"]),
+        x.get("policy", ""),
+        str(x.get("batch", "")),
+        milliseconds(bench["stats"]["median"]),
+        si(x.get("env_steps_per_s")),
+        si(x.get("robot_steps_per_s")),
+        si(x.get("samples_per_s")),
+        fraction(x.get("ratio_to_raw")),
+        fraction(x.get("update_share")),
+    ]
 
 
 def targets(benches: list[dict]) -> list[str]:

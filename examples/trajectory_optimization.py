@@ -51,8 +51,11 @@ def optimize(sim: DiffRollout, target: torch.Tensor, iterations: int, lr: float)
         if not losses or loss.item() < min(losses):
             best = actions.detach().clone()
         losses.append(loss.item())
-        print(f"iter {len(losses) - 1:3d}  loss {loss.item():.4e}  miss {reach.sqrt().item() * 100:5.1f} cm  "
-              f"root displacement ({displacement[0].item():+.3f}, {displacement[1].item():+.3f}) m", flush=True)
+        print(
+            f"iter {len(losses) - 1:3d}  loss {loss.item():.4e}  miss {reach.sqrt().item() * 100:5.1f} cm  "
+            f"root displacement ({displacement[0].item():+.3f}, {displacement[1].item():+.3f}) m",
+            flush=True,
+        )
         optimizer.step()
     return losses, best
 
@@ -73,8 +76,9 @@ def main() -> None:
     losses, actions = optimize(sim, torch.tensor(args.target), args.iterations, args.lr)
     print(f"loss {losses[0]:.4e} -> {min(losses):.4e} over {len(losses)} iterations")
     if args.out is not None:
-        args.out.write_text(json.dumps({"target": list(args.target), "losses": losses,
-                                        "actions": actions[:, 0].tolist()}, indent=2))
+        args.out.write_text(
+            json.dumps({"target": list(args.target), "losses": losses, "actions": actions[:, 0].tolist()}, indent=2)
+        )
     if args.plot is not None:
         import matplotlib
 

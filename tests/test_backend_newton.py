@@ -43,9 +43,20 @@ def run(scene, steps: int, wheel_speed: float = 0.0) -> None:
 
 
 def snapshot(group, env: int) -> dict[str, torch.Tensor]:
-    names = ["joint_pos", "joint_vel", "joint_torque", "module_base_pos_b", "ee_pos_b", "body_pose_w", "root_pos_w",
-             "root_quat_w",
-             "root_lin_vel_w", "root_ang_vel_w", "projected_gravity_b", "undesired_contact_force"]
+    names = [
+        "joint_pos",
+        "joint_vel",
+        "joint_torque",
+        "module_base_pos_b",
+        "ee_pos_b",
+        "body_pose_w",
+        "root_pos_w",
+        "root_quat_w",
+        "root_lin_vel_w",
+        "root_ang_vel_w",
+        "projected_gravity_b",
+        "undesired_contact_force",
+    ]
     return {n: getattr(group, n)[env].clone() for n in names}
 
 
@@ -136,11 +147,15 @@ def test_robot_never_meets_another_layer(flat_scene):
     for _ in range(25):
         scene.step()
         n = int(scene.contacts.rigid_contact_count.numpy()[0])
-        pairs = np.stack([scene.contacts.rigid_contact_shape0.numpy()[:n], scene.contacts.rigid_contact_shape1.numpy()[:n]], 1)
+        pairs = np.stack(
+            [scene.contacts.rigid_contact_shape0.numpy()[:n], scene.contacts.rigid_contact_shape1.numpy()[:n]], 1
+        )
         for a, b in pairs:
             for terrain, robot in ((a, b), (b, a)):
                 if terrain in terrain_layer and shape_body[robot] >= 0:
-                    assert shape_group[robot] == shape_group[terrain], f"shape {robot} touched layer {terrain_layer[terrain]}"
+                    assert shape_group[robot] == shape_group[terrain], (
+                        f"shape {robot} touched layer {terrain_layer[terrain]}"
+                    )
             if shape_body[a] >= 0 and shape_body[b] >= 0:
                 assert shape_group[a] == shape_group[b], f"robots of different layers touched: shapes {a}, {b}"
     fallen = start[:, 2] - dragon.root_pos_w[:, 2]

@@ -56,8 +56,10 @@ def _write(path: Path, **overrides) -> Path:
 BAD = {
     "missing array": ({"actions": None}, "lacks the arrays ['actions']"),
     "wrong shape": ({"root_pos": np.zeros((11, 2))}, "root_pos has shape (11, 2); expected (11, 3)"),
-    "uneven time": ({"time": np.array([0, 0.02, 0.05, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16, 0.18, 0.2])},
-                    "time must hold at least 2 strictly increasing, evenly spaced samples"),
+    "uneven time": (
+        {"time": np.array([0, 0.02, 0.05, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16, 0.18, 0.2])},
+        "time must hold at least 2 strictly increasing, evenly spaced samples",
+    ),
     "not unit quaternions": ({"root_quat": np.zeros((11, 4))}, "root_quat must hold unit quaternions"),
     "non-finite": ({"joint_pos": np.full((11, 1, 9), np.nan)}, "joint_pos holds non-finite values"),
 }
@@ -82,6 +84,17 @@ def test_help_documents_the_format_and_every_default() -> None:
         if action.dest != "help":
             assert "(default:" in action.help, f"{action.option_strings} shows no default"
     text = parser.format_help()
-    for key in ("time", "root_pos", "root_quat", "joint_pos", "actions", "morphology", "root_vel0", "joint_vel0",
-                "gravity", "true_wheel_friction", "examples/minimal_trajectory.npz"):
+    for key in (
+        "time",
+        "root_pos",
+        "root_quat",
+        "joint_pos",
+        "actions",
+        "morphology",
+        "root_vel0",
+        "joint_vel0",
+        "gravity",
+        "true_wheel_friction",
+        "examples/minimal_trajectory.npz",
+    ):
         assert key in text, key

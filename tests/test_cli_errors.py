@@ -105,7 +105,8 @@ def test_debug_shows_the_traceback_and_the_default_does_not(tmp_path):
     argv = [sys.executable, "-m", "m2oe.cli", "train", "--device", "tpu"]
     plain = subprocess.run(argv, capture_output=True, text=True)
     assert plain.returncode == 2 and "Traceback" not in plain.stderr
-    assert plain.stderr.strip().splitlines() == ["m2oe train: error: --device 'tpu' is not a device; expected cpu, "
-                                                 "cuda or cuda:N"]  # fmt: skip
+    assert plain.stderr.strip().splitlines() == [
+        "m2oe train: error: --device 'tpu' is not a device; expected cpu, cuda or cuda:N"
+    ]
     debug = subprocess.run(argv, capture_output=True, text=True, env={**os.environ, "M2OE_DEBUG": "1"})
     assert debug.returncode != 0 and "Traceback" in debug.stderr and "ValueError" in debug.stderr

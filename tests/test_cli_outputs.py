@@ -25,21 +25,30 @@ def stem(checkpoints=("runs/a/model_000010.pt",), morphs=("minimal", "dragon"), 
 
 def test_evaluations_that_differ_in_anything_get_their_own_names():
     base = stem()
-    variants = [stem(terrain="wave"), stem(morphs=("star4_arm",)), stem(checkpoints=("runs/a/model_000020.pt",)),
-                stem(checkpoints=("runs/a/model_000010.pt", "runs/b/model_000010.pt")), stem(num_envs=8),
-                stem(num_steps=100), stem(seed=1)]  # fmt: skip
+    variants = [
+        stem(terrain="wave"),
+        stem(morphs=("star4_arm",)),
+        stem(checkpoints=("runs/a/model_000020.pt",)),
+        stem(checkpoints=("runs/a/model_000010.pt", "runs/b/model_000010.pt")),
+        stem(num_envs=8),
+        stem(num_steps=100),
+        stem(seed=1),
+    ]
     assert len({base, *variants}) == 1 + len(variants)
     assert stem() == base == "eval_flat_minimal+dragon_model_000010_64x3000"  # the same evaluation again: same files
-    many = stem(morphs=[f"star{n}_arm" for n in range(2, 9)] * 3,
-                checkpoints=[f"runs/seed{i}/model_010000.pt" for i in range(20)])  # fmt: skip
+    many = stem(
+        morphs=[f"star{n}_arm" for n in range(2, 9)] * 3,
+        checkpoints=[f"runs/seed{i}/model_010000.pt" for i in range(20)],
+    )
     assert len(many) < 120 and many != stem(morphs=[f"star{n}_arm" for n in range(2, 9)] * 2)
     assert "/" not in stem(checkpoints=("weird dir/my model.pt",)) and " " not in stem(checkpoints=("my model.pt",))
 
 
 def test_two_evaluations_in_one_directory_keep_both_tables(tmp_path):
     table3 = make_result([(0.1, 0.2, 0.0)] * 3)
-    zero_shot = dataclasses.replace(make_result([(0.3, 0.4, 0.0)]), protocol=EvalProtocol(num_envs=4, num_steps=25,
-                                                                                        terrain="wave"))  # fmt: skip
+    zero_shot = dataclasses.replace(
+        make_result([(0.3, 0.4, 0.0)]), protocol=EvalProtocol(num_envs=4, num_steps=25, terrain="wave")
+    )
     written = [*write_tables([table3], tmp_path), *write_tables([zero_shot], tmp_path)]
     assert len({p.name for p in written}) == 4 and all(p.exists() for p in written)
     assert "0.1000" in written[0].read_text() and "0.3000" in written[2].read_text()
@@ -100,9 +109,11 @@ def test_newton_says_nothing_a_user_cannot_act_on_unless_verbose():
     """Building a wave scene of two morphologies (two heightfield layers): nothing on stdout or stderr by
     default; with M2OE_VERBOSE=1 Warp's banner, its module load messages, Newton's heightfield
     warning and, on a machine without an NVIDIA driver, Warp's CUDA-driver warning."""
+
     def build(**env):
-        return subprocess.run([sys.executable, "-c", QUIET_BUILD], capture_output=True, text=True, timeout=600,
-                              env={**os.environ, **env})  # fmt: skip
+        return subprocess.run(
+            [sys.executable, "-c", QUIET_BUILD], capture_output=True, text=True, timeout=600, env={**os.environ, **env}
+        )
 
     quiet = build(M2OE_VERBOSE="0")
     assert quiet.returncode == 0, quiet.stderr

@@ -17,8 +17,12 @@ import m2oe.cli.train as train_cli
 from m2oe.cli import main, parse
 from m2oe.core.task.config import FixedCommand
 
-ISSUE_EXAMPLE = ["task.actions.arm_scale=0.2", "ppo.entropy_coef=0.002", "runner.save_interval=50",
-                 "policy.gate_temperature=0.5"]  # fmt: skip
+ISSUE_EXAMPLE = [
+    "task.actions.arm_scale=0.2",
+    "ppo.entropy_coef=0.002",
+    "runner.save_interval=50",
+    "policy.gate_temperature=0.5",
+]
 
 
 def configs_of(*argv: str) -> dict:
@@ -33,8 +37,14 @@ def no_scene(monkeypatch):
 
 
 def test_dotted_overrides_reach_every_section():
-    c = configs_of("--set", *ISSUE_EXAMPLE, "--set", "task.randomization=null",
-                   "task.commands.fixed_command=[0.8,0,0]", "policy.expert_hidden=[32,32,32]")  # fmt: skip
+    c = configs_of(
+        "--set",
+        *ISSUE_EXAMPLE,
+        "--set",
+        "task.randomization=null",
+        "task.commands.fixed_command=[0.8,0,0]",
+        "policy.expert_hidden=[32,32,32]",
+    )
     assert c["task"].actions.arm_scale == 0.2
     assert c["ppo"].entropy_coef == 0.002
     assert c["runner"].save_interval == 50
@@ -47,16 +57,27 @@ def test_dotted_overrides_reach_every_section():
 
 
 def test_overrides_win_over_named_options_and_name_the_run():
-    c = configs_of("--policy", "m2oe", "--iterations", "7", "--seed", "3",
-                   "--set", "runner.max_iterations=9", "policy.kind=jointmlp")  # fmt: skip
+    c = configs_of(
+        "--policy",
+        "m2oe",
+        "--iterations",
+        "7",
+        "--seed",
+        "3",
+        "--set",
+        "runner.max_iterations=9",
+        "policy.kind=jointmlp",
+    )
     assert (c["runner"].max_iterations, c["policy"].kind) == (9, "jointmlp")
     assert c["runner"].seed == c["task"].seed == 3  # --seed sets both
 
 
 def test_toml_and_yaml_files_and_set_over_them(tmp_path: Path):
     toml = tmp_path / "run.toml"
-    toml.write_text("[ppo]\nentropy_coef = 0.003\nlearning_rate = 5e-4\n\n"
-                    "[task.actions]\narm_scale = 0.15\n\n[task.rewards.weights]\ninitial_pose = 2.5\n")  # fmt: skip
+    toml.write_text(
+        "[ppo]\nentropy_coef = 0.003\nlearning_rate = 5e-4\n\n"
+        "[task.actions]\narm_scale = 0.15\n\n[task.rewards.weights]\ninitial_pose = 2.5\n"
+    )
     c = configs_of("--config", str(toml), "--set", "ppo.learning_rate=2e-4")
     assert c["ppo"].entropy_coef == 0.003
     assert c["ppo"].learning_rate == 2e-4  # --set is applied after the file
@@ -88,16 +109,24 @@ def _bad_files(tmp: Path) -> None:
 
 
 BAD = {
-    "unknown key": (["--set", "ppo.entropy_cof=0.1"],
-                    "--set ppo.entropy_cof=0.1: unknown key 'ppo.entropy_cof'; ppo has the keys ['num_learning_epochs'"),
+    "unknown key": (
+        ["--set", "ppo.entropy_cof=0.1"],
+        "--set ppo.entropy_cof=0.1: unknown key 'ppo.entropy_cof'; ppo has the keys ['num_learning_epochs'",
+    ),
     "did you mean": (["--set", "ppo.entropy_cof=0.1"], "did you mean 'entropy_coef'?"),
-    "unknown nested key": (["--set", "task.actions.arm=0.1"], "unknown key 'task.actions.arm'; task.actions has the keys "
-                           "['arm_scale', 'wheel_scale', 'limit_targets']"),
-    "unknown section": (["--set", "optim.lr=1"], "unknown key 'optim'; the config has the keys ['policy', 'ppo', "
-                        "'runner', 'task']"),
+    "unknown nested key": (
+        ["--set", "task.actions.arm=0.1"],
+        "unknown key 'task.actions.arm'; task.actions has the keys ['arm_scale', 'wheel_scale', 'limit_targets']",
+    ),
+    "unknown section": (
+        ["--set", "optim.lr=1"],
+        "unknown key 'optim'; the config has the keys ['policy', 'ppo', 'runner', 'task']",
+    ),
     "bad value": (["--set", "ppo.gamma=1.5"], "ppo: PPOConfig.gamma = 1.5 is invalid; expected a number in [0, 1]"),
-    "not a number": (["--set", "runner.max_iterations=lots"],
-                     "runner: RunnerConfig.max_iterations = 'lots' is invalid; expected a positive integer"),
+    "not a number": (
+        ["--set", "runner.max_iterations=lots"],
+        "runner: RunnerConfig.max_iterations = 'lots' is invalid; expected a positive integer",
+    ),
     "bad choice": (["--set", "policy.kind=mlp"], "PolicyConfig.kind = 'mlp' is invalid; expected one of ('m2oe'"),
     "section as value": (["--set", "task.actions=3"], "task.actions is a section with the keys ['arm_scale'"),
     "no equals sign": (["--set", "ppo.gamma"], "--set 'ppo.gamma': expected KEY=VALUE"),
@@ -126,8 +155,19 @@ def test_overrides_are_recorded_and_resume_keeps_the_policy(tmp_path: Path, caps
     run = tmp_path / "run"
     toml = tmp_path / "run.toml"
     toml.write_text("[task.actions]\narm_scale = 0.2\n")
-    argv = ["train", *SMALL, "--iterations", "2", "--out", str(run), "--config", str(toml),
-            "--set", "ppo.entropy_coef=0.005", "policy.mlp_hidden=[32,32]"]  # fmt: skip
+    argv = [
+        "train",
+        *SMALL,
+        "--iterations",
+        "2",
+        "--out",
+        str(run),
+        "--config",
+        str(toml),
+        "--set",
+        "ppo.entropy_coef=0.005",
+        "policy.mlp_hidden=[32,32]",
+    ]
     assert main(argv) == 0
     saved = json.loads((run / "config.json").read_text())
     assert saved["ppo"]["entropy_coef"] == 0.005

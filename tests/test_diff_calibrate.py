@@ -29,7 +29,9 @@ def sim() -> DiffRollout:
 def test_recovers_friction_and_mass(sim: DiffRollout, initial: Physical) -> None:
     truth = Physical(1.0, 10.6)
     result = calibrate(sim, truth, initial, BODY, evaluations=12)
-    assert min(result.losses) < 1e-3 * result.losses[0], f"trajectory error only fell {result.losses[0]:.3g} -> {min(result.losses):.3g}"
+    assert min(result.losses) < 1e-3 * result.losses[0], (
+        f"trajectory error only fell {result.losses[0]:.3g} -> {min(result.losses):.3g}"
+    )
     for name, error in result.relative_error.items():
         assert error < RTOL, f"{name}: recovered {getattr(result.estimate, name):.4f}, truth {getattr(truth, name):.4f}"
 

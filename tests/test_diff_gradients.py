@@ -38,11 +38,19 @@ def setup() -> tuple[DiffRollout, dict[str, torch.Tensor]]:
             tr = sim(actions, q, qd)
             q, qd = tr.joint_q[-1].clone(), tr.joint_qd[-1].clone()
     params = sim.default_parameters()
-    return sim, {"actions": actions, "joint_q0": q, "joint_qd0": qd, "body_mass": params["body_mass"],
-                 "joint_damping": params["joint_damping"], "wheel_friction": params["wheel_friction"]}
+    return sim, {
+        "actions": actions,
+        "joint_q0": q,
+        "joint_qd0": qd,
+        "body_mass": params["body_mass"],
+        "joint_damping": params["joint_damping"],
+        "wheel_friction": params["wheel_friction"],
+    }
 
 
-def _central_difference(sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index: tuple[int, ...]) -> list[float]:
+def _central_difference(
+    sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index: tuple[int, ...]
+) -> list[float]:
     eps = FD_EPS[name]
     with torch.no_grad():
         plus = {n: v.clone() for n, v in base.items()}
@@ -64,7 +72,9 @@ def _analytic(sim: DiffRollout, base: dict[str, torch.Tensor], name: str, index:
 
 def _assert_close(analytic: list[float], numeric: list[float], name: str, index: tuple[int, ...]) -> None:
     for what, a, n in zip(("end-effector x", "root displacement x"), analytic, numeric):
-        assert a == pytest.approx(n, rel=RTOL), f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
+        assert a == pytest.approx(n, rel=RTOL), (
+            f"d {what} / d {name}{list(index)}: analytic {a:.4g}, central FD {n:.4g}"
+        )
 
 
 def _measures(sim: DiffRollout, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -104,8 +114,12 @@ def test_wheel_friction_gradient_while_slipping(setup) -> None:
     actions = rolling["actions"].clone()
     actions[:, 0, 7:] = 12.0
     base = {**rolling, "actions": actions}
-    _assert_close(_analytic(sim, base, "wheel_friction", (0, 0)),
-                  _central_difference(sim, base, "wheel_friction", (0, 0)), "wheel_friction", (0, 0))
+    _assert_close(
+        _analytic(sim, base, "wheel_friction", (0, 0)),
+        _central_difference(sim, base, "wheel_friction", (0, 0)),
+        "wheel_friction",
+        (0, 0),
+    )
 
 
 def test_stale_backward_raises(setup) -> None:

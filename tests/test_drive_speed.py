@@ -54,8 +54,12 @@ def test_minimal_turns_in_place_with_opposite_wheel_targets(minimal) -> None:
     speed, yaw_rate = _drive(minimal, -w, w)
     track = 2 * ARM.wheel_offset  # the distance between the wheels, m
     ideal = 2 * w * MINIMAL.modules[0].wheel_radius / track  # rad/s if the wheels did not slip
-    print("yaw rate (rad/s):", [round(v, 3) for v in yaw_rate.tolist()],
-          "share of the no-slip rate:", [round(v, 3) for v in (yaw_rate / ideal).tolist()])
+    print(
+        "yaw rate (rad/s):",
+        [round(v, 3) for v in yaw_rate.tolist()],
+        "share of the no-slip rate:",
+        [round(v, 3) for v in (yaw_rate / ideal).tolist()],
+    )
     # it turns the way the wheels say, faster for faster wheels; the limb end drags, so only part of the
     # no-slip rate is reached and the robot circles about the limb end rather than about its axle
     assert (yaw_rate > 0).all() and bool((yaw_rate[1:] > yaw_rate[:-1]).all()) and math.isfinite(float(speed.sum()))

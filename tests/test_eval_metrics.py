@@ -34,14 +34,22 @@ B = torch.tensor
 
 def finished(env_ids: list[int], time_out: list[float], nonfinite: list[float]) -> dict[str, torch.Tensor]:
     """``extras["finished"]`` as :meth:`MultiMorphEnv.step` reports it (only the keys read here)."""
-    return {"env_ids": B(env_ids, dtype=torch.long), "termination/time_out": B(time_out),
-            "termination/nonfinite": B(nonfinite)}  # fmt: skip
+    return {
+        "env_ids": B(env_ids, dtype=torch.long),
+        "termination/time_out": B(time_out),
+        "termination/nonfinite": B(nonfinite),
+    }
 
 
 def tracking_step(lin: list[float], ang: list[float], done: list[bool], fin: dict[str, torch.Tensor]) -> Step:
     extras = {"tracking_error": {"lin_vel": B(lin), "ang_vel": B(ang)}, "finished": fin}
-    return Step(obs=None, output=ActorOutput(torch.zeros(4, 1, 9)), module_order=torch.zeros(4, 1, dtype=torch.long),
-                dones=B(done), extras=extras)  # fmt: skip
+    return Step(
+        obs=None,
+        output=ActorOutput(torch.zeros(4, 1, 9)),
+        module_order=torch.zeros(4, 1, dtype=torch.long),
+        dones=B(done),
+        extras=extras,
+    )
 
 
 def test_tracking_metrics_equal_hand_computed_values():
@@ -49,10 +57,12 @@ def test_tracking_metrics_equal_hand_computed_values():
     step 1 (its error there is not a measurement), env 1 times out at step 2."""
     stats = TrackingStatistics(B([0, 0, 1, 1]), ["a", "b"])
     stats.add_step(tracking_step([0.1, 0.2, 0.3, 0.4], [1, 2, 3, 4], [False] * 4, finished([], [], [])))
-    stats.add_step(tracking_step([0.3, 0.2, 0.5, 9.0], [1, 0, 1, 9], [True, False, False, True],
-                                 finished([0, 3], [0, 0], [0, 1])))  # fmt: skip
-    stats.add_step(tracking_step([0.2, 0.2, 0.1, 0.2], [0, 0, 0, 2], [False, True, False, False],
-                                 finished([1], [1], [0])))  # fmt: skip
+    stats.add_step(
+        tracking_step([0.3, 0.2, 0.5, 9.0], [1, 0, 1, 9], [True, False, False, True], finished([0, 3], [0, 0], [0, 1]))
+    )
+    stats.add_step(
+        tracking_step([0.2, 0.2, 0.1, 0.2], [0, 0, 0, 2], [False, True, False, False], finished([1], [1], [0]))
+    )
     a, b = stats.results()
     # a: six measured env-steps; lin (0.1+0.2+0.3+0.2+0.2+0.2)/6, ang (1+2+1+0+0+0)/6
     assert (a.lin_vel_mae, a.ang_vel_mae, a.env_steps) == (pytest.approx(0.2), pytest.approx(4 / 6), 6)
@@ -65,8 +75,10 @@ def test_tracking_metrics_equal_hand_computed_values():
 
 
 def make_result(values: list[tuple[float, float, float]], kind: str = "m2oe", run: str = "run") -> EvalResult:
-    morphs = [MorphologyResult(f"m{i}", lin, ang, fall, lin_vel_xy_mae=lin, falls=i, episodes=10, env_steps=100)
-              for i, (lin, ang, fall) in enumerate(values)]  # fmt: skip
+    morphs = [
+        MorphologyResult(f"m{i}", lin, ang, fall, lin_vel_xy_mae=lin, falls=i, episodes=10, env_steps=100)
+        for i, (lin, ang, fall) in enumerate(values)
+    ]
     return EvalResult(kind, f"{run}/model_000001.pt", EvalProtocol(num_envs=4, num_steps=25), morphs)
 
 
@@ -108,14 +120,19 @@ def test_to_module_order_inverts_the_token_permutation():
 
 def test_gate_statistics_are_per_module_whatever_the_token_order():
     """Morphology 0: two envs of two modules (env 0's tokens swapped); morphology 1: one module."""
-    gates = B([[[0.7, 0.2, 0.1], [0.1, 0.1, 0.8]],
-               [[0.5, 0.5, 0.0], [0.0, 0.0, 1.0]],
-               [[0.2, 0.2, 0.6], [0.3, 0.3, 0.4]]])  # fmt: skip  (env 2's second row is padding)
+    gates = B(
+        [[[0.7, 0.2, 0.1], [0.1, 0.1, 0.8]], [[0.5, 0.5, 0.0], [0.0, 0.0, 1.0]], [[0.2, 0.2, 0.6], [0.3, 0.3, 0.4]]]
+    )  # env 2's second row is padding
     queries = torch.arange(12.0).view(3, 2, 2)
     mask = B([[True, True], [True, True], [True, False]])
     order = B([[1, 0], [0, 1], [0, 1]])
-    step = Step(SimpleNamespace(mask=mask), ActorOutput(torch.zeros(3, 2, 9), gates, queries), order,
-                torch.zeros(3, dtype=torch.bool), {})  # fmt: skip
+    step = Step(
+        SimpleNamespace(mask=mask),
+        ActorOutput(torch.zeros(3, 2, 9), gates, queries),
+        order,
+        torch.zeros(3, dtype=torch.bool),
+        {},
+    )
     stats = GateStatistics(B([0, 0, 1]), ["two", "one"], query_stride=2)
     stats.add_step(step)
     stats.add_step(step)  # skipped by the query sampling (stride 2), counted in the means
@@ -128,10 +145,22 @@ def test_gate_statistics_are_per_module_whatever_the_token_order():
 
 
 def small_policy(kind: str) -> PolicyConfig:
-    return PolicyConfig(kind=kind, gate_dim=16, gate_heads=2, gate_ff_dim=32, expert_hidden=(16,),
-                        transformer_dim=16, transformer_layers=1, transformer_heads=2, transformer_ff_dim=32,
-                        mlp_hidden=(32,), critic_dim=16, critic_heads=2, critic_ff_dim=32,
-                        critic_hidden=(32,))  # fmt: skip
+    return PolicyConfig(
+        kind=kind,
+        gate_dim=16,
+        gate_heads=2,
+        gate_ff_dim=32,
+        expert_hidden=(16,),
+        transformer_dim=16,
+        transformer_layers=1,
+        transformer_heads=2,
+        transformer_ff_dim=32,
+        mlp_hidden=(32,),
+        critic_dim=16,
+        critic_heads=2,
+        critic_ff_dim=32,
+        critic_hidden=(32,),
+    )
 
 
 def test_inference_actor_normalizes_and_pads_the_joint_mlp():
@@ -139,14 +168,21 @@ def test_inference_actor_normalizes_and_pads_the_joint_mlp():
     torch.manual_seed(0)
     policy = build_actor_critic(small_policy("jointmlp"), max_modules=3).eval()
     normalizer = ObservationNormalizer(33, 12)
-    normalizer.update(Observations(torch.randn(64, 3, 33) * 3 + 1, torch.randn(64, 12),
-                                   torch.ones(64, 3, dtype=torch.bool), None))  # fmt: skip
+    normalizer.update(
+        Observations(torch.randn(64, 3, 33) * 3 + 1, torch.randn(64, 12), torch.ones(64, 3, dtype=torch.bool), None)
+    )
     actor = InferenceActor(policy, normalizer, max_modules=3)
     tokens, general, mask = torch.randn(5, 2, 33), torch.randn(5, 12), torch.ones(5, 2, dtype=torch.bool)
     with torch.no_grad():
         got = actor(tokens, general, mask).mean
-        obs = normalizer(Observations(torch.cat([tokens, torch.zeros(5, 1, 33)], 1), general,
-                                      torch.cat([mask, torch.zeros(5, 1, dtype=torch.bool)], 1), None))
+        obs = normalizer(
+            Observations(
+                torch.cat([tokens, torch.zeros(5, 1, 33)], 1),
+                general,
+                torch.cat([mask, torch.zeros(5, 1, dtype=torch.bool)], 1),
+                None,
+            )
+        )
         want = policy.actor(obs.tokens, obs.general, obs.mask).mean[:, :2]
     assert got.shape == (5, 2, 9)
     assert torch.allclose(got, want)

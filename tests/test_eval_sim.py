@@ -39,8 +39,14 @@ def runs(flat_scene, tmp_path_factory):
     for kind in ("m2oe", "jointmlp"):
         run_dir = tmp_path_factory.mktemp(kind)
         record = {"train": {"morphs": env.morph_names, "task": asdict(task)}}
-        runner = Runner(env, small_policy(kind), PPOConfig(num_learning_epochs=1, num_mini_batches=1),
-                        RunnerConfig(num_steps_per_env=2, max_iterations=1), run_dir, extra_config=record)  # fmt: skip
+        runner = Runner(
+            env,
+            small_policy(kind),
+            PPOConfig(num_learning_epochs=1, num_mini_batches=1),
+            RunnerConfig(num_steps_per_env=2, max_iterations=1),
+            run_dir,
+            extra_config=record,
+        )
         runner.learn()
         out[kind] = run_dir
     return out
@@ -114,8 +120,11 @@ def test_joint_mlp_refuses_more_modules_than_it_was_trained_for(runs):
 
 def test_joint_mlp_is_evaluated_too(flat_scene, runs):
     trained = load_trained_policy(runs["jointmlp"])
-    result = evaluate(eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=3)), trained,
-                      EvalProtocol(num_envs=2, num_steps=3))  # fmt: skip
+    result = evaluate(
+        eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=3)),
+        trained,
+        EvalProtocol(num_envs=2, num_steps=3),
+    )
     assert all(np.isfinite(m.lin_vel_mae) for m in result.morphologies)
 
 
@@ -168,8 +177,22 @@ def only(directory, pattern):
 
 def test_eval_cli_runs_an_unseen_morphology_zero_shot(runs, tmp_path, capsys):
     """`m2oe eval` end to end on its own scene: a 4-module robot the M2oE policy never saw."""
-    code = main(["eval", str(runs["m2oe"]), "--morphs", "arm,arm,arm,arm", "--envs", "2", "--steps", "4",
-                 "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    code = main(
+        [
+            "eval",
+            str(runs["m2oe"]),
+            "--morphs",
+            "arm,arm,arm,arm",
+            "--envs",
+            "2",
+            "--steps",
+            "4",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     rows = list(csv.DictReader(only(tmp_path, "eval_flat_*.csv").open()))
     assert rows[0]["morphology"] != "average" and int(rows[0]["env_steps"]) == 8
@@ -177,8 +200,24 @@ def test_eval_cli_runs_an_unseen_morphology_zero_shot(runs, tmp_path, capsys):
 
 
 def test_eval_cli_runs_the_wave_terrain_test(runs, tmp_path):
-    code = main(["eval", str(runs["m2oe"] / "model_000001.pt"), "--terrain", "wave", "--morphs", "minimal",
-                 "--envs", "2", "--steps", "4", "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    code = main(
+        [
+            "eval",
+            str(runs["m2oe"] / "model_000001.pt"),
+            "--terrain",
+            "wave",
+            "--morphs",
+            "minimal",
+            "--envs",
+            "2",
+            "--steps",
+            "4",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     rows = list(csv.DictReader(only(tmp_path, "eval_wave_*.csv").open()))
     assert [(r["morphology"], r["terrain"]) for r in rows] == [("minimal", "wave"), ("average", "wave")]
@@ -186,8 +225,21 @@ def test_eval_cli_runs_the_wave_terrain_test(runs, tmp_path):
 
 
 def test_report_cli_draws_all_three_figures_from_an_m2oe_run(runs, tmp_path):
-    code = main(["report", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "6",
-                 "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    code = main(
+        [
+            "report",
+            str(runs["m2oe"]),
+            str(runs["jointmlp"]),
+            "--envs",
+            "2",
+            "--steps",
+            "6",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     for pattern in ("learning_curves_*.png", "expert_utilization_*.png", "gate_queries_tsne_*.png"):
         assert only(tmp_path, pattern).stat().st_size > 10_000
@@ -208,8 +260,21 @@ def test_report_refuses_gate_figures_of_a_baseline(runs, tmp_path, capsys):
 
 
 def test_eval_cli_tabulates_several_checkpoints_on_one_scene(runs, tmp_path):
-    code = main(["eval", str(runs["m2oe"]), str(runs["jointmlp"]), "--envs", "2", "--steps", "3", "--device", "cpu",
-                 "--out", str(tmp_path)])  # fmt: skip
+    code = main(
+        [
+            "eval",
+            str(runs["m2oe"]),
+            str(runs["jointmlp"]),
+            "--envs",
+            "2",
+            "--steps",
+            "3",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     rows = list(csv.DictReader(only(tmp_path, "eval_flat_*.csv").open()))
     assert [r["model"] for r in rows] == ["m2oe"] * 4 + ["jointmlp"] * 4
@@ -222,8 +287,11 @@ def test_play_cli_records_every_morphology(runs, tmp_path, capsys):
     stage = Usd.Stage.Open(str(out))
     roots = [p.GetName() for p in stage.GetDefaultPrim().GetChildren()]
     assert roots == ["Minimal", "Dragon", "Tricycle"]
-    bodies = [p for p in stage.Traverse() if p.HasAttribute("xformOp:orient") and
-              p.GetAttribute("xformOp:orient").GetNumTimeSamples() > 0]  # fmt: skip
+    bodies = [
+        p
+        for p in stage.Traverse()
+        if p.HasAttribute("xformOp:orient") and p.GetAttribute("xformOp:orient").GetNumTimeSamples() > 0
+    ]
     said = capsys.readouterr()
     assert len(bodies) == 10 + 20 + 31 and "(3 frames)" in said.out
     assert "compiling simulator kernels" in said.err and "rolling out 3 steps" in said.err and "3/3" in said.err

@@ -36,8 +36,9 @@ def _within(name: str, package: str) -> bool:
     return name == package or name.startswith(package + ".")
 
 
-def _violations(room: str, forbidden: tuple[str, ...], allowed: tuple[str, ...] = (),
-                exempt: dict[str, set[str]] | None = None) -> list[str]:
+def _violations(
+    room: str, forbidden: tuple[str, ...], allowed: tuple[str, ...] = (), exempt: dict[str, set[str]] | None = None
+) -> list[str]:
     """``file: module`` for each import under ``m2oe/<room>`` of a ``forbidden`` package that no
     ``allowed`` package contains (``exempt`` maps a top-level name to the files that may import it)."""
     found = []

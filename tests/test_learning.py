@@ -29,8 +29,13 @@ def test_ppo_on_newton_raises_the_reward_of_every_morphology(tmp_path):
     torch.manual_seed(0)
     task = TaskConfig(commands=CommandsConfig(fixed_command=COMMAND), seed=0)
     env = build_env(MORPHS, WORLDS, "newton", "cpu", task, LUNAR_GRAVITY)
-    runner = Runner(env, PolicyConfig(kind="m2oe", init_noise_std=0.3), PPOConfig(),
-                    RunnerConfig(max_iterations=ITERATIONS, seed=0), tmp_path)
+    runner = Runner(
+        env,
+        PolicyConfig(kind="m2oe", init_noise_std=0.3),
+        PPOConfig(),
+        RunnerConfig(max_iterations=ITERATIONS, seed=0),
+        tmp_path,
+    )
     rows = [runner.iterate() for _ in range(ITERATIONS)]
     env.close()
     for morph in MORPHS:

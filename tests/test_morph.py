@@ -69,8 +69,11 @@ def test_layout_names_each_modules_parts():
     assert module.ee_body == "/Tricycle/module_1/link7"
     assert TRICYCLE.root_body == TRICYCLE.hub_body == "/Tricycle/hub"
     assert DRAGON.root_body == "/Dragon/module_0/wheel_body"
-    assert set(MINIMAL.foot_bodies) == {"/Minimal/module_0/wheel_left", "/Minimal/module_0/wheel_right",
-                                        "/Minimal/module_0/link7"}
+    assert set(MINIMAL.foot_bodies) == {
+        "/Minimal/module_0/wheel_left",
+        "/Minimal/module_0/wheel_right",
+        "/Minimal/module_0/link7",
+    }
     assert "/Tricycle/hub" in TRICYCLE.undesired_contact_bodies
     assert not set(TRICYCLE.foot_bodies) & set(TRICYCLE.undesired_contact_bodies)
 
@@ -114,16 +117,19 @@ def test_asset_file_is_what_the_generator_writes():
     assert ASSET_PATH.read_text() == arm_asset_text()
 
 
-@pytest.mark.parametrize("names, topology, fragment", [
-    (["arm", "leg"], None, "'leg'"),
-    (["leg"], None, "known module types: ['arm']"),
-    ([], None, "empty"),
-    (["arm"] * 9, None, "at most 8"),
-    (["arm", "arm"], "ring", "'ring'"),
-    (["arm", "arm"], "single", "'single' needs exactly 1 module, got 2"),
-    (["arm"], "chain", "'chain' needs at least 2 modules, got 1"),
-    ("arm", None, "list of module type names"),
-])
+@pytest.mark.parametrize(
+    "names, topology, fragment",
+    [
+        (["arm", "leg"], None, "'leg'"),
+        (["leg"], None, "known module types: ['arm']"),
+        ([], None, "empty"),
+        (["arm"] * 9, None, "at most 8"),
+        (["arm", "arm"], "ring", "'ring'"),
+        (["arm", "arm"], "single", "'single' needs exactly 1 module, got 2"),
+        (["arm"], "chain", "'chain' needs at least 2 modules, got 1"),
+        ("arm", None, "list of module type names"),
+    ],
+)
 def test_bad_input_names_the_value(names, topology, fragment):
     with pytest.raises(ValueError) as err:
         compose(names, topology)
@@ -138,16 +144,22 @@ def test_bad_morphology_string():
 
 
 @settings(max_examples=25, deadline=None)
-@given(names=st.lists(st.sampled_from(["arm", "arm", "arm", "wheel", ""]), max_size=MAX_MODULES + 2),
-       topology=st.sampled_from([None, "single", "chain", "star", "tree"]))
+@given(
+    names=st.lists(st.sampled_from(["arm", "arm", "arm", "wheel", ""]), max_size=MAX_MODULES + 2),
+    topology=st.sampled_from([None, "single", "chain", "star", "tree"]),
+)
 def test_every_input_composes_or_is_refused_clearly(names, topology):
     try:
         m = compose(names, topology)
     except ValueError as err:
         message = str(err)
         bad_name = next((n for n in names if n != "arm"), None)
-        assert (not names and "empty" in message) or (len(names) > MAX_MODULES and "at most" in message) \
-            or (bad_name is not None and repr(bad_name) in message) or (topology is not None and repr(topology) in message)
+        assert (
+            (not names and "empty" in message)
+            or (len(names) > MAX_MODULES and "at most" in message)
+            or (bad_name is not None and repr(bad_name) in message)
+            or (topology is not None and repr(topology) in message)
+        )
         return
     assert all(n == "arm" for n in names) and 1 <= len(names) <= MAX_MODULES
     check_stage(m)
@@ -155,8 +167,11 @@ def test_every_input_composes_or_is_refused_clearly(names, topology):
 
 def test_cli_writes_a_stage_and_lists(tmp_path):
     out = tmp_path / "t.usda"
-    run = subprocess.run([sys.executable, "-m", "m2oe.cli", "compose", "arm", "arm", "arm", "-o", str(out)],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-m", "m2oe.cli", "compose", "arm", "arm", "arm", "-o", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     assert Usd.Stage.Open(str(out)).GetPrimAtPath("/Tricycle/hub").IsValid()
     listing = subprocess.run([sys.executable, "-m", "m2oe.cli", "compose", "--list"], capture_output=True, text=True)

@@ -27,7 +27,7 @@ def _set_default_pose(model: newton.Model, morphology, offset: np.ndarray, q: np
             q[q_start[labels.index(path)]] = angle
     root_joint = model.body_label.index(morphology.root_body)
     free = [j for j in range(model.joint_count) if model.joint_child.numpy()[j] == root_joint][0]
-    q[q_start[free]:q_start[free] + 3] = morphology.default_root_pos + offset
+    q[q_start[free] : q_start[free] + 3] = morphology.default_root_pos + offset
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +38,14 @@ def standing():
     counts = {}
     for i, morphology in enumerate(PRESETS.values()):
         bodies, joints, dofs = builder.body_count, builder.joint_count, builder.joint_dof_count
-        builder.add_usd(morphology.stage, xform=wp.transform((i * SPACING, 0, 0), wp.quat_identity()),
-                        enable_self_collisions=False)
-        counts[morphology.name] = (builder.body_count - bodies, builder.joint_count - joints,
-                                   builder.joint_dof_count - dofs)
+        builder.add_usd(
+            morphology.stage, xform=wp.transform((i * SPACING, 0, 0), wp.quat_identity()), enable_self_collisions=False
+        )
+        counts[morphology.name] = (
+            builder.body_count - bodies,
+            builder.joint_count - joints,
+            builder.joint_dof_count - dofs,
+        )
     builder.add_ground_plane()
     model = builder.finalize(device="cpu")
     model.set_gravity((0.0, 0.0, -LUNAR_GRAVITY))
@@ -86,8 +90,10 @@ def _ground_contacts(model: newton.Model, contacts: newton.Contacts, body_q: np.
     for side, other in ((0, 1), (1, 0)):
         shapes = getattr(contacts, f"rigid_contact_shape{side}").numpy()[:n]
         others = getattr(contacts, f"rigid_contact_shape{other}").numpy()[:n]
-        points = (getattr(contacts, f"rigid_contact_point{side}").numpy()[:n]
-                  + getattr(contacts, f"rigid_contact_offset{side}").numpy()[:n])
+        points = (
+            getattr(contacts, f"rigid_contact_point{side}").numpy()[:n]
+            + getattr(contacts, f"rigid_contact_offset{side}").numpy()[:n]
+        )
         for shape, other_shape, point in zip(shapes, others, points):
             body = shape_body[shape]
             if body < 0 or shape_body[other_shape] >= 0:  # keep robot-versus-ground pairs only

@@ -30,9 +30,14 @@ def test_repr_is_one_short_line():
 def _references(path):
     layer = Sdf.Layer.FindOrOpen(str(path))
     found = []
-    layer.Traverse("/", lambda p: found.extend(
-        ref.assetPath for ref in layer.GetPrimAtPath(p).referenceList.GetAddedOrExplicitItems())
-        if p.IsPrimPath() and layer.GetPrimAtPath(p) else None)
+    layer.Traverse(
+        "/",
+        lambda p: (
+            found.extend(ref.assetPath for ref in layer.GetPrimAtPath(p).referenceList.GetAddedOrExplicitItems())
+            if p.IsPrimPath() and layer.GetPrimAtPath(p)
+            else None
+        ),
+    )
     return found
 
 
@@ -75,14 +80,17 @@ def test_saved_files_get_the_umask_mode(tmp_path):
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
 
 
-@pytest.mark.parametrize("name, fragment", [
-    ("m.txt", "must end in one of .usda, .usd, .usdc"),
-    ("noext", "must end in one of"),
-    ("m.usdz", "must end in one of"),
-    ("missing/m.usda", "does not exist"),
-    ("adir.usda", "is a directory"),
-    ("readonly.usda", "is read-only"),
-])
+@pytest.mark.parametrize(
+    "name, fragment",
+    [
+        ("m.txt", "must end in one of .usda, .usd, .usdc"),
+        ("noext", "must end in one of"),
+        ("m.usdz", "must end in one of"),
+        ("missing/m.usda", "does not exist"),
+        ("adir.usda", "is a directory"),
+        ("readonly.usda", "is read-only"),
+    ],
+)
 def test_bad_targets_are_refused_before_writing(tmp_path, name, fragment):
     (tmp_path / "adir.usda").mkdir()
     readonly = tmp_path / "readonly.usda"
@@ -96,8 +104,9 @@ def test_bad_targets_are_refused_before_writing(tmp_path, name, fragment):
 
 def test_cli_flattens_and_refuses_a_bad_output_in_one_line(tmp_path):
     def compose_cli(*args):
-        return subprocess.run([sys.executable, "-m", "m2oe.cli", "compose", "arm", *args], capture_output=True,
-                              text=True, cwd=tmp_path)
+        return subprocess.run(
+            [sys.executable, "-m", "m2oe.cli", "compose", "arm", *args], capture_output=True, text=True, cwd=tmp_path
+        )
 
     ok = compose_cli("-o", "m.usda", "--flatten")
     assert ok.returncode == 0, ok.stderr

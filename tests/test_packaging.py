@@ -49,8 +49,22 @@ def _source_tree(dest: Path) -> Path:
 def test_an_installed_wheel_composes_and_saves_a_tricycle(tmp_path):
     (tmp_path / "src").mkdir()
     src = _source_tree(tmp_path / "src")
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True)  # fmt: skip
+    build = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path / "dist"),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0, build.stderr
     (wheel,) = (tmp_path / "dist").glob("m2oe-*.whl")
 
@@ -59,11 +73,20 @@ def test_an_installed_wheel_composes_and_saves_a_tricycle(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"
-    fresh_site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-                                     capture_output=True, text=True, check=True).stdout.strip())  # fmt: skip
+    fresh_site = Path(
+        subprocess.run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     (fresh_site / "test_env.pth").write_text(f"import site; site.addsitedir({sysconfig.get_path('purelib')!r})\n")
-    install = subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)],
-                             capture_output=True, text=True)  # fmt: skip
+    install = subprocess.run(
+        [str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)],
+        capture_output=True,
+        text=True,
+    )
     assert install.returncode == 0, install.stderr
 
     work = tmp_path / "work"  # not the checkout: nothing there is importable
@@ -71,6 +94,10 @@ def test_an_installed_wheel_composes_and_saves_a_tricycle(tmp_path):
     use = subprocess.run([str(python), "-c", INSTALLED_USE], capture_output=True, text=True, cwd=work)
     assert use.returncode == 0, use.stderr
     assert int(use.stdout.split()[-1]) == 31  # a hub and three modules of ten bodies
-    cli = subprocess.run([str(venv / "bin" / "m2oe"), "compose", "arm", "arm", "-o", "dragon.usda"],
-                         capture_output=True, text=True, cwd=work)  # fmt: skip
+    cli = subprocess.run(
+        [str(venv / "bin" / "m2oe"), "compose", "arm", "arm", "-o", "dragon.usda"],
+        capture_output=True,
+        text=True,
+        cwd=work,
+    )
     assert cli.returncode == 0 and (work / "dragon.usda").is_file(), cli.stderr

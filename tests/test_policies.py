@@ -145,7 +145,10 @@ def test_a_registered_kind_builds_and_declares_its_capabilities(monkeypatch):
     from m2oe.core.learn.policies.transformer import TransformerActor
 
     assert {k: (s.has_gates, s.fixed_module_count, s.exportable) for k, s in POLICIES.items()} == {
-        "m2oe": (True, False, True), "jointmlp": (False, True, True), "transformer": (False, False, True)}
+        "m2oe": (True, False, True),
+        "jointmlp": (False, True, True),
+        "transformer": (False, False, True),
+    }
     monkeypatch.setitem(POLICIES, "tiny", PolicySpec("tiny", actor=TransformerActor, critic=AttentionCritic))
     policy = build_actor_critic(PolicyConfig(kind="tiny", transformer_layers=1), max_modules=3)
     assert policy.kind == "tiny" and not policy_spec("tiny").has_gates

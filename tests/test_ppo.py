@@ -78,10 +78,17 @@ def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
     ppo = PPO(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1), PPOConfig(clip_param=0.2))
     zeros = torch.zeros(2)
     batch = Batch(
-        tokens=torch.zeros(2, 1, 33), general=torch.zeros(2, 12), mask=torch.ones(2, 1, dtype=torch.bool),
-        critic=None, actions=torch.zeros(2, 1, 9), log_prob=zeros, mean=torch.zeros(2, 1, 9), value=zeros,
-        returns=zeros, advantages=torch.tensor([1.0, 1.0]),
-    )  # fmt: skip
+        tokens=torch.zeros(2, 1, 33),
+        general=torch.zeros(2, 12),
+        mask=torch.ones(2, 1, dtype=torch.bool),
+        critic=None,
+        actions=torch.zeros(2, 1, 9),
+        log_prob=zeros,
+        mean=torch.zeros(2, 1, 9),
+        value=zeros,
+        returns=zeros,
+        advantages=torch.tensor([1.0, 1.0]),
+    )
     new_log_prob = torch.log(torch.tensor([1.5, 1.1])).requires_grad_()  # ratios 1.5 (clipped), 1.1
     ev = PolicyEvaluation(new_log_prob, torch.zeros(2), zeros, torch.zeros(2, 1, 9), None)
     ppo.losses(batch, ev)["surrogate"].backward()

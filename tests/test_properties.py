@@ -18,13 +18,21 @@ from m2oe.morph import compose, morphology_from_string
 from m2oe.morph.compose import TOPOLOGIES
 
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-anything = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12), st.floats(allow_nan=True),
-                     st.text(max_size=8), st.lists(st.floats(-5, 5), max_size=4))  # fmt: skip
+anything = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**12), 10**12),
+    st.floats(allow_nan=True),
+    st.text(max_size=8),
+    st.lists(st.floats(-5, 5), max_size=4),
+)
 
 
 @FAST
-@given(names=st.lists(st.sampled_from(["arm", "arm", "leg", "", "ARM"]), max_size=10),
-       topology=st.one_of(st.none(), st.sampled_from([*TOPOLOGIES, "ring"])))  # fmt: skip
+@given(
+    names=st.lists(st.sampled_from(["arm", "arm", "leg", "", "ARM"]), max_size=10),
+    topology=st.one_of(st.none(), st.sampled_from([*TOPOLOGIES, "ring"])),
+)
 def test_compose_builds_what_it_documents_or_refuses(names, topology):
     try:
         m = compose(names, topology)
@@ -83,15 +91,50 @@ def test_task_config_accepts_or_refuses_with_a_value_error(data):
     assert TaskConfig(**dataclasses.asdict(cfg)) == cfg
 
 
-OPTIONS = ["--envs", "--iterations", "--device", "--backend", "--out", "--seed", "--save-every", "--policy", "--morphs",
-           "--keep-checkpoints", "--max-minutes", "--resume", "--force", "--steps", "--terrain"]  # fmt: skip
-VALUES = st.one_of(st.integers(-5, 10**10).map(str), st.sampled_from(["cpu", "cuda:7", "tpu", "newton", "nope", "",
-                   "m2oe", "minimal", "arm,arm", "flat", "/nonexistent/x", "nan", "-1"]))  # fmt: skip
+OPTIONS = [
+    "--envs",
+    "--iterations",
+    "--device",
+    "--backend",
+    "--out",
+    "--seed",
+    "--save-every",
+    "--policy",
+    "--morphs",
+    "--keep-checkpoints",
+    "--max-minutes",
+    "--resume",
+    "--force",
+    "--steps",
+    "--terrain",
+]
+VALUES = st.one_of(
+    st.integers(-5, 10**10).map(str),
+    st.sampled_from(
+        [
+            "cpu",
+            "cuda:7",
+            "tpu",
+            "newton",
+            "nope",
+            "",
+            "m2oe",
+            "minimal",
+            "arm,arm",
+            "flat",
+            "/nonexistent/x",
+            "nan",
+            "-1",
+        ]
+    ),
+)
 
 
 @FAST
-@given(command=st.sampled_from(["train", "eval", "report", "play", "compose", "backends"]),
-       tokens=st.lists(st.one_of(st.sampled_from(OPTIONS), VALUES), max_size=8))  # fmt: skip
+@given(
+    command=st.sampled_from(["train", "eval", "report", "play", "compose", "backends"]),
+    tokens=st.lists(st.one_of(st.sampled_from(OPTIONS), VALUES), max_size=8),
+)
 def test_the_parser_and_the_checks_accept_or_refuse_in_one_line(command, tokens, capsys):
     argv = [command, *(["x.pt"] if command in ("eval", "play") else ["r"] if command == "report" else []), *tokens]
     try:

@@ -20,8 +20,11 @@ from m2oe.cli import build_parser, main
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
 USING_IT = README.split("## Using it", 1)[1].split("\n## ", 1)[0]
 PYTHON_BLOCK = re.search(r"```python\n(.*?)```", USING_IT, re.S).group(1)
-COMMANDS = [line.split("  #")[0].strip() for line in re.search(r"```bash\n(.*?)```", USING_IT, re.S).group(1)
-            .splitlines() if line.startswith("m2oe ")]  # fmt: skip
+COMMANDS = [
+    line.split("  #")[0].strip()
+    for line in re.search(r"```bash\n(.*?)```", USING_IT, re.S).group(1).splitlines()
+    if line.startswith("m2oe ")
+]
 RUN_AS_WRITTEN = ("m2oe compose", "m2oe backends")
 
 
@@ -62,4 +65,11 @@ def test_every_other_command_parses_with_todays_options(command):
 
 def test_the_block_has_the_commands_it_promises():
     assert len(COMMANDS) >= 10 and {c.split()[1] for c in COMMANDS} >= {
-        "compose", "backends", "train", "eval", "report", "play", "calibrate"}
+        "compose",
+        "backends",
+        "train",
+        "eval",
+        "report",
+        "play",
+        "calibrate",
+    }

@@ -127,7 +127,11 @@ def test_a_damaged_latest_checkpoint_is_named_and_resumed_past_only_on_request(
 
 
 def test_a_broken_config_json_is_one_line(tmp_path, capsys):
-    for text, expected in (("[1, 2]", "holds a list"), ("{", "not valid JSON"), ('{"policy": 3}', "lacks the sections")):
+    for text, expected in (
+        ("[1, 2]", "holds a list"),
+        ("{", "not valid JSON"),
+        ('{"policy": 3}', "lacks the sections"),
+    ):
         (tmp_path / "config.json").write_text(text)
         assert train("--resume", str(tmp_path), "--device", "cpu") == 2
         assert expected in one_error_line(capsys)
@@ -167,8 +171,11 @@ def test_kill_9_during_a_checkpoint_write_then_resume(tmp_path, small_env, capsy
     run = tmp_path / "run"
     script = tmp_path / "crash.py"
     script.write_text(CRASHING_TRAIN.format(tests=str(TESTS)))
-    proc = subprocess.Popen([sys.executable, str(script), "train", *SMALL, "--iterations", "5", "--out", str(run)],
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, str(script), "train", *SMALL, "--iterations", "5", "--out", str(run)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         for line in proc.stdout:
@@ -259,8 +266,13 @@ def test_a_plugin_calling_sys_exit_on_import_is_a_load_error(plugins):
 
 def test_backends_listing_survives_hanging_exiting_and_crashing_plugins(plugins, monkeypatch, capsys):
     real_registrations = registry.registrations  # only our plugins are probed, not the real backends
-    monkeypatch.setattr(registry, "registrations", lambda: registry.Registrations(
-        {n: ep for n, ep in real_registrations().entry_points.items() if n.startswith("t_")}, {}, []))
+    monkeypatch.setattr(
+        registry,
+        "registrations",
+        lambda: registry.Registrations(
+            {n: ep for n, ep in real_registrations().entry_points.items() if n.startswith("t_")}, {}, []
+        ),
+    )
     plugins("t_fake", "m2oe_test_fake", GOOD_PLUGIN)
     plugins("t_hang", "m2oe_test_hang", "import time\ntime.sleep(600)\n")
     plugins("t_exit", "m2oe_test_exit", "import os\nos._exit(7)\n")

@@ -56,8 +56,11 @@ class ReachTargetsEnv:
         self.mask = torch.arange(3, device=d).unsqueeze(0) < (self.morph_ids + 1).unsqueeze(1)
         self.episode_length = episode_length
         self.generator = torch.Generator(device=d).manual_seed(seed)
-        self.x, self.target, self.last_action = (torch.zeros(e, 3, device=d), torch.zeros(e, 3, device=d),
-                                                 torch.zeros(e, 3, 9, device=d))  # fmt: skip
+        self.x, self.target, self.last_action = (
+            torch.zeros(e, 3, device=d),
+            torch.zeros(e, 3, device=d),
+            torch.zeros(e, 3, 9, device=d),
+        )
         self.t = torch.zeros(e, dtype=torch.long, device=d)
         self.sums = torch.zeros(e, 4, device=d)  # return, |error|, |mean action|, effort
 
@@ -121,10 +124,21 @@ class ReachTargetsEnv:
 
 def small_policy(kind: str) -> PolicyConfig:
     return PolicyConfig(
-        kind=kind, expert_hidden=(32,), gate_dim=16, gate_heads=2, gate_ff_dim=32, transformer_dim=16,
-        transformer_layers=1, transformer_heads=2, transformer_ff_dim=32, mlp_hidden=(64,), critic_dim=16,
-        critic_heads=2, critic_ff_dim=32, critic_hidden=(64,),
-    )  # fmt: skip
+        kind=kind,
+        expert_hidden=(32,),
+        gate_dim=16,
+        gate_heads=2,
+        gate_ff_dim=32,
+        transformer_dim=16,
+        transformer_layers=1,
+        transformer_heads=2,
+        transformer_ff_dim=32,
+        mlp_hidden=(64,),
+        critic_dim=16,
+        critic_heads=2,
+        critic_ff_dim=32,
+        critic_hidden=(64,),
+    )
 
 
 def make_runner(
@@ -143,7 +157,9 @@ def evaluation_returns(runner: Runner) -> torch.Tensor:
     with torch.no_grad():
         for _ in range(env.episode_length):
             normalized = runner.normalizer(obs)
-            obs, reward, _, _ = env.step(runner.policy.actor(normalized.tokens, normalized.general, normalized.mask).mean)
+            obs, reward, _, _ = env.step(
+                runner.policy.actor(normalized.tokens, normalized.general, normalized.mask).mean
+            )
             total += reward
     return torch.stack([total[env.morph_ids == i].mean() for i in range(3)])
 
@@ -284,10 +300,14 @@ def _rank_main(rank: int, world_size: int, store: str, out: str) -> None:
         runner.learn(2)
         runner.save(Path(out) / "model_000002.pt")  # collective: gathers every rank's RNG and env state
         torch.save(
-            {"params": runner.policy.state_dict(), "normalizer": runner.normalizer.state_dict(),
-             "lr": runner.ppo.learning_rate, "tokens": runner.obs.tokens},
+            {
+                "params": runner.policy.state_dict(),
+                "normalizer": runner.normalizer.state_dict(),
+                "lr": runner.ppo.learning_rate,
+                "tokens": runner.obs.tokens,
+            },
             Path(out) / f"rank{rank}.pt",
-        )  # fmt: skip
+        )
     finally:
         dist.destroy_process_group()
 

@@ -21,8 +21,13 @@ from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.morph.arm import ARM as ARM_SPEC
 
 N = 2  # envs per morphology
-DETERMINISTIC = ResetsConfig(yaw_range=(0.0, 0.0), joint_pos_noise=0.0, random_initial_episode_length=False,
-                             root_lin_vel_noise=(0.0,) * 3, root_ang_vel_noise=(0.0,) * 3)
+DETERMINISTIC = ResetsConfig(
+    yaw_range=(0.0, 0.0),
+    joint_pos_noise=0.0,
+    random_initial_episode_length=False,
+    root_lin_vel_noise=(0.0,) * 3,
+    root_ang_vel_noise=(0.0,) * 3,
+)
 
 
 @pytest.fixture(scope="module")
@@ -153,8 +158,11 @@ def test_a_non_finite_world_is_reset_and_counted_without_poisoning_the_batch(sce
 
 def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
     """Standing still under a standing command: the episode sums show the state terms at their best."""
-    cfg = TaskConfig(commands=CommandsConfig(rel_standing_envs=1.0),
-                     terminations=TerminationsConfig(episode_length_s=0.2), resets=DETERMINISTIC)  # fmt: skip
+    cfg = TaskConfig(
+        commands=CommandsConfig(rel_standing_envs=1.0),
+        terminations=TerminationsConfig(episode_length_s=0.2),
+        resets=DETERMINISTIC,
+    )
     env = MultiMorphEnv(scene, cfg)
     env.reset()
     total = torch.zeros(env.num_envs)
@@ -239,6 +247,7 @@ def spy_targets(scene, monkeypatch) -> dict[str, torch.Tensor]:
     """The targets each group receives, by morphology name."""
     received: dict[str, torch.Tensor] = {}
     for g in scene.groups:
+
         def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
             received[name] = targets.clone()
             send(targets)

@@ -36,21 +36,32 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
     mask = torch.arange(M).expand(E, M) < torch.tensor(modules[:E]).unsqueeze(1)
     default_q = torch.linspace(-0.5, 0.5, 9).expand(E, M, 9) * mask.unsqueeze(-1)
     fields = dict(
-        joint_pos=default_q.clone(), joint_vel=torch.zeros(E, M, 9), joint_torque=torch.zeros(E, M, 9),
-        module_base_pos_b=torch.zeros(E, M, 3), ee_pos_b=torch.zeros(E, M, 3),
+        joint_pos=default_q.clone(),
+        joint_vel=torch.zeros(E, M, 9),
+        joint_torque=torch.zeros(E, M, 9),
+        module_base_pos_b=torch.zeros(E, M, 3),
+        ee_pos_b=torch.zeros(E, M, 3),
         root_pos_w=torch.tensor([0.0, 0.0, 0.5]).expand(E, 3).clone(),
         root_quat_w=torch.tensor([0.0, 0, 0, 1]).expand(E, 4),
-        root_lin_vel_b=torch.zeros(E, 3), root_ang_vel_b=torch.zeros(E, 3),
+        root_lin_vel_b=torch.zeros(E, 3),
+        root_ang_vel_b=torch.zeros(E, 3),
         projected_gravity_b=torch.tensor([0.0, 0.0, -1.0]).expand(E, 3).clone(),
-        undesired_contact_force=torch.zeros(E, 5), nonfinite=torch.zeros(E, dtype=torch.bool),
+        undesired_contact_force=torch.zeros(E, 5),
+        nonfinite=torch.zeros(E, dtype=torch.bool),
     )
     fields.update(robot)
     entry = torch.zeros(E, M, 9, dtype=torch.bool)
     entry[..., 0] = True  # every module hangs off the root through arm_joint1
     base = torch.zeros(E, fields["undesired_contact_force"].shape[1], dtype=torch.bool)
     base[:, 0] = True  # the first undesired-contact body is the base
-    morph = MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=torch.full((E,), 0.5),
-                            wheel_radius=0.25 * mask.float(), entry_joint=entry, base_contact=base)
+    morph = MorphologyBatch(
+        mask=mask,
+        default_joint_pos=default_q,
+        default_root_height=torch.full((E,), 0.5),
+        wheel_radius=0.25 * mask.float(),
+        entry_joint=entry,
+        base_contact=base,
+    )
     zeros = torch.zeros(E, M, 9)
     return TaskState(RobotState(**fields), morph, torch.zeros(E, 3), zeros.clone(), zeros.clone(), zeros.clone(), 0.02)
 
@@ -73,7 +84,7 @@ def test_lin_vel_tracking_is_one_at_the_command_and_falls_monotonically_with_err
     r = rw.track_lin_vel_xy(s, CFG)
     assert r[0] == pytest.approx(1.0)
     assert strictly_decreasing(r)
-    torch.testing.assert_close(r, torch.exp(-errors**2 / CFG.lin_vel_sigma**2))
+    torch.testing.assert_close(r, torch.exp(-(errors**2) / CFG.lin_vel_sigma**2))
     s.robot.root_lin_vel_b[:, 0], s.robot.root_lin_vel_b[:, 1] = 0.8, -0.2 - errors  # same errors along y
     torch.testing.assert_close(rw.track_lin_vel_xy(s, CFG), r)
     s.robot.root_lin_vel_b[:, 2] = 5.0  # vertical velocity is not tracked
@@ -98,7 +109,7 @@ def test_initial_pose_is_one_at_the_standing_pose_and_ignores_wheels_and_padding
     s.robot.joint_pos[:, 0, :7] += offsets.unsqueeze(-1) * signs
     r = rw.initial_pose(s, CFG)
     assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
-    torch.testing.assert_close(r, torch.exp(-(offsets / 0.25) ** 2))
+    torch.testing.assert_close(r, torch.exp(-((offsets / 0.25) ** 2)))
     s.robot.joint_pos[:, 0, 7:] += 100.0  # wheels turn freely
     s.robot.joint_pos[:, 1:] = 7.0  # padding holds garbage
     torch.testing.assert_close(rw.initial_pose(s, CFG), r)
@@ -113,7 +124,7 @@ def test_initial_pose_leaves_each_modules_entry_joint_free_unless_configured() -
     s.robot.joint_pos[1, 1, 0] -= 0.5
     torch.testing.assert_close(rw.initial_pose(s, CFG), torch.ones(2))
     strict = rw.initial_pose(s, RewardsConfig(pose_frees_entry_joint=False))
-    torch.testing.assert_close(strict, torch.full((2,), math.exp(-((1.0 / 14) / 0.25) ** 2)))
+    torch.testing.assert_close(strict, torch.full((2,), math.exp(-(((1.0 / 14) / 0.25) ** 2))))
 
 
 def test_wheel_rolling_is_zero_when_rim_speed_matches_the_commanded_speed() -> None:
@@ -330,7 +341,10 @@ def test_commands_are_resampled_when_their_timer_runs_out() -> None:
 
 def test_a_fixed_command_fixes_every_env() -> None:
     cfg = CommandsConfig(fixed_command=FixedCommand(0.8))
-    assert cfg.fixed_command == (0.8, 0.0, 0.0) and CommandsConfig(fixed_command=[0.8, 0, 0]).fixed_command == cfg.fixed_command
+    assert (
+        cfg.fixed_command == (0.8, 0.0, 0.0)
+        and CommandsConfig(fixed_command=[0.8, 0, 0]).fixed_command == cfg.fixed_command
+    )
     c = VelocityCommand(5, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
     c.resample(torch.arange(5))
     c.update(0.02, torch.zeros(5))
@@ -372,8 +386,12 @@ def test_quaternion_helpers_compose_yaws() -> None:
 # --- actions ----------------------------------------------------------------------------------------
 def test_drive_targets_scale_actions_and_stay_within_the_drive_limits() -> None:
     E, M = 2, 1
-    limits = DriveLimits(arm_lower=torch.full((E, M, 7), -0.5), arm_upper=torch.full((E, M, 7), 0.5),
-                         arm_velocity=torch.full((E, M, 7), 1.0), wheel_velocity=torch.full((E, M, 2), 5.0))
+    limits = DriveLimits(
+        arm_lower=torch.full((E, M, 7), -0.5),
+        arm_upper=torch.full((E, M, 7), 0.5),
+        arm_velocity=torch.full((E, M, 7), 1.0),
+        wheel_velocity=torch.full((E, M, 2), 5.0),
+    )
     default = torch.zeros(E, M, 9)
     default[1, :, :7] = 0.45
     action = torch.tensor([0.1, -0.1, 0.5, 1.0, 20.0, -20.0, 0.0, 0.3, -2.0]).expand(E, M, 9)

@@ -14,7 +14,17 @@ from m2oe.backends.base import (
 from m2oe.backends.registry import BackendLoadError, BackendNotFoundError, available, load
 
 __all__ = [
-    "EARTH_GRAVITY", "LUNAR_GRAVITY", "Backend", "BackendLoadError", "BackendNotFoundError", "PhysicsRandomization",
-    "RobotGroup", "Scene", "SceneSpec", "TerrainSpec",
-    "available", "load", "parse_gravity",
+    "EARTH_GRAVITY",
+    "LUNAR_GRAVITY",
+    "Backend",
+    "BackendLoadError",
+    "BackendNotFoundError",
+    "PhysicsRandomization",
+    "RobotGroup",
+    "Scene",
+    "SceneSpec",
+    "TerrainSpec",
+    "available",
+    "load",
+    "parse_gravity",
 ]

@@ -139,12 +139,17 @@ class PhysicsRandomization:
         for name in ("wheel_friction", "base_mass_scale"):
             value = getattr(self, name)
             value = tuple(value) if isinstance(value, list) else value
-            ok = (isinstance(value, tuple) and len(value) == 2
-                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-                  and 0 < value[0] <= value[1])  # fmt: skip
+            ok = (
+                isinstance(value, tuple)
+                and len(value) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+                and 0 < value[0] <= value[1]
+            )
             if not ok:
-                raise ValueError(f"PhysicsRandomization.{name} = {value!r} is invalid; expected a (low, high) "
-                                 "pair of finite numbers with 0 < low <= high")  # fmt: skip
+                raise ValueError(
+                    f"PhysicsRandomization.{name} = {value!r} is invalid; expected a (low, high) "
+                    "pair of finite numbers with 0 < low <= high"
+                )
             setattr(self, name, (float(value[0]), float(value[1])))
 
 

@@ -80,8 +80,10 @@ def registrations() -> Registrations:
         if builtin:
             found[name] = builtin[0]
             others = sorted(v for v in eps if v != builtin[0].value)
-            warnings.append(f"backend name {name!r} is also registered by {others}; "
-                            f"the built-in {builtin[0].value!r} is used (uninstall or rename the other)")  # fmt: skip
+            warnings.append(
+                f"backend name {name!r} is also registered by {others}; "
+                f"the built-in {builtin[0].value!r} is used (uninstall or rename the other)"
+            )
         else:
             refused[name] = f"backend name {name!r} is registered twice, by {sorted(eps)}; uninstall one of them"
     return Registrations(found, refused, warnings)
@@ -100,7 +102,9 @@ def load_entry_point(ep: metadata.EntryPoint) -> type[Backend]:
     except KeyboardInterrupt:
         raise
     except BaseException as exc:  # SystemExit too: a plugin's import must not end our process
-        raise BackendLoadError(f"backend {ep.name!r} ({ep.value}) failed to import: {type(exc).__name__}: {exc}") from exc
+        raise BackendLoadError(
+            f"backend {ep.name!r} ({ep.value}) failed to import: {type(exc).__name__}: {exc}"
+        ) from exc
     if not (isinstance(cls, type) and issubclass(cls, Backend)):
         raise BackendLoadError(f"backend {ep.name!r} points at {ep.value}, which is {cls!r}, not a Backend subclass")
     return cls
@@ -160,9 +164,13 @@ def _start_probe(name: str, ep: metadata.EntryPoint) -> _Probe:
     out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
     proc = subprocess.Popen(
         [sys.executable, "-m", "m2oe.backends.probe", ep.name, ep.value],
-        stdin=subprocess.DEVNULL, stdout=out, stderr=err, text=True, env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=out,
+        stderr=err,
+        text=True,
+        env=env,
         start_new_session=True,  # a hung probe is killed with whatever it started
-    )  # fmt: skip
+    )
     return _Probe(name, proc, out, err)
 
 
@@ -174,7 +182,7 @@ def _result(probe: _Probe, timeout: float) -> BackendInfo:
         return BackendInfo(name, error=f"did not finish loading within {timeout:g} s (its import hangs?); skipped")
     probe.out.seek(0)
     probe.err.seek(0)
-    answers = [line[len(PROBE_MARKER):] for line in probe.out.read().splitlines() if line.startswith(PROBE_MARKER)]
+    answers = [line[len(PROBE_MARKER) :] for line in probe.out.read().splitlines() if line.startswith(PROBE_MARKER)]
     if answers:
         answer = json.loads(answers[-1])
         if answer.get("error") is not None:

@@ -16,8 +16,13 @@ from m2oe.backends.registry import PROBE_TIMEOUT_S, describe, registrations
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("backends", help="list installed simulation backends")
-    parser.add_argument("--timeout", type=float, default=PROBE_TIMEOUT_S, metavar="S",
-                        help=f"seconds to wait for the backends to load (default: {PROBE_TIMEOUT_S:g})")  # fmt: skip
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=PROBE_TIMEOUT_S,
+        metavar="S",
+        help=f"seconds to wait for the backends to load (default: {PROBE_TIMEOUT_S:g})",
+    )
     parser.set_defaults(func=run)
 
 

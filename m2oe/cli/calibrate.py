@@ -96,8 +96,15 @@ class Recording:
 
     def __post_init__(self) -> None:
         t, m = len(self.time), self.joint_pos.shape[1] if self.joint_pos.ndim == 3 else -1
-        shapes = {"time": (t,), "root_pos": (t, 3), "root_quat": (t, 4), "joint_pos": (t, m, JOINTS_PER_MODULE),
-                  "actions": (t - 1, m, JOINTS_PER_MODULE), "root_vel0": (6,), "joint_vel0": (m, JOINTS_PER_MODULE)}
+        shapes = {
+            "time": (t,),
+            "root_pos": (t, 3),
+            "root_quat": (t, 4),
+            "joint_pos": (t, m, JOINTS_PER_MODULE),
+            "actions": (t - 1, m, JOINTS_PER_MODULE),
+            "root_vel0": (6,),
+            "joint_vel0": (m, JOINTS_PER_MODULE),
+        }
         for name, shape in shapes.items():
             value = getattr(self, name)
             if value.shape != shape or m < 1:
@@ -106,11 +113,15 @@ class Recording:
                 raise ValueError(f"{name} holds non-finite values; expected finite numbers")
         steps = np.diff(self.time)
         if t < 2 or steps.min() <= 0 or np.ptp(steps) > 1e-3 * steps.mean():
-            raise ValueError("time must hold at least 2 strictly increasing, evenly spaced samples (s); "
-                             f"got {t} samples with steps {steps.min() if t > 1 else None}..{steps.max() if t > 1 else None}")
+            raise ValueError(
+                "time must hold at least 2 strictly increasing, evenly spaced samples (s); "
+                f"got {t} samples with steps {steps.min() if t > 1 else None}..{steps.max() if t > 1 else None}"
+            )
         norms = np.linalg.norm(self.root_quat, axis=1)
         if np.abs(norms - 1).max() > 1e-3:
-            raise ValueError(f"root_quat must hold unit quaternions (x, y, z, w); norms range {norms.min():.4g}..{norms.max():.4g}")
+            raise ValueError(
+                f"root_quat must hold unit quaternions (x, y, z, w); norms range {norms.min():.4g}..{norms.max():.4g}"
+            )
         if not (math.isfinite(self.gravity) and self.gravity > 0):
             raise ValueError(f"gravity {self.gravity!r} is invalid; expected m/s² > 0 along −z")
         if (self.truth is None) != (self.body is None):
@@ -122,12 +133,17 @@ class Recording:
         return float(self.time[1] - self.time[0])
 
     def save(self, path: Path) -> None:
-        arrays = {k: getattr(self, k) for k in ("time", "root_pos", "root_quat", "joint_pos", "actions",
-                                                "root_vel0", "joint_vel0")}  # fmt: skip
+        arrays = {
+            k: getattr(self, k)
+            for k in ("time", "root_pos", "root_quat", "joint_pos", "actions", "root_vel0", "joint_vel0")
+        }
         extra: dict = {"gravity": self.gravity}
         if self.truth is not None:
-            extra |= {"body": self.body, "true_wheel_friction": self.truth.wheel_friction,
-                      "true_body_mass": self.truth.body_mass}  # fmt: skip
+            extra |= {
+                "body": self.body,
+                "true_wheel_friction": self.truth.wheel_friction,
+                "true_body_mass": self.truth.body_mass,
+            }
         with path.open("wb") as f:  # np.savez would append .npz to a path without it
             np.savez(f, **arrays, morphology=self.morphology, **extra)
 
@@ -141,8 +157,10 @@ class Recording:
         required = ("time", "root_pos", "root_quat", "joint_pos", "actions", "morphology")
         missing = [k for k in required if k not in data]
         if missing:
-            raise ValueError(f"--trajectory {str(path)!r} lacks the arrays {missing}; expected {list(required)} "
-                             "(see `m2oe calibrate --help`)")  # fmt: skip
+            raise ValueError(
+                f"--trajectory {str(path)!r} lacks the arrays {missing}; expected {list(required)} "
+                "(see `m2oe calibrate --help`)"
+            )
         joint_pos = data["joint_pos"].astype(np.float64)
         modules = joint_pos.shape[1] if joint_pos.ndim == 3 else 1
         truth = None
@@ -150,14 +168,18 @@ class Recording:
             truth = Physical(float(data.get("true_wheel_friction", np.nan)), float(data.get("true_body_mass", np.nan)))
         try:
             return cls(
-                time=data["time"].astype(np.float64), root_pos=data["root_pos"].astype(np.float64),
-                root_quat=data["root_quat"].astype(np.float64), joint_pos=joint_pos,
-                actions=data["actions"].astype(np.float64), morphology=str(data["morphology"]),
+                time=data["time"].astype(np.float64),
+                root_pos=data["root_pos"].astype(np.float64),
+                root_quat=data["root_quat"].astype(np.float64),
+                joint_pos=joint_pos,
+                actions=data["actions"].astype(np.float64),
+                morphology=str(data["morphology"]),
                 root_vel0=data.get("root_vel0", np.zeros(6)).astype(np.float64),
                 joint_vel0=data.get("joint_vel0", np.zeros((modules, JOINTS_PER_MODULE))).astype(np.float64),
                 gravity=float(data.get("gravity", LUNAR_GRAVITY)),
-                body=str(data["body"]) if "body" in data else None, truth=truth,
-            )  # fmt: skip
+                body=str(data["body"]) if "body" in data else None,
+                truth=truth,
+            )
         except ValueError as exc:
             raise ValueError(f"--trajectory {str(path)!r}: {exc}") from exc
 
@@ -202,8 +224,13 @@ def rollout_for(recording: Recording) -> DiffRollout:
     from m2oe.backends.newton.diff import DiffRollout
 
     substeps = math.ceil(recording.control_dt / MAX_PHYSICS_DT - 1e-9)
-    return DiffRollout(morphology_from_string(recording.morphology), dt=recording.control_dt / substeps,
-                       substeps=substeps, horizon=len(recording.time) - 1, gravity=recording.gravity)
+    return DiffRollout(
+        morphology_from_string(recording.morphology),
+        dt=recording.control_dt / substeps,
+        substeps=substeps,
+        horizon=len(recording.time) - 1,
+        gravity=recording.gravity,
+    )
 
 
 def excitation(sim: DiffRollout, wheel_speed: float = 12.0, swing: float = 0.3) -> torch.Tensor:
@@ -227,10 +254,12 @@ def settle(sim: DiffRollout, rollouts: int = 2) -> tuple[torch.Tensor, torch.Ten
     return q, qd
 
 
-def _parameters(sim: DiffRollout, body_index: int, friction: torch.Tensor, mass: torch.Tensor) -> dict[str, torch.Tensor]:
+def _parameters(
+    sim: DiffRollout, body_index: int, friction: torch.Tensor, mass: torch.Tensor
+) -> dict[str, torch.Tensor]:
     defaults = sim.default_parameters()
     stage = defaults["body_mass"]
-    masses = torch.cat([stage[:body_index], mass.reshape(1), stage[body_index + 1:]])  # keeps mass on the graph
+    masses = torch.cat([stage[:body_index], mass.reshape(1), stage[body_index + 1 :]])  # keeps mass on the graph
     return {"wheel_friction": friction.expand_as(defaults["wheel_friction"]), "body_mass": masses}
 
 
@@ -248,23 +277,40 @@ def record(sim: DiffRollout, truth: Physical, body: str, morphology: str) -> Rec
     q0, qd0 = settle(sim)
     actions = excitation(sim)
     with torch.no_grad():
-        q = sim(actions, q0, qd0, **_parameters(sim, index, torch.tensor(truth.wheel_friction),
-                                                torch.tensor(truth.body_mass))).joint_q.double().numpy()  # fmt: skip
+        q = (
+            sim(
+                actions,
+                q0,
+                qd0,
+                **_parameters(sim, index, torch.tensor(truth.wheel_friction), torch.tensor(truth.body_mass)),
+            )
+            .joint_q.double()
+            .numpy()
+        )
     root, joints = sim.root_coords, sim.joint_coords
     return Recording(
-        time=np.arange(sim.horizon + 1) * sim.dt * sim.substeps, root_pos=q[:, root[:3]], root_quat=q[:, root[3:]],
-        joint_pos=q[:, joints], actions=actions.double().numpy(), morphology=morphology,
-        root_vel0=qd0.double().numpy()[sim.root_dofs], joint_vel0=qd0.double().numpy()[sim.joint_dofs],
-        gravity=round(float(-sim.model.gravity.numpy().reshape(-1)[2]), 6), body=body, truth=truth,
-    )  # fmt: skip
+        time=np.arange(sim.horizon + 1) * sim.dt * sim.substeps,
+        root_pos=q[:, root[:3]],
+        root_quat=q[:, root[3:]],
+        joint_pos=q[:, joints],
+        actions=actions.double().numpy(),
+        morphology=morphology,
+        root_vel0=qd0.double().numpy()[sim.root_dofs],
+        joint_vel0=qd0.double().numpy()[sim.joint_dofs],
+        gravity=round(float(-sim.model.gravity.numpy().reshape(-1)[2]), 6),
+        body=body,
+        truth=truth,
+    )
 
 
 def trajectory_error(sim: DiffRollout, joint_q: torch.Tensor, recording: Recording) -> torch.Tensor:
     """Mean over the samples after the first of the squared root position error (m²) plus, as a
     rim distance (``ANGLE_LENGTH`` m per rad), the root's rotation angle and every joint angle's
     error squared: a length in both, so neither part's units decide the fit."""
-    target = {k: torch.as_tensor(getattr(recording, k)[1:], dtype=joint_q.dtype)
-              for k in ("root_pos", "root_quat", "joint_pos")}  # fmt: skip
+    target = {
+        k: torch.as_tensor(getattr(recording, k)[1:], dtype=joint_q.dtype)
+        for k in ("root_pos", "root_quat", "joint_pos")
+    }
     q = joint_q[1:]
     position = (q[:, sim.root_coords[:3]] - target["root_pos"]).square().sum(-1)
     # the rotation from recorded to simulated, conj(t)·q: its vector part is sin(angle/2) along the
@@ -276,7 +322,9 @@ def trajectory_error(sim: DiffRollout, joint_q: torch.Tensor, recording: Recordi
     return (position + ANGLE_LENGTH**2 * (rotation + joints)).mean()
 
 
-def fit(sim: DiffRollout, recording: Recording, initial: Physical, body: str, evaluations: int = 20) -> CalibrationResult:
+def fit(
+    sim: DiffRollout, recording: Recording, initial: Physical, body: str, evaluations: int = 20
+) -> CalibrationResult:
     """Fit the wheel friction and ``body``'s mass to ``recording`` from ``initial`` with about
     ``evaluations`` rollouts (torch's L-BFGS checks its budget between line searches, so the last
     search may run a few more), each followed by its backward pass.  ``result.losses``/``estimates``
@@ -285,10 +333,14 @@ def fit(sim: DiffRollout, recording: Recording, initial: Physical, body: str, ev
     if not isinstance(evaluations, int) or evaluations < 1:
         raise ValueError(f"evaluations must be a positive integer, got {evaluations!r}")
     if len(recording.time) != sim.horizon + 1 or recording.joint_pos.shape[1] != sim.num_modules:
-        raise ValueError(f"the recording has {len(recording.time)} samples of {recording.joint_pos.shape[1]} modules; "
-                         f"expected {sim.horizon + 1} of {sim.num_modules} (see rollout_for)")  # fmt: skip
+        raise ValueError(
+            f"the recording has {len(recording.time)} samples of {recording.joint_pos.shape[1]} modules; "
+            f"expected {sim.horizon + 1} of {sim.num_modules} (see rollout_for)"
+        )
     q0, qd0 = sim.default_joint_q(), sim.default_joint_qd()
-    q0[sim.root_coords] = torch.as_tensor(np.concatenate([recording.root_pos[0], recording.root_quat[0]]), dtype=q0.dtype)
+    q0[sim.root_coords] = torch.as_tensor(
+        np.concatenate([recording.root_pos[0], recording.root_quat[0]]), dtype=q0.dtype
+    )
     q0[sim.joint_coords] = torch.as_tensor(recording.joint_pos[0], dtype=q0.dtype)
     qd0[sim.root_dofs] = torch.as_tensor(recording.root_vel0, dtype=qd0.dtype)
     qd0[sim.joint_dofs] = torch.as_tensor(recording.joint_vel0, dtype=qd0.dtype)
@@ -296,14 +348,23 @@ def fit(sim: DiffRollout, recording: Recording, initial: Physical, body: str, ev
     truth = recording.truth if recording.body == body else None
 
     log_params = torch.tensor(np.log(initial.as_array()), dtype=torch.float32, requires_grad=True)
-    optimizer = torch.optim.LBFGS([log_params], lr=1.0, max_iter=evaluations, max_eval=evaluations,
-                                  tolerance_grad=1e-12, tolerance_change=1e-14, line_search_fn="strong_wolfe")
+    optimizer = torch.optim.LBFGS(
+        [log_params],
+        lr=1.0,
+        max_iter=evaluations,
+        max_eval=evaluations,
+        tolerance_grad=1e-12,
+        tolerance_change=1e-14,
+        line_search_fn="strong_wolfe",
+    )
     result = CalibrationResult(truth=truth, initial=initial, body=body)
 
     def closure() -> torch.Tensor:
         optimizer.zero_grad()
         friction, mass = log_params.exp()
-        loss = trajectory_error(sim, sim(actions, q0, qd0, **_parameters(sim, index, friction, mass)).joint_q, recording)
+        loss = trajectory_error(
+            sim, sim(actions, q0, qd0, **_parameters(sim, index, friction, mass)).joint_q, recording
+        )
         result.losses.append(loss.item())
         result.estimates.append(Physical(friction.item(), mass.item()))
         scaled = loss / result.losses[0]  # the line search's tolerances assume a loss of order one
@@ -314,8 +375,9 @@ def fit(sim: DiffRollout, recording: Recording, initial: Physical, body: str, ev
     return result
 
 
-def calibrate(sim: DiffRollout, truth: Physical, initial: Physical, body: str,
-              evaluations: int = 20) -> CalibrationResult:
+def calibrate(
+    sim: DiffRollout, truth: Physical, initial: Physical, body: str, evaluations: int = 20
+) -> CalibrationResult:
     """Record with ``truth`` (:func:`record`), then :func:`fit` that recording from ``initial``."""
     return fit(sim, record(sim, truth, body, sim.morphology.name), initial, body, evaluations)
 
@@ -345,38 +407,72 @@ Example: examples/minimal_trajectory.npz, written by
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "calibrate", help="recover wheel friction and a body mass from a recorded trajectory (differentiable sim)",
+        "calibrate",
+        help="recover wheel friction and a body mass from a recorded trajectory (differentiable sim)",
         description=textwrap.fill(  # pre-wrapped: the raw formatter keeps the format table's columns
             "Recover a module's wheel friction and one body's mass from a recorded trajectory, by gradient "
             "descent through the differentiable Newton simulator. --trajectory FILE fits your own recording; "
             "without it the recording is simulated here with the --true-* parameters, so that the recovery can "
-            "be checked. The fit starts from the --init-* values.", 96),
-        epilog=FORMAT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    parser.add_argument("--trajectory", type=Path, metavar="FILE",
-                        help="a recorded trajectory to fit, in the format below (default: none: simulate one with --true-*)")
-    parser.add_argument("--morphology", default=None,
-                        help="a preset or module list (default: minimal, or the --trajectory file's)")
-    parser.add_argument("--body", default=None, help="the body whose mass is calibrated (default: module 0's wheel body)")
-    parser.add_argument("--true-friction", type=float, default=1.0,
-                        help="without --trajectory: wheel friction of the simulated recording (default: 1.0)")
-    parser.add_argument("--true-mass", type=float, default=None,
-                        help="without --trajectory: mass of --body in the simulated recording, kg "
-                             "(default: the stage's mass)")  # fmt: skip
-    parser.add_argument("--init-friction", type=float, default=0.6,
-                        help="friction coefficient the fit starts from (default: 0.6)")
-    parser.add_argument("--init-mass", type=float, default=None,
-                        help="mass the fit starts from, kg (default: 1.3 × the true mass; with --trajectory, "
-                             "the stage's mass)")  # fmt: skip
-    parser.add_argument("--horizon", type=int, default=None,
-                        help="without --trajectory: length of the simulated recording in control steps of 20 ms "
-                             "(default: 15; a --trajectory file's is its samples - 1)")  # fmt: skip
-    parser.add_argument("--evaluations", type=int, default=20,
-                        help="at most this many rollouts, each with its backward pass (default: 20)")
-    parser.add_argument("--write-trajectory", type=Path, metavar="FILE",
-                        help="without --trajectory: also write the simulated recording to FILE (.npz) in the "
-                             "--trajectory format (default: not written)")  # fmt: skip
-    parser.add_argument("--out", type=Path, default=None,
-                        help="JSON file for the result (default: printed only)")
+            "be checked. The fit starts from the --init-* values.",
+            96,
+        ),
+        epilog=FORMAT_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--trajectory",
+        type=Path,
+        metavar="FILE",
+        help="a recorded trajectory to fit, in the format below (default: none: simulate one with --true-*)",
+    )
+    parser.add_argument(
+        "--morphology", default=None, help="a preset or module list (default: minimal, or the --trajectory file's)"
+    )
+    parser.add_argument(
+        "--body", default=None, help="the body whose mass is calibrated (default: module 0's wheel body)"
+    )
+    parser.add_argument(
+        "--true-friction",
+        type=float,
+        default=1.0,
+        help="without --trajectory: wheel friction of the simulated recording (default: 1.0)",
+    )
+    parser.add_argument(
+        "--true-mass",
+        type=float,
+        default=None,
+        help="without --trajectory: mass of --body in the simulated recording, kg (default: the stage's mass)",
+    )
+    parser.add_argument(
+        "--init-friction", type=float, default=0.6, help="friction coefficient the fit starts from (default: 0.6)"
+    )
+    parser.add_argument(
+        "--init-mass",
+        type=float,
+        default=None,
+        help="mass the fit starts from, kg (default: 1.3 × the true mass; with --trajectory, the stage's mass)",
+    )
+    parser.add_argument(
+        "--horizon",
+        type=int,
+        default=None,
+        help="without --trajectory: length of the simulated recording in control steps of 20 ms "
+        "(default: 15; a --trajectory file's is its samples - 1)",
+    )
+    parser.add_argument(
+        "--evaluations",
+        type=int,
+        default=20,
+        help="at most this many rollouts, each with its backward pass (default: 20)",
+    )
+    parser.add_argument(
+        "--write-trajectory",
+        type=Path,
+        metavar="FILE",
+        help="without --trajectory: also write the simulated recording to FILE (.npz) in the "
+        "--trajectory format (default: not written)",
+    )
+    parser.add_argument("--out", type=Path, default=None, help="JSON file for the result (default: printed only)")
     parser.set_defaults(func=run)
 
 
@@ -386,13 +482,19 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
     from m2oe.backends.newton.diff import DiffRollout
 
     if args.trajectory is not None:
-        given = [f"--{k.replace('_', '-')}" for k in ("true_mass", "horizon", "write_trajectory") if getattr(args, k) is not None]
+        given = [
+            f"--{k.replace('_', '-')}"
+            for k in ("true_mass", "horizon", "write_trajectory")
+            if getattr(args, k) is not None
+        ]
         if given:
             raise ValueError(f"{given[0]} applies only without --trajectory (the file holds the recording)")
         recording = Recording.load(args.trajectory)
         if args.morphology is not None and args.morphology != recording.morphology:
-            raise ValueError(f"--morphology {args.morphology!r} differs from the --trajectory file's "
-                             f"{recording.morphology!r}; drop --morphology")  # fmt: skip
+            raise ValueError(
+                f"--morphology {args.morphology!r} differs from the --trajectory file's "
+                f"{recording.morphology!r}; drop --morphology"
+            )
         sim = rollout_for(recording)
         return sim, recording, args.body or recording.body or sim.morphology.modules[0].base_body
     morphology = args.morphology or "minimal"
@@ -416,12 +518,16 @@ def run(args: argparse.Namespace) -> int:
         init_mass = stage_mass if args.trajectory is not None else 1.3 * recording.truth.body_mass
     result = fit(sim, recording, Physical(args.init_friction, init_mass), body, evaluations=args.evaluations)
     for i, (loss, est) in enumerate(zip(result.losses, result.estimates)):
-        print(f"eval {i:3d}  trajectory error {loss:.3e} m²  wheel mu {est.wheel_friction:.4f}  mass {est.body_mass:.3f} kg")
+        print(
+            f"eval {i:3d}  trajectory error {loss:.3e} m²  wheel mu {est.wheel_friction:.4f}  mass {est.body_mass:.3f} kg"
+        )
     best = result.estimate
     print(f"estimate mu {best.wheel_friction:.4f}, mass of {body} {best.body_mass:.3f} kg")
     if result.truth is not None:
         errors = ", ".join(f"{k} {v:.1%}" for k, v in result.relative_error.items())
-        print(f"truth mu {result.truth.wheel_friction:.4f}, mass {result.truth.body_mass:.3f} kg; relative error: {errors}")
+        print(
+            f"truth mu {result.truth.wheel_friction:.4f}, mass {result.truth.body_mass:.3f} kg; relative error: {errors}"
+        )
     if args.out is not None:
         args.out.write_text(json.dumps(result.to_json(), indent=2))
         print(f"result: {args.out}")

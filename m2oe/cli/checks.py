@@ -77,7 +77,9 @@ def check_backend(option: str, name: str) -> str:
 
     names = available()
     if name not in names:
-        raise ValueError(f"{option} {name!r} is not an installed backend; expected one of {names} (see `m2oe backends`)")
+        raise ValueError(
+            f"{option} {name!r} is not an installed backend; expected one of {names} (see `m2oe backends`)"
+        )
     return name
 
 
@@ -139,7 +141,9 @@ def estimated_bytes(morphologies: Sequence[Any], num_envs: int, rollout_steps: i
         per_world += SIM_BYTES_PER_BODY * len(m.body_paths) + SIM_BYTES_PER_DOF_SQUARED * dofs * dofs
         token_floats = max_modules * (obs_dim(m) // m.num_modules)  # padded to M_max, as the batch is
         action_floats = max_modules * (m.action_dim // m.num_modules)
-        per_world += rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)  # actor + critic, action + mean
+        per_world += (
+            rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)
+        )  # actor + critic, action + mean
     return per_world * num_envs
 
 

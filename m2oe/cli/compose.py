@@ -17,18 +17,24 @@ def _run(args: argparse.Namespace) -> int:
         print("presets:")
         for name, modules in PRESET_MODULES.items():
             m = preset(name)
-            print(f"  {name:10s} {' '.join(modules):16s} {m.topology:6s} obs {obs_dim(m)}, actions {m.action_dim}, "
-                  f"{m.total_mass:.1f} kg")
+            print(
+                f"  {name:10s} {' '.join(modules):16s} {m.topology:6s} obs {obs_dim(m)}, actions {m.action_dim}, "
+                f"{m.total_mass:.1f} kg"
+            )
         print(f"topologies: {', '.join(TOPOLOGIES)}")
         return 0
     if not args.modules:
-        raise ValueError("name the modules to compose (e.g. 'm2oe compose arm arm arm -o tricycle.usda'), or use --list")
+        raise ValueError(
+            "name the modules to compose (e.g. 'm2oe compose arm arm arm -o tricycle.usda'), or use --list"
+        )
     if args.output is not None:
         check_usd_output(args.output)  # a bad -o is refused before anything is composed
     morphology = compose(args.modules, args.topology, args.name)
     out = morphology.save(f"{morphology.name}.usda" if args.output is None else args.output, flatten=args.flatten)
-    print(f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
-          f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}")
+    print(
+        f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
+        f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}"
+    )
     return 0
 
 
@@ -38,7 +44,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--topology", choices=TOPOLOGIES, help="default: 1 module single, 2 chain, 3+ star")
     p.add_argument("--name", help="morphology name (default: the preset's, or e.g. star4_arm)")
     p.add_argument("-o", "--output", help="output .usda, .usdc or .usd path (default: <name>.usda)")
-    p.add_argument("--flatten", action="store_true",
-                   help="write one self-contained stage (default: module assets stay references, by relative path)")
+    p.add_argument(
+        "--flatten",
+        action="store_true",
+        help="write one self-contained stage (default: module assets stay references, by relative path)",
+    )
     p.add_argument("--list", action="store_true", help="list module types, presets and topologies")
     p.set_defaults(func=_run)

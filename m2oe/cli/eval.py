@@ -28,27 +28,53 @@ COMPILE_NOTE = "compiling simulator kernels (first run only, ~1 min)…"
 
 def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
     """The options every sub-command that runs the protocol takes (``eval``, ``report``, ``play``)."""
-    p.add_argument("--morphs", nargs="+", metavar="MORPH",
-                   help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm,arm "
-                        "(default: the morphologies the policy was trained on)")  # fmt: skip
-    p.add_argument("--terrain", choices=("flat", "wave"), default=DEFAULTS.terrain,
-                   help="flat, or the unseen wave terrain of the zero-shot test (default: flat)")  # fmt: skip
+    p.add_argument(
+        "--morphs",
+        nargs="+",
+        metavar="MORPH",
+        help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm,arm "
+        "(default: the morphologies the policy was trained on)",
+    )
+    p.add_argument(
+        "--terrain",
+        choices=("flat", "wave"),
+        default=DEFAULTS.terrain,
+        help="flat, or the unseen wave terrain of the zero-shot test (default: flat)",
+    )
     p.add_argument("--backend", default="newton", help="simulation backend, see `m2oe backends` (default: newton)")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); on a CPU torch uses "
-                                    "one thread, which leaves the core to the simulator")  # fmt: skip
+    p.add_argument(
+        "--device",
+        help="cpu, cuda or cuda:N (default: cuda if available); on a CPU torch uses "
+        "one thread, which leaves the core to the simulator",
+    )
     p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="seed of the task's random streams (default: 0)")
-    p.add_argument("--gravity", type=gravity_argument, metavar="G",
-                   help="moon, earth or m/s² along −z (default: the gravity the checkpoint was trained under)")
-    p.add_argument("--verbose", action="store_true",
-                   help="show Warp's and Newton's own messages (banner, kernel module loads, CUDA driver warning)")
+    p.add_argument(
+        "--gravity",
+        type=gravity_argument,
+        metavar="G",
+        help="moon, earth or m/s² along −z (default: the gravity the checkpoint was trained under)",
+    )
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="show Warp's and Newton's own messages (banner, kernel module loads, CUDA driver warning)",
+    )
 
 
 def add_size_arguments(p: argparse.ArgumentParser, what: str) -> None:
     """``--envs``/``--steps`` of the protocol, whose defaults depend on the device (:func:`protocol_from`)."""
-    p.add_argument("--envs", type=int, help=f"envs per morphology of {what} (default: the paper's "
-                   f"{DEFAULTS.num_envs} on a GPU, {CPU_DEFAULTS.num_envs} on a CPU)")  # fmt: skip
-    p.add_argument("--steps", type=int, help=f"control steps of {what} (default: the paper's "
-                   f"{DEFAULTS.num_steps} on a GPU, {CPU_DEFAULTS.num_steps} on a CPU)")  # fmt: skip
+    p.add_argument(
+        "--envs",
+        type=int,
+        help=f"envs per morphology of {what} (default: the paper's "
+        f"{DEFAULTS.num_envs} on a GPU, {CPU_DEFAULTS.num_envs} on a CPU)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        help=f"control steps of {what} (default: the paper's "
+        f"{DEFAULTS.num_steps} on a GPU, {CPU_DEFAULTS.num_steps} on a CPU)",
+    )
 
 
 def prepare(args: argparse.Namespace) -> str:
@@ -84,10 +110,16 @@ def building_status(morphs: list[str] | None, protocol: EvalProtocol, device: st
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("eval", help="evaluate checkpoints with the paper's protocol (Table III)",
-                              description=__doc__.split("\n\n")[1])  # fmt: skip
-    p.add_argument("checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
-                   help="model_<iteration>.pt files, or run directories (their latest)")  # fmt: skip
+    p = subparsers.add_parser(
+        "eval", help="evaluate checkpoints with the paper's protocol (Table III)", description=__doc__.split("\n\n")[1]
+    )
+    p.add_argument(
+        "checkpoints",
+        nargs="+",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="model_<iteration>.pt files, or run directories (their latest)",
+    )
     add_protocol_arguments(p)
     add_size_arguments(p, "the test")
     p.add_argument("--out", type=Path, help="directory for the tables (default: the first checkpoint's directory)")

@@ -103,8 +103,10 @@ def _check_sections(cls: type, data: Any, path: str) -> None:
     """A sub-config may not be replaced by a plain value (its dataclass would not name the key);
     ``null`` is allowed where the field admits None (``task.randomization``)."""
     if not isinstance(data, dict):
-        raise ValueError(f"{path} is a section with the keys {[f.name for f in dataclasses.fields(cls)]}, "
-                         f"got {data!r}; set one of its keys, e.g. {path}.{dataclasses.fields(cls)[0].name}=…")  # fmt: skip
+        raise ValueError(
+            f"{path} is a section with the keys {[f.name for f in dataclasses.fields(cls)]}, "
+            f"got {data!r}; set one of its keys, e.g. {path}.{dataclasses.fields(cls)[0].name}=…"
+        )
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         options = typing.get_args(hints[f.name]) or (hints[f.name],)

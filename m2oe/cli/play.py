@@ -79,8 +79,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         env.close()
     for r in results:
-        print(f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
-              f"{r.falls} fall(s) in {r.episodes} episode(s)")  # fmt: skip
+        print(
+            f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
+            f"{r.falls} fall(s) in {r.episodes} episode(s)"
+        )
     if recording is not None:
         print(f"wrote {recording.save(args.record)} ({recording.frames} frames)")
     return 0

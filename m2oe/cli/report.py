@@ -25,8 +25,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run directories of `m2oe train`")
     p.add_argument("--out", type=Path, help="directory for the PNG files (default: the first run's directory)")
     p.add_argument("--span", type=int, default=50, help="EMA span of the learning curves (default: the paper's 50)")
-    p.add_argument("--checkpoint", type=Path,
-                   help="M2oE checkpoint for Fig. 6 and 7 (default: the first M2oE run's latest)")  # fmt: skip
+    p.add_argument(
+        "--checkpoint", type=Path, help="M2oE checkpoint for Fig. 6 and 7 (default: the first M2oE run's latest)"
+    )
     p.add_argument("--no-gates", action="store_true", help="only the learning curves (no test episodes)")
     add_protocol_arguments(p)
     add_size_arguments(p, "the test episodes")
@@ -63,8 +64,10 @@ def run(args: argparse.Namespace) -> int:
         protocol = protocol_from(args, device)
         trained = load_trained_policy(checkpoint, device)
         if not trained.spec.has_gates:  # before a scene is built for nothing
-            raise ValueError(f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
-                             "figures need an M2oE checkpoint (a policy with gates)")  # fmt: skip
+            raise ValueError(
+                f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
+                "figures need an M2oE checkpoint (a policy with gates)"
+            )
         building_status(args.morphs, protocol, device)
         env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
         try:
@@ -72,8 +75,10 @@ def run(args: argparse.Namespace) -> int:
         finally:
             env.close()
         assert record is not None  # evaluate(gates=True) returns one or raises
-        paths = {prefix: out / f"{output_stem(prefix, [str(trained.path)], record.morph_names, protocol)}.png"
-                 for prefix in ("expert_utilization", "gate_queries_tsne")}  # fmt: skip
+        paths = {
+            prefix: out / f"{output_stem(prefix, [str(trained.path)], record.morph_names, protocol)}.png"
+            for prefix in ("expert_utilization", "gate_queries_tsne")
+        }
         written.append(save_figure(expert_heatmap_figure(record), paths["expert_utilization"]))
         embedding = query_embedding(record, args.seed)
         written.append(save_figure(query_tsne_figure(record, embedding), paths["gate_queries_tsne"]))

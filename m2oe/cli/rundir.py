@@ -60,8 +60,10 @@ def check_new_run_dir(path: Path, force: bool) -> None:
     if force or not path.is_dir() or not _contents(path):
         return
     if holds_run(path):
-        raise ValueError(f"--out {str(path)!r} already holds a run; continue it with --resume {path}, or pass --force "
-                         "to move it aside and start a new run there")  # fmt: skip
+        raise ValueError(
+            f"--out {str(path)!r} already holds a run; continue it with --resume {path}, or pass --force "
+            "to move it aside and start a new run there"
+        )
     raise ValueError(f"--out {str(path)!r} is not empty; choose a new directory, or pass --force to move it aside")
 
 
@@ -88,8 +90,10 @@ def load_run_config(run_dir: Path) -> dict[str, Any]:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"--resume {str(run_dir)!r}: config.json is not valid JSON ({exc})") from exc
     if not isinstance(saved, dict):
-        raise ValueError(f"--resume {str(run_dir)!r}: config.json holds a {type(saved).__name__}, "
-                         "expected the object `m2oe train` writes")  # fmt: skip
+        raise ValueError(
+            f"--resume {str(run_dir)!r}: config.json holds a {type(saved).__name__}, "
+            "expected the object `m2oe train` writes"
+        )
     bad = [k for k in (*CONFIG_SECTIONS, "train") if not isinstance(saved.get(k, {}), dict)]
     missing = [k for k in CONFIG_SECTIONS if k not in saved]
     if bad or missing:
@@ -104,15 +108,22 @@ def resume_checkpoint(run_dir: Path, from_intact: bool, set_aside_damaged: bool 
     main rank only, so that ranks do not rename under each other)."""
     intact, damaged = newest_intact_checkpoint(run_dir)
     if intact is None and not damaged:
-        raise ValueError(f"--resume {str(run_dir)!r}: no checkpoint (model_<iteration>.pt) in the run directory; "
-                         f"it stopped before its first one: start it again with --out {run_dir} --force")  # fmt: skip
+        raise ValueError(
+            f"--resume {str(run_dir)!r}: no checkpoint (model_<iteration>.pt) in the run directory; "
+            f"it stopped before its first one: start it again with --out {run_dir} --force"
+        )
     if damaged and not from_intact:
         latest, why = damaged[0]
-        offer = (f"pass --resume-from-intact to resume from {intact.name}, the newest intact one" if intact
-                 else "no older checkpoint is intact either")  # fmt: skip
+        offer = (
+            f"pass --resume-from-intact to resume from {intact.name}, the newest intact one"
+            if intact
+            else "no older checkpoint is intact either"
+        )
         raise ValueError(f"--resume {str(run_dir)!r}: the latest checkpoint {latest.name} is damaged: {why}; {offer}")
     if intact is None:
-        raise ValueError(f"--resume {str(run_dir)!r}: every checkpoint is damaged ({damaged[-1][0].name}: {damaged[-1][1]})")
+        raise ValueError(
+            f"--resume {str(run_dir)!r}: every checkpoint is damaged ({damaged[-1][0].name}: {damaged[-1][1]})"
+        )
     for path, why in damaged if set_aside_damaged else []:
         print(f"set aside damaged checkpoint {set_aside(path).name} ({why})")
     return intact
@@ -134,8 +145,10 @@ class RunLock:
             f.seek(0)
             holder = f.read().strip() or "another process"
             f.close()
-            raise ValueError(f"run directory {str(self.path.parent)!r} is in use by another `m2oe train` "
-                             f"({holder}); wait for it to end")  # fmt: skip
+            raise ValueError(
+                f"run directory {str(self.path.parent)!r} is in use by another `m2oe train` "
+                f"({holder}); wait for it to end"
+            )
         f.seek(0)
         f.truncate()
         f.write(f"pid {os.getpid()}\n")

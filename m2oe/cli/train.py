@@ -36,8 +36,14 @@ from m2oe.core.learn.distributed import Distributed, from_environment, rank_devi
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
 # options a resumed run takes from its config.json's "train" section unless given, with their defaults
-RESUMABLE = {"policy": "m2oe", "morphs": PAPER_MORPHS, "envs": PAPER_NUM_ENVS, "backend": "newton", "seed": 0,
-             "gravity": LUNAR_GRAVITY}
+RESUMABLE = {
+    "policy": "m2oe",
+    "morphs": PAPER_MORPHS,
+    "envs": PAPER_NUM_ENVS,
+    "backend": "newton",
+    "seed": 0,
+    "gravity": LUNAR_GRAVITY,
+}
 # `m2oe train` on a CPU, with no sizes given: a short real run that ends within 10 minutes (the main
 # job).  Measured on the 2-core machine (seed 0): 16 worlds × 150 iterations took 7.5 min, and the
 # per-step rollout reward rose for all three morphologies (0.138→0.160, 0.134→0.178, 0.107→0.151,
@@ -51,43 +57,87 @@ CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 16, 150, 0.3
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="train a multi-morphology locomotion policy with PPO")
     p.add_argument("--policy", choices=POLICY_KINDS, help="policy architecture (default: m2oe)")
-    p.add_argument("--morphs", nargs="+", metavar="MORPH",
-                   help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm "
-                        "or arm,arm,arm,arm:chain (default: minimal dragon tricycle)")  # fmt: skip
-    p.add_argument("--envs", type=int, help="worlds, each holding every morphology "
-                   f"(default: the paper's {PAPER_NUM_ENVS} on a GPU, {CPU_NUM_ENVS} on a CPU)")
-    p.add_argument("--iterations", type=int, help="train until this iteration "
-                   f"(default: the paper's 10000 on a GPU, {CPU_ITERATIONS} on a CPU)")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
-                   f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)")
+    p.add_argument(
+        "--morphs",
+        nargs="+",
+        metavar="MORPH",
+        help="presets (minimal, dragon, tricycle) or module lists such as arm,arm,arm "
+        "or arm,arm,arm,arm:chain (default: minimal dragon tricycle)",
+    )
+    p.add_argument(
+        "--envs",
+        type=int,
+        help="worlds, each holding every morphology "
+        f"(default: the paper's {PAPER_NUM_ENVS} on a GPU, {CPU_NUM_ENVS} on a CPU)",
+    )
+    p.add_argument(
+        "--iterations",
+        type=int,
+        help=f"train until this iteration (default: the paper's 10000 on a GPU, {CPU_ITERATIONS} on a CPU)",
+    )
+    p.add_argument(
+        "--device",
+        help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
+        f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)",
+    )
     p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
-    p.add_argument("--gravity", type=gravity_argument, metavar="G",
-                   help=f"moon, earth or m/s² along −z (default: moon, {LUNAR_GRAVITY} m/s², as the paper's code)")
+    p.add_argument(
+        "--gravity",
+        type=gravity_argument,
+        metavar="G",
+        help=f"moon, earth or m/s² along −z (default: moon, {LUNAR_GRAVITY} m/s², as the paper's code)",
+    )
     p.add_argument("--out", type=Path, help="run directory (default: runs/<policy>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
-    p.add_argument("--resume-from-intact", action="store_true",
-                   help="with --resume: if the latest checkpoint is damaged, set it aside (*.damaged) and resume "
-                        "from the newest intact one")  # fmt: skip
-    p.add_argument("--force", action="store_true",
-                   help="with --out: move an existing run directory aside (to DIR.old-<time>, nothing is deleted) "
-                        "and start a new run there")  # fmt: skip
+    p.add_argument(
+        "--resume-from-intact",
+        action="store_true",
+        help="with --resume: if the latest checkpoint is damaged, set it aside (*.damaged) and resume "
+        "from the newest intact one",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="with --out: move an existing run directory aside (to DIR.old-<time>, nothing is deleted) "
+        "and start a new run there",
+    )
     p.add_argument("--save-every", type=int, metavar="N", help="checkpoint every N iterations (default: 50)")
-    p.add_argument("--keep-checkpoints", type=int, metavar="K",
-                   help="keep only the K newest checkpoints (default: 0, keep every one)")
-    p.add_argument("--max-minutes", type=float, metavar="M",
-                   help="stop cleanly (checkpoint and report) after the iteration that crosses M minutes of "
-                        "training; Ctrl-C and SIGTERM stop the same way (default: no limit)")  # fmt: skip
-    p.add_argument("--config", type=Path, metavar="FILE",
-                   help="a TOML (.toml) or YAML (.yaml, .yml) file of config sections (policy, ppo, runner, task) "
-                        "setting any of their fields; over the options above (default: none)")  # fmt: skip
-    p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
-                   help="set any config field by its dotted key, over --config, e.g. task.actions.arm_scale=0.1 "
-                        "ppo.entropy_coef=0.001 runner.save_interval=50 policy.gate_temperature=0.5; "
-                        "--print-config lists every key (default: none)")  # fmt: skip
-    p.add_argument("--print-config", action="store_true",
-                   help="print the resolved config (policy, ppo, runner, task) as YAML, which --config reads "
-                        "back, and exit without building a scene")  # fmt: skip
+    p.add_argument(
+        "--keep-checkpoints",
+        type=int,
+        metavar="K",
+        help="keep only the K newest checkpoints (default: 0, keep every one)",
+    )
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        metavar="M",
+        help="stop cleanly (checkpoint and report) after the iteration that crosses M minutes of "
+        "training; Ctrl-C and SIGTERM stop the same way (default: no limit)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="a TOML (.toml) or YAML (.yaml, .yml) file of config sections (policy, ppo, runner, task) "
+        "setting any of their fields; over the options above (default: none)",
+    )
+    p.add_argument(
+        "--set",
+        nargs="+",
+        action="extend",
+        metavar="KEY=VALUE",
+        help="set any config field by its dotted key, over --config, e.g. task.actions.arm_scale=0.1 "
+        "ppo.entropy_coef=0.001 runner.save_interval=50 policy.gate_temperature=0.5; "
+        "--print-config lists every key (default: none)",
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the resolved config (policy, ppo, runner, task) as YAML, which --config reads "
+        "back, and exit without building a scene",
+    )
     p.set_defaults(func=run)
 
 
@@ -100,8 +150,14 @@ def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_
     from m2oe.morph import morphology_from_string
 
     morphologies = [morphology_from_string(m) for m in morphs]
-    spec = SceneSpec(morphologies=morphologies, num_envs=num_envs, device=device, seed=task_cfg.seed, gravity=gravity,
-                     randomization=task_cfg.randomization)
+    spec = SceneSpec(
+        morphologies=morphologies,
+        num_envs=num_envs,
+        device=device,
+        seed=task_cfg.seed,
+        gravity=gravity,
+        randomization=task_cfg.randomization,
+    )
     return MultiMorphEnv(load(backend).build(spec), task_cfg)
 
 
@@ -137,8 +193,10 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     layers = [overrides.read_config_file(args.config)] if args.config is not None else []
     layers += overrides.parse_dotlist(args.set or [])
     if saved and (policy_sources := [source for source, layer in layers if "policy" in layer]):
-        raise ValueError(f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
-                         "override (other sections may change)")  # fmt: skip
+        raise ValueError(
+            f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
+            "override (other sections may change)"
+        )
     return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
 
 
@@ -147,8 +205,10 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
     ``--force``), or a new ``runs/<policy>-<time>`` (rank 0's choice, for every rank)."""
     if args.resume is not None:
         if args.out is not None and args.out.resolve() != args.resume.resolve():
-            raise ValueError(f"--out {str(args.out)!r} conflicts with --resume {str(args.resume)!r}: a resumed run "
-                             "writes into its own directory; drop --out")  # fmt: skip
+            raise ValueError(
+                f"--out {str(args.out)!r} conflicts with --resume {str(args.resume)!r}: a resumed run "
+                "writes into its own directory; drop --out"
+            )
         if args.force:
             raise ValueError("--force moves an existing --out directory aside; it does not combine with --resume")
         return args.resume
@@ -167,8 +227,10 @@ def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphs: list[st
     ckpt = load_checkpoint(checkpoint)
     check_compatible(ckpt, policy_cfg, [morphology_from_string(m).name for m in morphs], checkpoint)
     if ckpt["world_size"] != dist.world_size:
-        raise ValueError(f"checkpoint {checkpoint} was written by {ckpt['world_size']} process(es), but this run has "
-                         f"{dist.world_size}; resume with the same number")  # fmt: skip
+        raise ValueError(
+            f"checkpoint {checkpoint} was written by {ckpt['world_size']} process(es), but this run has "
+            f"{dist.world_size}; resume with the same number"
+        )
 
 
 def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: ExitStack) -> None:
@@ -200,8 +262,10 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         saved = load_run_config(args.resume)
         saved_envs = saved.get("train", {}).get("envs")
         if args.envs is not None and saved_envs is not None and args.envs != saved_envs:
-            raise ValueError(f"--envs {args.envs}: the run in {str(args.resume)!r} has {saved_envs} worlds and a resumed "
-                             "run keeps them (its checkpoint holds every world's state); drop --envs")  # fmt: skip
+            raise ValueError(
+                f"--envs {args.envs}: the run in {str(args.resume)!r} has {saved_envs} worlds and a resumed "
+                "run keeps them (its checkpoint holds every world's state); drop --envs"
+            )
     device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     on_cpu = torch.device(device).type == "cpu"
     if on_cpu and not saved:

@@ -21,9 +21,25 @@ from m2oe.morph.compose import (
 from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
 
 __all__ = [
-    "ARM", "ArmSpec", "DRAGON", "JOINTS_PER_MODULE", "JOINT_NAMES", "MAX_MODULES", "MINIMAL", "MODULE_TYPES",
-    "ModuleLayout", "ModuleType", "Morphology", "PRESETS", "PRESET_MODULES", "TOPOLOGIES", "TRICYCLE", "compose",
-    "morphology_from_string", "preset", "register_module_type",
+    "ARM",
+    "ArmSpec",
+    "DRAGON",
+    "JOINTS_PER_MODULE",
+    "JOINT_NAMES",
+    "MAX_MODULES",
+    "MINIMAL",
+    "MODULE_TYPES",
+    "ModuleLayout",
+    "ModuleType",
+    "Morphology",
+    "PRESETS",
+    "PRESET_MODULES",
+    "TOPOLOGIES",
+    "TRICYCLE",
+    "compose",
+    "morphology_from_string",
+    "preset",
+    "register_module_type",
 ]
 
 

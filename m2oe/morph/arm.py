@@ -111,8 +111,14 @@ def _rod_inertia(mass: float, radius: float, length: float, axis: str) -> Gf.Vec
     return Gf.Vec3f(*(along if a == axis else across for a in "XYZ"))
 
 
-def define_body(stage: Usd.Stage, path: str, pos: tuple[float, float, float], mass: float,
-                 inertia: Gf.Vec3f, com: tuple[float, float, float]) -> Usd.Prim:
+def define_body(
+    stage: Usd.Stage,
+    path: str,
+    pos: tuple[float, float, float],
+    mass: float,
+    inertia: Gf.Vec3f,
+    com: tuple[float, float, float],
+) -> Usd.Prim:
     xform = UsdGeom.Xform.Define(stage, path)
     xform.AddTranslateOp().Set(Gf.Vec3d(*pos))
     xform.AddOrientOp().Set(Gf.Quatf(1.0))
@@ -133,7 +139,9 @@ def collide(gprim: UsdGeom.Gprim, friction_material: Sdf.Path) -> None:
 
     UsdShade.MaterialBindingAPI.Apply(prim).Bind(
         UsdShade.Material(prim.GetStage().GetPrimAtPath(friction_material)),
-        UsdShade.Tokens.weakerThanDescendants, "physics")
+        UsdShade.Tokens.weakerThanDescendants,
+        "physics",
+    )
 
 
 def port_rotation(outward: tuple[float, float, float]) -> Gf.Quatf:
@@ -156,8 +164,9 @@ def define_port(stage: Usd.Stage, path: str, pos: tuple[float, float, float], ro
     port.AddOrientOp().Set(rot)
 
 
-def _revolute(stage: Usd.Stage, path: str, body0: str, body1: str, pos0, pos1, rot: Gf.Quatf, axis: str,
-              limit: float | None) -> UsdPhysics.RevoluteJoint:
+def _revolute(
+    stage: Usd.Stage, path: str, body0: str, body1: str, pos0, pos1, rot: Gf.Quatf, axis: str, limit: float | None
+) -> UsdPhysics.RevoluteJoint:
     joint = UsdPhysics.RevoluteJoint.Define(stage, path)
     joint.CreateBody0Rel().SetTargets([body0])
     joint.CreateBody1Rel().SetTargets([body1])
@@ -206,7 +215,9 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
     mat_api.CreateRestitutionAttr(0.0)
 
     # wheel module: body and two wheels
-    define_body(stage, "/Arm/wheel_body", (0, 0, 0), spec.body_mass, box_inertia(spec.body_mass, spec.body_size), (0, 0, 0))
+    define_body(
+        stage, "/Arm/wheel_body", (0, 0, 0), spec.body_mass, box_inertia(spec.body_mass, spec.body_size), (0, 0, 0)
+    )
     box = UsdGeom.Cube.Define(stage, "/Arm/wheel_body/collision")
     box.CreateSizeAttr(1.0)
     box.AddScaleOp().Set(Gf.Vec3f(*spec.body_size))
@@ -225,8 +236,17 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
         cyl.CreateHeightAttr(spec.wheel_width)
         cyl.CreateAxisAttr("Y")
         collide(cyl, material.GetPath())
-        joint = _revolute(stage, f"{joints}/wheel_{side}_joint", "/Arm/wheel_body", path, (0, y, 0), (0, 0, 0),
-                          Gf.Quatf(1.0), "Y", None)
+        joint = _revolute(
+            stage,
+            f"{joints}/wheel_{side}_joint",
+            "/Arm/wheel_body",
+            path,
+            (0, y, 0),
+            (0, 0, 0),
+            Gf.Quatf(1.0),
+            "Y",
+            None,
+        )
         _drive(joint, 0.0, spec.wheel_damping, spec.wheel_effort_limit)
         velocity_limit(joint, spec.wheel_velocity_limit)
 

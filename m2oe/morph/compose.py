@@ -129,15 +129,20 @@ class Morphology:
         topology and every pose), whether composed now or taken from a preset."""
         if not isinstance(other, Morphology):
             return NotImplemented
-        return (self.name, self.module_types, self.topology) == (other.name, other.module_types, other.topology) \
-            and self.stage.GetRootLayer().ExportToString() == other.stage.GetRootLayer().ExportToString()
+        return (self.name, self.module_types, self.topology) == (
+            other.name,
+            other.module_types,
+            other.topology,
+        ) and self.stage.GetRootLayer().ExportToString() == other.stage.GetRootLayer().ExportToString()
 
     def __hash__(self) -> int:
         return hash((self.name, self.module_types, self.topology))
 
     def __repr__(self) -> str:
-        return (f"Morphology({self.name!r}, modules={list(self.module_types)}, topology={self.topology!r}, "
-                f"action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)")
+        return (
+            f"Morphology({self.name!r}, modules={list(self.module_types)}, topology={self.topology!r}, "
+            f"action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)"
+        )
 
     def save(self, path: str | os.PathLike, flatten: bool = False) -> Path:
         """Write the stage to ``path`` (``.usda`` text, ``.usdc`` binary, ``.usd`` either) atomically.
@@ -181,7 +186,9 @@ def check_usd_output(path: str | os.PathLike) -> Path:
     if not given or path.suffix not in USD_EXTENSIONS:
         raise ValueError(f"output path {given!r} must end in one of {', '.join(USD_EXTENSIONS)}")
     if path.is_dir():
-        raise ValueError(f"output path {given!r} is a directory; expected a file name such as {str(path / 'robot.usda')!r}")
+        raise ValueError(
+            f"output path {given!r} is a directory; expected a file name such as {str(path / 'robot.usda')!r}"
+        )
     directory = path.parent
     if not directory.is_dir():
         raise ValueError(f"output directory {str(directory)!r} of {given!r} does not exist; create it first")
@@ -294,8 +301,16 @@ def _roles(topology: str, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, 
 
 
 def _define_hub(stage: Usd.Stage, path: str, count: int, material: Sdf.Path) -> list[str]:
-    inertia = Gf.Vec3f(*(HUB_MASS * v for v in (
-        (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12, (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12, HUB_RADIUS**2 / 2)))
+    inertia = Gf.Vec3f(
+        *(
+            HUB_MASS * v
+            for v in (
+                (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12,
+                (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12,
+                HUB_RADIUS**2 / 2,
+            )
+        )
+    )
     define_body(stage, path, (0, 0, 0), HUB_MASS, inertia, (0, 0, 0))
     cyl = UsdGeom.Cylinder.Define(stage, f"{path}/collision")
     cyl.CreateRadiusAttr(HUB_RADIUS)
@@ -306,8 +321,12 @@ def _define_hub(stage: Usd.Stage, path: str, count: int, material: Sdf.Path) -> 
     for i in range(count):
         a = 2 * math.pi * i / count
         port = f"{path}/port_{i}"
-        define_port(stage, port, (HUB_RADIUS * math.cos(a), HUB_RADIUS * math.sin(a), 0),
-                     port_rotation((math.cos(a), math.sin(a), 0.0)))
+        define_port(
+            stage,
+            port,
+            (HUB_RADIUS * math.cos(a), HUB_RADIUS * math.sin(a), 0),
+            port_rotation((math.cos(a), math.sin(a), 0.0)),
+        )
         ports.append(port)
     return ports
 
@@ -357,20 +376,31 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
         prim.GetReferences().AddReference(str(mtype.asset_path))
         prim.GetVariantSets().GetVariantSet("jointDirection").SetVariantSelection(_ROLE_DIRECTION[role])
         links = tuple(f"{path}/{link.name}" for link in mtype.spec.links)
-        modules.append(ModuleLayout(
-            index=i, type_name=mtype.name, prim_path=path,
-            joint_paths=tuple(f"{path}/joints/{j}" for j in JOINT_NAMES),
-            base_body=f"{path}/wheel_body", ee_body=links[-1],
-            wheel_bodies=(f"{path}/wheel_left", f"{path}/wheel_right"),
-            link_bodies=links, wheel_radius=mtype.spec.wheel_radius))
+        modules.append(
+            ModuleLayout(
+                index=i,
+                type_name=mtype.name,
+                prim_path=path,
+                joint_paths=tuple(f"{path}/joints/{j}" for j in JOINT_NAMES),
+                base_body=f"{path}/wheel_body",
+                ee_body=links[-1],
+                wheel_bodies=(f"{path}/wheel_left", f"{path}/wheel_right"),
+                link_bodies=links,
+                wheel_radius=mtype.spec.wheel_radius,
+            )
+        )
 
     hub = None
     docks = f"{root_prim}/docks"
     if topology == "chain":
         UsdGeom.Scope.Define(stage, docks)
         for ahead, follower in zip(modules[:-1], modules[1:]):
-            _dock(stage, f"{docks}/dock_{follower.index}", f"{ahead.base_body}/{PORT_OUT}",
-                  f"{follower.ee_body}/{PORT_LIMB_END}")
+            _dock(
+                stage,
+                f"{docks}/dock_{follower.index}",
+                f"{ahead.base_body}/{PORT_OUT}",
+                f"{follower.ee_body}/{PORT_LIMB_END}",
+            )
     elif topology == "star":
         hub = f"{root_prim}/hub"
         material = stage.GetPrimAtPath(f"{modules[0].prim_path}/rubber").GetPath()
@@ -390,13 +420,23 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
         ops["xformOp:orient"].Set(Gf.Quatf(w, x, y, z))
     for path, q in joint_angles.items():
         stage.GetPrimAtPath(path).CreateAttribute("state:angular:physics:position", Sdf.ValueTypeNames.Float).Set(
-            math.degrees(q))
+            math.degrees(q)
+        )
 
     layout = Morphology(
-        name=name, module_types=tuple(names), topology=topology, stage=stage, root_prim=root_prim,
-        root_body=root_body, hub_body=hub, modules=tuple(modules), default_joint_pos=angles,
-        default_root_pos=np.array([0.0, 0.0, root_z]), default_root_quat=np.array([0.0, 0.0, 0.0, 1.0]),
-        total_mass=sum(float(UsdPhysics.MassAPI(stage.GetPrimAtPath(b)).GetMassAttr().Get()) for b in poses))
+        name=name,
+        module_types=tuple(names),
+        topology=topology,
+        stage=stage,
+        root_prim=root_prim,
+        root_body=root_body,
+        hub_body=hub,
+        modules=tuple(modules),
+        default_joint_pos=angles,
+        default_root_pos=np.array([0.0, 0.0, root_z]),
+        default_root_quat=np.array([0.0, 0.0, 0.0, 1.0]),
+        total_mass=sum(float(UsdPhysics.MassAPI(stage.GetPrimAtPath(b)).GetMassAttr().Get()) for b in poses),
+    )
     missing = set(layout.body_paths) - set(poses)
     if missing:
         raise ValueError(f"bodies {sorted(missing)} are not connected to the root {root_body}")
@@ -434,5 +474,7 @@ def morphology_from_string(text: str) -> Morphology:
         return preset(text)
     modules, _, topology = text.partition(":")
     if not modules or any(not m for m in modules.split(",")):
-        raise ValueError(f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)} nor a module list like 'arm,arm'")
+        raise ValueError(
+            f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)} nor a module list like 'arm,arm'"
+        )
     return compose(modules.split(","), topology or None)

@@ -15,11 +15,13 @@ from pxr import Gf, Usd, UsdPhysics
 def quat_to_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
     n = np.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -49,8 +51,9 @@ def _gf_quat(q) -> tuple[float, float, float, float]:
     return (q.GetReal(), *q.GetImaginary())
 
 
-def joint_tree_poses(stage: Usd.Stage, root_body: str, root_pose: np.ndarray,
-                     joint_angles: dict[str, float]) -> dict[str, np.ndarray]:
+def joint_tree_poses(
+    stage: Usd.Stage, root_body: str, root_pose: np.ndarray, joint_angles: dict[str, float]
+) -> dict[str, np.ndarray]:
     """World pose (4×4) of every body reachable from ``root_body`` through the stage's joints.
 
     Revolute joints turn by ``joint_angles[path]`` (rad, 0 if absent); fixed joints hold.  Each

@@ -76,7 +76,9 @@ class NewtonBackend(Backend):
     def build(self, spec: SceneSpec) -> NewtonScene:
         devices = self.devices()
         if str(wp.get_device(spec.device)) not in devices:
-            raise ValueError(f"device {spec.device!r} is not available to the newton backend; expected one of {devices}")
+            raise ValueError(
+                f"device {spec.device!r} is not available to the newton backend; expected one of {devices}"
+            )
         return NewtonScene(spec)
 
     def devices(self) -> list[str]:

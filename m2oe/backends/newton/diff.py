@@ -112,10 +112,12 @@ def _wheel_contacts_on_axis(
     if tid >= count[0]:
         return
     n = normal[tid]  # from shape 0 towards shape 1
-    a = _rim_point_to_axis(shape0[tid], point0[tid], n, body_q, shape_body, shape_type, shape_transform,
-                           shape_scale, margin0[tid])
-    b = _rim_point_to_axis(shape1[tid], point1[tid], -n, body_q, shape_body, shape_type, shape_transform,
-                           shape_scale, margin1[tid])
+    a = _rim_point_to_axis(
+        shape0[tid], point0[tid], n, body_q, shape_body, shape_type, shape_transform, shape_scale, margin0[tid]
+    )
+    b = _rim_point_to_axis(
+        shape1[tid], point1[tid], -n, body_q, shape_body, shape_type, shape_transform, shape_scale, margin1[tid]
+    )
     point0[tid] = wp.vec3(a[0], a[1], a[2])
     margin0[tid] = a[3]
     point1[tid] = wp.vec3(b[0], b[1], b[2])
@@ -228,12 +230,18 @@ class DiffRollout:
         }
 
         self.solver = newton.solvers.SolverFeatherstone(model)
-        missing = [name for name in _FEATHERSTONE_MATRICES if not isinstance(getattr(self.solver, name, None), wp.array)]
+        missing = [
+            name for name in _FEATHERSTONE_MATRICES if not isinstance(getattr(self.solver, name, None), wp.array)
+        ]
         if missing:
-            raise RuntimeError(f"SolverFeatherstone of newton {newton.__version__} has no matrices {missing}; "
-                               f"expected {_FEATHERSTONE_MATRICES} (see _FEATHERSTONE_MATRICES)")
-        self._matrices = [{name: wp.zeros_like(getattr(self.solver, name), requires_grad=True)
-                           for name in _FEATHERSTONE_MATRICES} for _ in range(horizon * substeps)]
+            raise RuntimeError(
+                f"SolverFeatherstone of newton {newton.__version__} has no matrices {missing}; "
+                f"expected {_FEATHERSTONE_MATRICES} (see _FEATHERSTONE_MATRICES)"
+            )
+        self._matrices = [
+            {name: wp.zeros_like(getattr(self.solver, name), requires_grad=True) for name in _FEATHERSTONE_MATRICES}
+            for _ in range(horizon * substeps)
+        ]
         self.pipeline = newton.CollisionPipeline(model, requires_grad=True, rigid_contact_max=rigid_contact_max)
         self.states = [model.state(requires_grad=True) for _ in range(horizon * substeps + 1)]
         self.controls = [model.control(requires_grad=True) for _ in range(horizon)]
@@ -258,8 +266,15 @@ class DiffRollout:
         ]
         if problems:
             raise ValueError("SceneSpec cannot be built as a differentiable rollout: " + "; ".join(problems))
-        return cls(spec.morphologies[0], dt=spec.dt, substeps=spec.decimation, horizon=horizon, device=spec.device,
-                   ground_friction=spec.terrain.friction, gravity=spec.gravity)
+        return cls(
+            spec.morphologies[0],
+            dt=spec.dt,
+            substeps=spec.decimation,
+            horizon=horizon,
+            device=spec.device,
+            ground_friction=spec.terrain.friction,
+            gravity=spec.gravity,
+        )
 
     # --- defaults -------------------------------------------------------------------------------
     @property
@@ -319,8 +334,15 @@ class DiffRollout:
         body_q, joint_q, joint_qd = _Rollout.apply(self, *inputs.values())
         return Trajectory(body_q, joint_q, joint_qd, self.root_body, self.ee_bodies)
 
-    def _forward(self, actions: np.ndarray, joint_q0: np.ndarray, joint_qd0: np.ndarray, body_mass: np.ndarray,
-                 joint_damping: np.ndarray, wheel_friction: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _forward(
+        self,
+        actions: np.ndarray,
+        joint_q0: np.ndarray,
+        joint_qd0: np.ndarray,
+        body_mass: np.ndarray,
+        joint_damping: np.ndarray,
+        wheel_friction: np.ndarray,
+    ) -> tuple[np.ndarray, ...]:
         model, s0 = self.model, self.states[0]
         if self._tape is not None:
             self._tape.zero()
@@ -352,7 +374,9 @@ class DiffRollout:
                 setattr(self.solver, name, array)
             with tape:
                 self.states[i].clear_forces()
-                self.solver.step(self.states[i], self.states[i + 1], self.controls[i // self.substeps], contacts, self.dt)
+                self.solver.step(
+                    self.states[i], self.states[i + 1], self.controls[i // self.substeps], contacts, self.dt
+                )
             tape.record_func(backward=partial(self._restore_public_body_force, self.states[i + 1]), arrays=[])
         self._tape = tape
         self._generation += 1
@@ -363,27 +387,49 @@ class DiffRollout:
             step = int(np.flatnonzero(~np.isfinite(body_q).reshape(len(recorded), -1).all(axis=1))[0])
             raise FloatingPointError(
                 f"rollout went non-finite by control step {step} (dt={self.dt}, substeps={self.substeps}); "
-                "expected finite states: lower dt, or the actions or parameters are out of range")
+                "expected finite states: lower dt, or the actions or parameters are out of range"
+            )
         return body_q, np.stack([s.joint_q.numpy() for s in recorded]), np.stack([s.joint_qd.numpy() for s in recorded])
 
     def _wheel_contacts_on_axis(self, state: newton.State, contacts: newton.Contacts) -> None:
         model = self.model
-        wp.launch(_wheel_contacts_on_axis, contacts.rigid_contact_max, device=model.device, inputs=[
-            state.body_q, model.shape_body, model.shape_type, model.shape_transform, model.shape_scale,
-            contacts.rigid_contact_count, contacts.rigid_contact_shape0, contacts.rigid_contact_shape1,
-            contacts.rigid_contact_normal, contacts.rigid_contact_point0, contacts.rigid_contact_point1,
-            contacts.rigid_contact_margin0, contacts.rigid_contact_margin1])
+        wp.launch(
+            _wheel_contacts_on_axis,
+            contacts.rigid_contact_max,
+            device=model.device,
+            inputs=[
+                state.body_q,
+                model.shape_body,
+                model.shape_type,
+                model.shape_transform,
+                model.shape_scale,
+                contacts.rigid_contact_count,
+                contacts.rigid_contact_shape0,
+                contacts.rigid_contact_shape1,
+                contacts.rigid_contact_normal,
+                contacts.rigid_contact_point0,
+                contacts.rigid_contact_point1,
+                contacts.rigid_contact_margin0,
+                contacts.rigid_contact_margin1,
+            ],
+        )
 
     def _restore_public_body_force(self, aux: newton.State) -> None:
-        wp.launch(_restore_public_body_force, self.model.body_count, device=self.model.device,
-                  inputs=[aux.body_q_com, aux.body_solve_origin, aux.body_f_ext])
+        wp.launch(
+            _restore_public_body_force,
+            self.model.body_count,
+            device=self.model.device,
+            inputs=[aux.body_q_com, aux.body_solve_origin, aux.body_f_ext],
+        )
 
-    def _backward(self, generation: int, g_body_q: np.ndarray, g_joint_q: np.ndarray,
-                  g_joint_qd: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _backward(
+        self, generation: int, g_body_q: np.ndarray, g_joint_q: np.ndarray, g_joint_qd: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
         if generation != self._generation or self._tape is None:
             raise RuntimeError(
                 f"backward of rollout {generation} after rollout {self._generation} reused its states; "
-                "expected each rollout's backward to run before the next rollout of the same DiffRollout")
+                "expected each rollout's backward to run before the next rollout of the same DiffRollout"
+            )
         tape, model = self._tape, self.model
         for state, gb, gq, gqd in zip(self.states[:: self.substeps], g_body_q, g_joint_q, g_joint_qd):
             state.body_q.grad.assign(gb)

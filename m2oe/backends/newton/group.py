@@ -165,7 +165,9 @@ class NewtonRobotGroup(RobotGroup):
     def set_targets(self, targets: torch.Tensor) -> None:
         expected = (self.num_envs, self.morphology.num_modules, 9)
         if tuple(targets.shape) != expected:
-            raise ValueError(f"targets for {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}")
+            raise ValueError(
+                f"targets for {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
+            )
         targets = targets.to(device=self.device, dtype=torch.float32)
         self._views.target_q[:, self._arm_coords] = targets[..., ARM].reshape(self.num_envs, -1)
         self._views.target_qd[:, self._wheel_dofs] = targets[..., WHEELS].reshape(self.num_envs, -1)
@@ -197,15 +199,19 @@ class NewtonRobotGroup(RobotGroup):
                 return default.expand(shape)
             x = torch.as_tensor(x, dtype=torch.float32, device=self.device)
             if tuple(x.shape) != shape:
-                raise ValueError(f"reset {name} for {self.morphology.name!r} has shape {tuple(x.shape)}; expected {shape}")
+                raise ValueError(
+                    f"reset {name} for {self.morphology.name!r} has shape {tuple(x.shape)}; expected {shape}"
+                )
             return x
 
         pos = given(root_pos, self._default_root_pos, (n, 3), "root_pos") + self.origins[env_ids]
         quat = given(root_quat, self._default_root_quat, (n, 4), "root_quat")
         norm = torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         if root_quat is not None and not bool((torch.isfinite(norm) & (norm > 1e-6)).all()):
-            raise ValueError(f"reset root_quat for {self.morphology.name!r} holds a zero or non-finite quaternion; "
-                             "expected (x, y, z, w) of non-zero length")  # fmt: skip
+            raise ValueError(
+                f"reset root_quat for {self.morphology.name!r} holds a zero or non-finite quaternion; "
+                "expected (x, y, z, w) of non-zero length"
+            )
         quat = quat / norm
         q = given(joint_pos, self._default_joint_pos, (n, m, 9), "joint_pos").reshape(n, -1)
         qd = given(joint_vel, torch.zeros(m, 9, device=self.device), (n, m, 9), "joint_vel").reshape(n, -1)

@@ -67,8 +67,9 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
     newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
     # A robot's own links never collide with each other, as in the morphology checks, the
     # differentiable scene and the MuJoCo plugin.
-    result = builder.add_usd(morphology.stage, root_path=morphology.root_prim, floating=True,
-                             enable_self_collisions=False)
+    result = builder.add_usd(
+        morphology.stage, root_path=morphology.root_prim, floating=True, enable_self_collisions=False
+    )
     group = layer_collision_group(layer)
     builder.shape_collision_group = [group if g != 0 else 0 for g in builder.shape_collision_group]
 
@@ -89,10 +90,14 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
         [[_lookup(joints, p, "joint", morphology) for p in m.joint_paths] for m in morphology.modules], dtype=np.int64
     )
     if joint_ids.shape[1] != JOINTS_PER_MODULE:
-        raise ValueError(f"modules of {morphology.name!r} have {joint_ids.shape[1]} joints; expected {JOINTS_PER_MODULE}")
+        raise ValueError(
+            f"modules of {morphology.name!r} have {joint_ids.shape[1]} joints; expected {JOINTS_PER_MODULE}"
+        )
     for j in joint_ids.ravel():
         if builder.joint_type[j] != newton.JointType.REVOLUTE:
-            raise ValueError(f"joint {builder.joint_label[j]!r} is {builder.joint_type[j]!r}; expected a revolute joint")
+            raise ValueError(
+                f"joint {builder.joint_label[j]!r} is {builder.joint_type[j]!r}; expected a revolute joint"
+            )
 
     def body_ids(paths: tuple[str, ...], what: str) -> np.ndarray:
         return np.array([_lookup(bodies, p, what, morphology) for p in paths], dtype=np.int64)

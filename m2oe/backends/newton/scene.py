@@ -50,8 +50,10 @@ class NewtonScene(Scene):
         self.solver = make_solver(self.model, e, spec.solver, spec.terrain.heightfield_cell)
         kinds = self.solver.ObservableKind
         self.collision = self._make_collision_pipeline()
-        self.contacts = self.collision.contacts() if self.collision is not None else newton.Contacts(
-            self.solver.get_max_contact_count(), 0, device=self.wp_device
+        self.contacts = (
+            self.collision.contacts()
+            if self.collision is not None
+            else newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.wp_device)
         )
         # MuJoCo C (use_mujoco_cpu) has no overflow bits: its arena grows instead of dropping rows.
         overflow = {kinds.OVERFLOW} & self.solver.supported_observables
@@ -110,7 +112,9 @@ class NewtonScene(Scene):
         self.terrain_shapes = self.terrain.add_to(scene)  # one per layer
         origin_xy = self.terrain.env_xy
         origin_z = self.terrain.spec.height(origin_xy[:, 0], origin_xy[:, 1])
-        xforms = [wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)]
+        xforms = [
+            wp.transform((float(x), float(y), float(z)), wp.quat_identity()) for (x, y), z in zip(origin_xy, origin_z)
+        ]
         scene.replicate(world, copy_count=len(xforms), xforms=xforms)
         model = scene.finalize(device=self.wp_device)
         model.set_gravity((0.0, 0.0, -self.spec.gravity))
@@ -139,8 +143,13 @@ class NewtonScene(Scene):
             inv_mass[roots] /= scale
             inertia[roots] *= scale[:, None, None]
             inv_inertia[roots] /= scale[:, None, None]
-        for array, values in ((m.shape_material_mu, mu), (m.body_mass, mass), (m.body_inv_mass, inv_mass),
-                              (m.body_inertia, inertia), (m.body_inv_inertia, inv_inertia)):  # fmt: skip
+        for array, values in (
+            (m.shape_material_mu, mu),
+            (m.body_mass, mass),
+            (m.body_inv_mass, inv_mass),
+            (m.body_inertia, inertia),
+            (m.body_inv_inertia, inv_inertia),
+        ):
             array.assign(values)
 
     def _check_layout(self, counts: tuple[int, int, int]) -> None:
@@ -244,7 +253,10 @@ class NewtonScene(Scene):
         self.solver.reset(self.states[0], world_mask=wp.from_torch(self._world_mask))
         self._articulation_mask.copy_(bad.repeat_interleave(len(self.groups)))
         newton.eval_fk(
-            self.model, self.states[0].joint_q, self.states[0].joint_qd, self.states[0],
+            self.model,
+            self.states[0].joint_q,
+            self.states[0].joint_qd,
+            self.states[0],
             mask=wp.from_torch(self._articulation_mask),
         )
         keep = ~bad[:, None]

@@ -89,9 +89,7 @@ class TerrainLayers:
         heightfield = self._heightfield(hx, hy) if self.spec.kind == "wave" else None
         shapes = []
         for layer, z in enumerate(self.layer_z):
-            cfg = newton.ModelBuilder.ShapeConfig(
-                mu=self.spec.friction, collision_group=layer_collision_group(layer)
-            )
+            cfg = newton.ModelBuilder.ShapeConfig(mu=self.spec.friction, collision_group=layer_collision_group(layer))
             label = f"terrain/layer_{layer}"
             if heightfield is None:
                 xform = wp.transform((0.0, 0.0, float(z) - _FLAT_THICKNESS / 2.0), wp.quat_identity())

@@ -68,23 +68,19 @@ class EvalProtocol:
 # --- the trained policy ---------------------------------------------------------------------------
 
 
-
-
-
-
-
-
-
-
-
-
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
     """The training task with the protocol's changes: a fixed command, no observation noise, no
     randomization (standing pose facing world X, no pushes), episodes starting at step 0, the
     protocol's seed."""
     base = TaskConfig() if trained is None else trained
-    resets = dataclasses.replace(base.resets, random_initial_episode_length=False, joint_pos_noise=0.0,
-                                 yaw_range=(0.0, 0.0), root_lin_vel_noise=(0.0,) * 3, root_ang_vel_noise=(0.0,) * 3)
+    resets = dataclasses.replace(
+        base.resets,
+        random_initial_episode_length=False,
+        joint_pos_noise=0.0,
+        yaw_range=(0.0, 0.0),
+        root_lin_vel_noise=(0.0,) * 3,
+        root_ang_vel_noise=(0.0,) * 3,
+    )
     return dataclasses.replace(
         base,
         commands=dataclasses.replace(base.commands, fixed_command=protocol.command),
@@ -97,7 +93,11 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
 
 
 def evaluation_scene(
-    trained: list[TrainedPolicy], protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str,
+    trained: list[TrainedPolicy],
+    protocol: EvalProtocol,
+    morphs: list[str] | None,
+    backend: str,
+    device: str,
     gravity: float | None = None,
 ) -> Any:
     """One scene of ``morphs`` (default: the morphologies the policies were trained on, which must
@@ -112,8 +112,10 @@ def evaluation_scene(
     if morphs is None:
         trained_on = {tuple(t.train_morphs) for t in trained}
         if len(trained_on) > 1:
-            raise ValueError(f"the checkpoints were trained on different morphologies {sorted(trained_on)}; "
-                             "name the ones to evaluate with --morphs")  # fmt: skip
+            raise ValueError(
+                f"the checkpoints were trained on different morphologies {sorted(trained_on)}; "
+                "name the ones to evaluate with --morphs"
+            )
         morphs = trained[0].train_morphs
     morphologies = [morphology_from_string(m) for m in morphs]
     for t in trained:
@@ -121,11 +123,19 @@ def evaluation_scene(
     if gravity is None:
         trained_under = {t.gravity for t in trained if t.gravity is not None}
         if len(trained_under) > 1:
-            raise ValueError(f"the checkpoints were trained under different gravities {sorted(trained_under)} m/s²; "
-                             "choose one with --gravity")  # fmt: skip
+            raise ValueError(
+                f"the checkpoints were trained under different gravities {sorted(trained_under)} m/s²; "
+                "choose one with --gravity"
+            )
         gravity = trained_under.pop() if trained_under else LUNAR_GRAVITY
-    spec = SceneSpec(morphologies, num_envs=protocol.num_envs, terrain=TerrainSpec(kind=protocol.terrain),
-                     device=device, seed=protocol.seed, gravity=gravity)  # fmt: skip
+    spec = SceneSpec(
+        morphologies,
+        num_envs=protocol.num_envs,
+        terrain=TerrainSpec(kind=protocol.terrain),
+        device=device,
+        seed=protocol.seed,
+        gravity=gravity,
+    )
     return load(backend).build(spec)
 
 
@@ -140,7 +150,11 @@ def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -
 
 
 def build_evaluation_env(
-    trained: TrainedPolicy, protocol: EvalProtocol, morphs: list[str] | None, backend: str, device: str,
+    trained: TrainedPolicy,
+    protocol: EvalProtocol,
+    morphs: list[str] | None,
+    backend: str,
+    device: str,
     gravity: float | None = None,
 ) -> Any:
     """The env to evaluate one policy on: :func:`evaluation_scene` wrapped by :func:`evaluation_env`
@@ -210,8 +224,15 @@ class TrackingStatistics:
         self.finished = torch.zeros(n, dtype=torch.float64, device=device)
         self.running_length = torch.zeros(morph_ids.numel(), dtype=torch.long, device=device)
 
-    def add(self, lin_err: torch.Tensor, ang_err: torch.Tensor, valid: torch.Tensor, done: torch.Tensor,
-            failed: torch.Tensor, lin_xy_err: torch.Tensor | None = None) -> None:  # fmt: skip
+    def add(
+        self,
+        lin_err: torch.Tensor,
+        ang_err: torch.Tensor,
+        valid: torch.Tensor,
+        done: torch.Tensor,
+        failed: torch.Tensor,
+        lin_xy_err: torch.Tensor | None = None,
+    ) -> None:
         """One step of every env: errors ``[E]``, ``valid`` (the env had a finite state), ``done``
         (its episode ended at this step) and ``failed`` (it ended other than by time-out)."""
         ids, w = self.morph_ids, valid.to(torch.float64)
@@ -242,14 +263,18 @@ class TrackingStatistics:
         out = []
         for i, name in enumerate(self.morph_names):
             has_steps = bool(self.valid_steps[i] > 0)
-            out.append(MorphologyResult(
-                name=name,
-                lin_vel_mae=float(mae[0, i]) if has_steps else math.nan,
-                ang_vel_mae=float(mae[1, i]) if has_steps else math.nan,
-                lin_vel_xy_mae=float(mae[2, i]) if has_steps else math.nan,
-                fall_rate=float(self.falls[i] / episodes[i]) if episodes[i] > 0 else math.nan,
-                falls=int(self.falls[i]), episodes=int(episodes[i]), env_steps=int(self.valid_steps[i]),
-            ))  # fmt: skip
+            out.append(
+                MorphologyResult(
+                    name=name,
+                    lin_vel_mae=float(mae[0, i]) if has_steps else math.nan,
+                    ang_vel_mae=float(mae[1, i]) if has_steps else math.nan,
+                    lin_vel_xy_mae=float(mae[2, i]) if has_steps else math.nan,
+                    fall_rate=float(self.falls[i] / episodes[i]) if episodes[i] > 0 else math.nan,
+                    falls=int(self.falls[i]),
+                    episodes=int(episodes[i]),
+                    env_steps=int(self.valid_steps[i]),
+                )
+            )
         return out
 
 
@@ -328,20 +353,28 @@ class EvalResult:
 
     def average(self) -> dict[str, float]:
         """Table III's "Average": the unweighted mean over morphologies."""
-        return {key: float(np.mean([getattr(m, key) for m in self.morphologies]))
-                for key in ("lin_vel_mae", "ang_vel_mae", "fall_rate", "lin_vel_xy_mae")}  # fmt: skip
+        return {
+            key: float(np.mean([getattr(m, key) for m in self.morphologies]))
+            for key in ("lin_vel_mae", "ang_vel_mae", "fall_rate", "lin_vel_xy_mae")
+        }
 
 
 def evaluate(
-    env: Any, trained: TrainedPolicy, protocol: EvalProtocol, gates: bool = False, max_query_points: int = 3000,
+    env: Any,
+    trained: TrainedPolicy,
+    protocol: EvalProtocol,
+    gates: bool = False,
+    max_query_points: int = 3000,
     progress: bool = False,
-) -> EvalResult:  # fmt: skip
+) -> EvalResult:
     """Run the protocol on ``env`` (built for it, e.g. by :func:`build_evaluation_env`).
 
     ``gates`` also gathers M2oE's gate record, sampling about ``max_query_points`` query features.
     """
     if gates and not trained.spec.has_gates:
-        raise ValueError(f"gate statistics need a policy with gates (M2oE); {str(trained.path)!r} holds a {trained.kind!r} policy")
+        raise ValueError(
+            f"gate statistics need a policy with gates (M2oE); {str(trained.path)!r} holds a {trained.kind!r} policy"
+        )
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     points_per_step = int(env.morph.mask.sum())
     stride = math.ceil(protocol.num_steps * points_per_step / max(1, max_query_points))

@@ -152,8 +152,9 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
     )
 
 
-def check_drivable(trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int,
-                     action_dim: int) -> None:  # fmt: skip
+def check_drivable(
+    trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int, action_dim: int
+) -> None:
     """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
     (kinds of a fixed module count, whose input is padded to that size) more modules than it was trained with."""
     ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}

@@ -58,7 +58,9 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
     if not trained.spec.exportable:
         raise ValueError(f"a {trained.kind} policy does not export to ONNX")
     if trained.spec.fixed_module_count and num_modules > trained.max_modules:
-        raise ValueError(f"the {trained.kind} policy was trained for at most {trained.max_modules} modules, not {num_modules}")
+        raise ValueError(
+            f"the {trained.kind} policy was trained for at most {trained.max_modules} modules, not {num_modules}"
+        )
     graph = ActionGraph(trained.inference).eval()
     buffer = io.BytesIO()
     # Not under no_grad: without autograd, torch's Transformer layers in eval mode take a fused
@@ -67,9 +69,14 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
         warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter: see the module docstring
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # shape-dependent padding: shapes are fixed here
         torch.onnx.export(
-            graph, example_inputs(trained, num_modules, batch), buffer, dynamo=False,
-            input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), opset_version=OPSET,
-        )  # fmt: skip
+            graph,
+            example_inputs(trained, num_modules, batch),
+            buffer,
+            dynamo=False,
+            input_names=list(INPUT_NAMES),
+            output_names=list(OUTPUT_NAMES),
+            opset_version=OPSET,
+        )
     model = onnx.load_from_string(buffer.getvalue())
     metadata = {
         "policy_kind": trained.kind,

@@ -144,8 +144,15 @@ def expert_heatmap_figure(record: GateRecord) -> Figure:
         values = record.mean_gates[i, : modules_of[i]].T  # [K, modules]
         image = ax.imshow(values, cmap="viridis", vmin=0.0, vmax=vmax, aspect="auto")
         for (k, m), v in np.ndenumerate(values):
-            ax.text(m, k, f"{v:.2f}", ha="center", va="center", fontsize="small",
-                    color="black" if v > 0.6 * vmax else "white")  # fmt: skip
+            ax.text(
+                m,
+                k,
+                f"{v:.2f}",
+                ha="center",
+                va="center",
+                fontsize="small",
+                color="black" if v > 0.6 * vmax else "white",
+            )
         ax.set_title(name.replace("_", " ").title())
         ax.set_xticks(range(modules_of[i]), [f"module {m}" for m in range(modules_of[i])], rotation=45)
         ax.set_yticks(range(n_experts), [f"expert {k}" for k in range(n_experts)] if i == 0 else [])
@@ -163,8 +170,13 @@ def query_embedding(record: GateRecord, seed: int = 0) -> np.ndarray:
     n = len(record.queries)
     if n < 3:
         raise ValueError(f"t-SNE needs at least 3 query features, got {n}")
-    tsne = TSNE(n_components=2, perplexity=min(30.0, (n - 1) / 3.0), init="pca", random_state=seed,
-                method="exact" if n <= EXACT_TSNE_POINTS else "barnes_hut")  # fmt: skip
+    tsne = TSNE(
+        n_components=2,
+        perplexity=min(30.0, (n - 1) / 3.0),
+        init="pca",
+        random_state=seed,
+        method="exact" if n <= EXACT_TSNE_POINTS else "barnes_hut",
+    )
     return tsne.fit_transform(record.queries)
 
 
@@ -175,13 +187,22 @@ def query_tsne_figure(record: GateRecord, embedding: np.ndarray) -> Figure:
     for i, name in enumerate(record.morph_names):
         for module in np.unique(record.query_module[record.query_morph == i]):
             pick = (record.query_morph == i) & (record.query_module == module)
-            ax.scatter(*embedding[pick].T, s=8, alpha=0.6, color=f"C{i}",
-                       marker=MODULE_MARKERS[int(module) % len(MODULE_MARKERS)])  # fmt: skip
-    morph_handles = [Line2D([], [], color=f"C{i}", marker="o", linestyle="", label=n.replace("_", " ").title())
-                     for i, n in enumerate(record.morph_names)]  # fmt: skip
+            ax.scatter(
+                *embedding[pick].T,
+                s=8,
+                alpha=0.6,
+                color=f"C{i}",
+                marker=MODULE_MARKERS[int(module) % len(MODULE_MARKERS)],
+            )
+    morph_handles = [
+        Line2D([], [], color=f"C{i}", marker="o", linestyle="", label=n.replace("_", " ").title())
+        for i, n in enumerate(record.morph_names)
+    ]
     modules = sorted(int(m) for m in np.unique(record.query_module))
-    module_handles = [Line2D([], [], color="gray", marker=MODULE_MARKERS[m % len(MODULE_MARKERS)], linestyle="",
-                             label=f"module {m}") for m in modules]  # fmt: skip
+    module_handles = [
+        Line2D([], [], color="gray", marker=MODULE_MARKERS[m % len(MODULE_MARKERS)], linestyle="", label=f"module {m}")
+        for m in modules
+    ]
     ax.add_artist(ax.legend(handles=morph_handles, loc="upper left", fontsize="small", title="morphology"))
     ax.legend(handles=module_handles, loc="lower right", fontsize="small", title="module")
     ax.set_xticks([])

@@ -80,8 +80,10 @@ class UsdRecording:
         time = Usd.TimeCode(self.frames)
         with Sdf.ChangeBlock():
             for name, attributes in self._bodies.items():
-                pose = np.asarray(poses[name].detach().cpu() if isinstance(poses[name], torch.Tensor) else poses[name],
-                                  dtype=np.float64)  # fmt: skip
+                pose = np.asarray(
+                    poses[name].detach().cpu() if isinstance(poses[name], torch.Tensor) else poses[name],
+                    dtype=np.float64,
+                )
                 if pose.shape != (len(attributes), 7):
                     raise ValueError(f"poses of {name!r} have shape {pose.shape}; expected ({len(attributes)}, 7)")
                 for (translate, orient), (x, y, z, qx, qy, qz, qw) in zip(attributes, pose):

@@ -29,8 +29,10 @@ def _check_comparable(results: list[EvalResult]) -> None:
     names = [[m.name for m in r.morphologies] for r in results]
     protocols = {r.protocol for r in results}
     if any(n != names[0] for n in names) or len(protocols) > 1:
-        raise ValueError(f"results to tabulate together need the same morphologies and protocol; got {names} "
-                         f"under {len(protocols)} protocols")  # fmt: skip
+        raise ValueError(
+            f"results to tabulate together need the same morphologies and protocol; got {names} "
+            f"under {len(protocols)} protocols"
+        )
 
 
 def table_markdown(results: list[EvalResult]) -> str:
@@ -67,8 +69,19 @@ def table_markdown(results: list[EvalResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-CSV_COLUMNS = ("model", "checkpoint", "morphology", "terrain", "lin_vel_mae", "ang_vel_mae", "fall_rate",
-               "lin_vel_xy_mae", "falls", "episodes", "env_steps")  # fmt: skip
+CSV_COLUMNS = (
+    "model",
+    "checkpoint",
+    "morphology",
+    "terrain",
+    "lin_vel_mae",
+    "ang_vel_mae",
+    "fall_rate",
+    "lin_vel_xy_mae",
+    "falls",
+    "episodes",
+    "env_steps",
+)
 """``lin_vel_mae`` is mean |v_x* − v_x| (Table III's Lin.), ``lin_vel_xy_mae`` mean ‖v_xy* − v_xy‖."""
 
 
@@ -104,16 +117,19 @@ def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], pro
     directories and files."""
     paths = [Path(c) for c in checkpoints]
     names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
-    stem = (f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
-            f"_{protocol.num_envs}x{protocol.num_steps}")  # fmt: skip
+    stem = (
+        f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
+        f"_{protocol.num_envs}x{protocol.num_steps}"
+    )
     return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
 
 
 def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
     """The Markdown and CSV tables in ``out_dir``, named by :func:`output_stem`, each written atomically."""
     _check_comparable(results)
-    stem = output_stem("eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies],
-                       results[0].protocol)  # fmt: skip
+    stem = output_stem(
+        "eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies], results[0].protocol
+    )
     md, csv_path = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.csv"
     atomic_write_text(md, table_markdown(results))
     atomic_write_text(csv_path, table_csv(results))

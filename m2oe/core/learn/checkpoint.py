@@ -28,8 +28,18 @@ from m2oe.core.learn.config import PolicyConfig, from_dict
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
 TEMP_PATTERN = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")  # what atomic_write's mkstemp names its files
 DAMAGED_SUFFIX = ".damaged"  # a damaged checkpoint set aside keeps its name plus this, so it is never resumed
-RESUME_KEYS = ("iteration", "policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer", "ppo",
-               "world_size", "local_states")  # fmt: skip
+RESUME_KEYS = (
+    "iteration",
+    "policy_kind",
+    "policy_config",
+    "morph_names",
+    "dims",
+    "model",
+    "normalizer",
+    "ppo",
+    "world_size",
+    "local_states",
+)
 
 
 def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:

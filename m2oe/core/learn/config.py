@@ -93,13 +93,28 @@ class PolicyConfig:
         check(o, "kind", self.kind, self.kind in POLICIES, f"one of {tuple(POLICIES)}")
         positive(o, "init_noise_std", self.init_noise_std)
         positive(o, "gate_temperature", self.gate_temperature)
-        check(o, "gate_learn_temperature", self.gate_learn_temperature,
-               isinstance(self.gate_learn_temperature, bool), "True or False")  # fmt: skip
+        check(
+            o,
+            "gate_learn_temperature",
+            self.gate_learn_temperature,
+            isinstance(self.gate_learn_temperature, bool),
+            "True or False",
+        )
         for name in (
-            "num_experts", "gate_dim", "gate_layers", "gate_heads", "gate_ff_dim",
-            "transformer_dim", "transformer_layers", "transformer_heads", "transformer_ff_dim",
-            "critic_dim", "critic_layers", "critic_heads", "critic_ff_dim",
-        ):  # fmt: skip
+            "num_experts",
+            "gate_dim",
+            "gate_layers",
+            "gate_heads",
+            "gate_ff_dim",
+            "transformer_dim",
+            "transformer_layers",
+            "transformer_heads",
+            "transformer_ff_dim",
+            "critic_dim",
+            "critic_layers",
+            "critic_heads",
+            "critic_ff_dim",
+        ):
             positive_int(o, name, getattr(self, name))
         _divides(o, "gate_dim", self.gate_dim, "gate_heads", self.gate_heads)
         _divides(o, "transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads)
@@ -142,14 +157,23 @@ class PPOConfig:
         non_negative(o, "load_balance_coef", self.load_balance_coef)
         positive(o, "learning_rate", self.learning_rate)
         positive(o, "max_grad_norm", self.max_grad_norm)
-        check(o, "use_clipped_value_loss", self.use_clipped_value_loss,
-               isinstance(self.use_clipped_value_loss, bool), "True or False")  # fmt: skip
+        check(
+            o,
+            "use_clipped_value_loss",
+            self.use_clipped_value_loss,
+            isinstance(self.use_clipped_value_loss, bool),
+            "True or False",
+        )
         check(o, "schedule", self.schedule, self.schedule in ("adaptive", "fixed"), "'adaptive' or 'fixed'")
         positive(o, "desired_kl", self.desired_kl)
         positive(o, "min_learning_rate", self.min_learning_rate)
-        check(o, "max_learning_rate", self.max_learning_rate,
-               isinstance(self.max_learning_rate, (int, float)) and self.max_learning_rate >= self.min_learning_rate,
-               f"a number >= min_learning_rate = {self.min_learning_rate}")  # fmt: skip
+        check(
+            o,
+            "max_learning_rate",
+            self.max_learning_rate,
+            isinstance(self.max_learning_rate, (int, float)) and self.max_learning_rate >= self.min_learning_rate,
+            f"a number >= min_learning_rate = {self.min_learning_rate}",
+        )
 
 
 @dataclass
@@ -176,8 +200,13 @@ class RunnerConfig:
         positive_int(o, "max_iterations", self.max_iterations)
         positive_int(o, "save_interval", self.save_interval)
         integer(o, "seed", self.seed)
-        check(o, "empirical_normalization", self.empirical_normalization,
-               isinstance(self.empirical_normalization, bool), "True or False")  # fmt: skip
+        check(
+            o,
+            "empirical_normalization",
+            self.empirical_normalization,
+            isinstance(self.empirical_normalization, bool),
+            "True or False",
+        )
         positive_int(o, "episode_window", self.episode_window)
         integer(o, "keep_checkpoints", self.keep_checkpoints)
         check(o, "keep_checkpoints", self.keep_checkpoints, self.keep_checkpoints >= 0, "an integer >= 0")

@@ -60,8 +60,10 @@ def _cell(row: dict[str, Any], key: str) -> float:
 def window_summary(rows: list[dict[str, Any]], morph: str) -> dict[str, float]:
     """Over consecutive iterations ``rows``: per-step rollout reward and tracking errors (means of
     the iterations' means) and the fall share (falls / ended episodes, NaN if none ended)."""
-    out = {name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
-           for name in ("reward", "lin_vel_error", "ang_vel_error")}  # fmt: skip
+    out = {
+        name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
+        for name in ("reward", "lin_vel_error", "ang_vel_error")
+    }
     episodes = float(np.nansum([_cell(r, f"rollout/episodes/{morph}") for r in rows]))
     falls = float(np.nansum([_cell(r, f"rollout/falls/{morph}") for r in rows]))
     out["episodes"] = episodes
@@ -82,20 +84,31 @@ def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: s
         return f"# {title}\n\nNo iteration ran.\n"
     w = window or max(1, min(10, len(rows) // 3))
     first, last = rows[:w], rows[-w:]
-    lines = [f"# {title}", "",
-             f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
-             "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
-             "", "| morphology | metric | first | last | change |", "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# {title}",
+        "",
+        f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
+        "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
+        "",
+        "| morphology | metric | first | last | change |",
+        "|---|---|---|---|---|",
+    ]
     verdicts = []
     for morph in morph_names:
         a, b = window_summary(first, morph), window_summary(last, morph)
-        for key, label in (("reward", "reward per step"), ("lin_vel_error", "|v_x − v_x*| (m/s)"),
-                           ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"), ("fall_share", "fall share")):  # fmt: skip
+        for key, label in (
+            ("reward", "reward per step"),
+            ("lin_vel_error", "|v_x − v_x*| (m/s)"),
+            ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"),
+            ("fall_share", "fall share"),
+        ):
             lines.append(f"| {morph} | {label} | {a[key]:.4g} | {b[key]:.4g} | {b[key] - a[key]:+.4g} |")
         lines.append(f"| {morph} | episodes ended | {a['episodes']:.0f} | {b['episodes']:.0f} | |")
         rose = b["reward"] > a["reward"]
         falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
-        verdicts.append(f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
-                        f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
-                        f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})")
+        verdicts.append(
+            f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
+            f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
+            f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})"
+        )
     return "\n".join(lines + ["", *verdicts]) + "\n"

@@ -104,9 +104,15 @@ class Runner:
         )
         self.ppo = PPO(self.policy, ppo_cfg, self.dist)
         self.storage = RolloutStorage(
-            runner_cfg.num_steps_per_env, env.num_envs, env.max_modules, env.module_obs_dim,
-            env.general_obs_dim, env.module_action_dim, critic_dim, self.device,
-        )  # fmt: skip
+            runner_cfg.num_steps_per_env,
+            env.num_envs,
+            env.max_modules,
+            env.module_obs_dim,
+            env.general_obs_dim,
+            env.module_action_dim,
+            critic_dim,
+            self.device,
+        )
         self.stats = MorphologyStatistics(self.morph_names, env.morph_ids.to(self.device), runner_cfg.episode_window)
         self.iteration = 0
         self.extra_config = extra_config or {}
@@ -144,8 +150,9 @@ class Runner:
         last = self._normalized(self.obs, update=False)
         last_values = self.policy.critic(last.tokens, last.general, last.mask, last.critic)
         self.storage.compute_returns(last_values, gamma, self.ppo_cfg.lam)
-        totals = self.dist.all_reduce_sum(torch.stack([torch.as_tensor(v, device=self.device) for v in counts.values()])
-                                          .to(torch.float32)).tolist()  # fmt: skip
+        totals = self.dist.all_reduce_sum(
+            torch.stack([torch.as_tensor(v, device=self.device) for v in counts.values()]).to(torch.float32)
+        ).tolist()
         return {f"env/{key}": total for key, total in zip(counts, totals)}
 
     def iterate(self) -> dict[str, float]:

@@ -39,8 +39,13 @@ class MorphologyStatistics:
         counts = torch.bincount(morph_ids, minlength=len(morph_names)).to(self._rollout_sums.dtype)
         self._env_counts = counts.clamp_min(1.0)
 
-    def add_step(self, rewards: torch.Tensor, gate_entropy_per_env: torch.Tensor | None,
-                 extras: dict[str, Any] | None = None, dones: torch.Tensor | None = None) -> None:  # fmt: skip
+    def add_step(
+        self,
+        rewards: torch.Tensor,
+        gate_entropy_per_env: torch.Tensor | None,
+        extras: dict[str, Any] | None = None,
+        dones: torch.Tensor | None = None,
+    ) -> None:
         """One env step: its rewards ``[E]``, gate entropies, and the env's extras and dones."""
         columns = [rewards, gate_entropy_per_env]
         errors = (extras or {}).get("tracking_error", {})

@@ -123,9 +123,7 @@ class RolloutStorage:
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
         """GAE returns, and advantages normalized over the whole rollout (as rsl_rl does; under
         torch.distributed, over this rank's rollout)."""
-        self.returns, advantages = generalized_advantages(
-            self.rewards, self.value, self.dones, last_values, gamma, lam
-        )
+        self.returns, advantages = generalized_advantages(self.rewards, self.value, self.dones, last_values, gamma, lam)
         self.advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
     def mini_batches(self, num_mini_batches: int, num_epochs: int) -> Iterator[Batch]:
@@ -139,11 +137,17 @@ class RolloutStorage:
             return None if x is None else x.flatten(0, 1)
 
         fields = {
-            "tokens": flat(self.tokens), "general": flat(self.general), "mask": flat(self.mask),
-            "critic": flat(self.critic), "actions": flat(self.actions), "log_prob": flat(self.log_prob),
-            "mean": flat(self.mean), "value": flat(self.value), "returns": flat(self.returns),
+            "tokens": flat(self.tokens),
+            "general": flat(self.general),
+            "mask": flat(self.mask),
+            "critic": flat(self.critic),
+            "actions": flat(self.actions),
+            "log_prob": flat(self.log_prob),
+            "mean": flat(self.mean),
+            "value": flat(self.value),
+            "returns": flat(self.returns),
             "advantages": flat(self.advantages),
-        }  # fmt: skip
+        }
         for _ in range(num_epochs):
             order = torch.randperm(num_mini_batches * size, device=self.rewards.device)
             for i in range(num_mini_batches):

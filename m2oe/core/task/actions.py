@@ -49,8 +49,9 @@ def drive_targets(
     targets the limits changed.  With ``cfg.limit_targets`` the arm targets move from
     ``previous_arm_target`` at most at the joints' velocity limits and stay in their ranges, and
     the wheel targets are clipped to the wheels' velocity limits."""
-    asked = torch.cat([default_joint_pos[..., ARM] + cfg.arm_scale * action[..., ARM],
-                       cfg.wheel_scale * action[..., WHEELS]], dim=-1)  # fmt: skip
+    asked = torch.cat(
+        [default_joint_pos[..., ARM] + cfg.arm_scale * action[..., ARM], cfg.wheel_scale * action[..., WHEELS]], dim=-1
+    )
     if not cfg.limit_targets:
         return asked, torch.zeros(asked.shape[0], dtype=torch.long, device=asked.device)
     step = limits.arm_velocity * dt

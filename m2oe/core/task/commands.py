@@ -65,9 +65,13 @@ class VelocityCommand:
         self.command[self.is_standing] = 0.0
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return {"command": self.command.clone(), "heading_target": self.heading_target.clone(),
-                "is_heading": self.is_heading.clone(), "is_standing": self.is_standing.clone(),
-                "time_left": self.time_left.clone()}  # fmt: skip
+        return {
+            "command": self.command.clone(),
+            "heading_target": self.heading_target.clone(),
+            "is_heading": self.is_heading.clone(),
+            "is_standing": self.is_standing.clone(),
+            "time_left": self.time_left.clone(),
+        }
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for name, value in state.items():

@@ -57,8 +57,11 @@ def _half_widths(owner: str, name: str, value: Any, n: int) -> tuple[float, ...]
     """``n`` finite numbers >= 0 (half-widths of uniform noise)."""
     if isinstance(value, list):
         value = tuple(value)
-    ok = isinstance(value, tuple) and len(value) == n and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in value)
+    ok = (
+        isinstance(value, tuple)
+        and len(value) == n
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in value)
+    )
     check(owner, name, value, ok, f"{n} finite numbers >= 0")
     return tuple(float(v) for v in value)
 
@@ -114,8 +117,11 @@ class CommandsConfig:
         non_negative(o, "heading_stiffness", self.heading_stiffness)
         if self.fixed_command is not None:
             value = tuple(self.fixed_command) if isinstance(self.fixed_command, list) else self.fixed_command
-            ok = isinstance(value, tuple) and len(value) == 3 and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            ok = (
+                isinstance(value, tuple)
+                and len(value) == 3
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            )
             check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
             self.fixed_command = FixedCommand(*(float(v) for v in value))
 
@@ -225,11 +231,17 @@ class RewardsConfig:
             isinstance(self.leg_joints, tuple)
             and len(self.leg_joints) > 0
             and len(set(self.leg_joints)) == len(self.leg_joints)
-            and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE
-                    for j in self.leg_joints)
+            and all(
+                isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE for j in self.leg_joints
+            )
         )
-        check(o, "leg_joints", self.leg_joints, ok,
-               f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})")  # fmt: skip
+        check(
+            o,
+            "leg_joints",
+            self.leg_joints,
+            ok,
+            f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})",
+        )
         check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
         _bool(o, "joint_power_abs", self.joint_power_abs)
         _bool(o, "pose_frees_entry_joint", self.pose_frees_entry_joint)
@@ -355,9 +367,15 @@ class TaskConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, cls in (("commands", CommandsConfig), ("observations", ObservationsConfig),
-                          ("rewards", RewardsConfig), ("terminations", TerminationsConfig),
-                          ("resets", ResetsConfig), ("actions", ActionsConfig), ("pushes", PushConfig)):  # fmt: skip
+        for name, cls in (
+            ("commands", CommandsConfig),
+            ("observations", ObservationsConfig),
+            ("rewards", RewardsConfig),
+            ("terminations", TerminationsConfig),
+            ("resets", ResetsConfig),
+            ("actions", ActionsConfig),
+            ("pushes", PushConfig),
+        ):
             setattr(self, name, _sub(cls, getattr(self, name)))
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)

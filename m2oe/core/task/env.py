@@ -135,8 +135,14 @@ class MultiMorphEnv:
             bodies = list(morph.undesired_contact_bodies)
             for body in base_contact_bodies(morph):
                 base[rows, bodies.index(body)] = True
-        return MorphologyBatch(mask=mask, default_joint_pos=default_q, default_root_height=height, wheel_radius=radius,
-                               entry_joint=entry, base_contact=base)  # fmt: skip
+        return MorphologyBatch(
+            mask=mask,
+            default_joint_pos=default_q,
+            default_root_height=height,
+            wheel_radius=radius,
+            entry_joint=entry,
+            base_contact=base,
+        )
 
     def _drive_limits(self) -> DriveLimits:
         """Each module's joint ranges and velocity limits, from its module type's spec."""
@@ -164,8 +170,12 @@ class MultiMorphEnv:
         random points so that time-outs spread out."""
         self._reset_envs(torch.arange(self.num_envs, device=self.device))
         if self.cfg.resets.random_initial_episode_length:
-            self.episode_length = torch.randint(self.max_episode_length, (self.num_envs,), device=self.device,
-                                                generator=self._generators["episode_length"])  # fmt: skip
+            self.episode_length = torch.randint(
+                self.max_episode_length,
+                (self.num_envs,),
+                device=self.device,
+                generator=self._generators["episode_length"],
+            )
         robot = self._gather()
         self.last_joint_vel = robot.joint_vel
         self.commands.update(0.0, yaw_from_quat(robot.root_quat_w))
@@ -261,8 +271,9 @@ class MultiMorphEnv:
     def _apply(self, action: torch.Tensor) -> torch.Tensor:
         """Arm position targets around the standing pose, wheel velocity targets, within limits;
         returns ``[E]`` counts of the targets the limits changed."""
-        targets, limited = drive_targets(action, self.morph.default_joint_pos, self.arm_target, self.limits,
-                                         self.cfg.actions, self.dt)  # fmt: skip
+        targets, limited = drive_targets(
+            action, self.morph.default_joint_pos, self.arm_target, self.limits, self.cfg.actions, self.dt
+        )
         self.arm_target = targets[..., ARM]
         for g, rows in zip(self.groups, self._rows):
             g.set_targets(targets[rows, : g.num_modules])
@@ -342,10 +353,15 @@ class MultiMorphEnv:
         errors: dict[str, torch.Tensor],
         healthy: torch.Tensor,
     ) -> None:
-        step = {"return": rewards, "steps": torch.ones_like(rewards), "healthy_steps": healthy,
-                "lin_vel_error": errors["lin_vel"] * healthy, "lin_vel_xy_error": errors["lin_vel_xy"] * healthy,
-                "ang_vel_error": errors["ang_vel"] * healthy,
-                **{f"reward/{name}": value for name, value in terms.items()}}  # fmt: skip
+        step = {
+            "return": rewards,
+            "steps": torch.ones_like(rewards),
+            "healthy_steps": healthy,
+            "lin_vel_error": errors["lin_vel"] * healthy,
+            "lin_vel_xy_error": errors["lin_vel_xy"] * healthy,
+            "ang_vel_error": errors["ang_vel"] * healthy,
+            **{f"reward/{name}": value for name, value in terms.items()},
+        }
         for key, value in step.items():
             if key not in self._episode:
                 self._episode[key] = torch.zeros_like(value)
@@ -378,8 +394,9 @@ class MultiMorphEnv:
         joint_pos = self.morph.default_joint_pos[env_ids].clone()
         noise = torch.rand(joint_pos[..., ARM].shape, generator=gen, device=self.device)
         joint_pos[..., ARM] += rs.joint_pos_noise * (2.0 * noise - 1.0)
-        joint_pos[..., ARM] = torch.minimum(torch.maximum(joint_pos[..., ARM], self.limits.arm_lower[env_ids]),
-                                            self.limits.arm_upper[env_ids])  # fmt: skip
+        joint_pos[..., ARM] = torch.minimum(
+            torch.maximum(joint_pos[..., ARM], self.limits.arm_lower[env_ids]), self.limits.arm_upper[env_ids]
+        )
         half = torch.tensor([*rs.root_lin_vel_noise, *rs.root_ang_vel_noise], device=self.device)
         root_vel = half * (2.0 * torch.rand(n, 6, generator=gen, device=self.device) - 1.0)
         group_of = self.morph_ids[env_ids]
@@ -409,4 +426,3 @@ class MultiMorphEnv:
         keys = torch.rand(env_ids.numel(), M, generator=self._generators["module_order"], device=self.device)
         keys = torch.where(self.morph.mask[env_ids], keys, 1.0 + identity.to(keys.dtype))
         return keys.argsort(dim=1)
-

@@ -34,8 +34,13 @@ class Terminations:
         return self.terminated | self.time_out
 
     def as_dict(self) -> dict[str, torch.Tensor]:
-        return {"base_contact": self.base_contact, "fall": self.fall, "undesired_contact": self.undesired_contact,
-                "nonfinite": self.nonfinite, "time_out": self.time_out}  # fmt: skip
+        return {
+            "base_contact": self.base_contact,
+            "fall": self.fall,
+            "undesired_contact": self.undesired_contact,
+            "nonfinite": self.nonfinite,
+            "time_out": self.time_out,
+        }
 
 
 def fallen(s: TaskState, cfg: TerminationsConfig) -> torch.Tensor:
@@ -72,5 +77,4 @@ def compute_terminations(
     contact = undesired_contact(s, cfg) & ~nonfinite
     terminated = base | fall | contact | nonfinite
     time_out = (episode_length >= max_episode_length) & ~terminated
-    return Terminations(base_contact=base, fall=fall, undesired_contact=contact, nonfinite=nonfinite,
-                        time_out=time_out)
+    return Terminations(base_contact=base, fall=fall, undesired_contact=contact, nonfinite=nonfinite, time_out=time_out)

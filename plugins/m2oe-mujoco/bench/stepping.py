@@ -40,8 +40,9 @@ def _rates(envs: int, steps: int, fn) -> tuple[float, float]:
     return envs * steps / (time.perf_counter() - wall), envs * steps / (time.process_time() - cpu)
 
 
-def bench(name: str, envs: int, steps: int, threads: int, rounds: int,
-          decimation: int = 4) -> dict[str, tuple[float, float]]:
+def bench(
+    name: str, envs: int, steps: int, threads: int, rounds: int, decimation: int = 4
+) -> dict[str, tuple[float, float]]:
     """Best wall-clock and CPU rates of each way over ``rounds`` interleaved rounds: other work on a
     shared machine only ever slows a round down, so the best round is the closest to the machine's
     own speed.  The CPU rate is the cost, which other work barely changes; the wall-clock rate shows
@@ -61,16 +62,21 @@ def bench(name: str, envs: int, steps: int, threads: int, rounds: int,
 
     chunks = [datas[i::threads] for i in range(threads)]
     threads_pool = ThreadPoolExecutor(threads)
-    pools = {n: (rollout.Rollout(nthread=n), [mujoco.MjData(model) for _ in range(max(n, 1))], state.copy())
-             for n in (0, threads)}
+    pools = {
+        n: (rollout.Rollout(nthread=n), [mujoco.MjData(model) for _ in range(max(n, 1))], state.copy())
+        for n in (0, threads)
+    }
 
     def roll(pool: rollout.Rollout, scratch: list, rows: np.ndarray) -> None:
         """One control step, carried forward like every other way (a settled robot is cheaper)."""
         rows[:] = pool.rollout(model, scratch, rows, ctrl, nstep=decimation)[0][:, -1]
 
-    ways = {"python loop": loop, "python threads": lambda: list(threads_pool.map(loop, chunks)),
-            **{f"rollout(nthread={n})": (lambda p=p, d=d, r=r: roll(p, d, r)) for n, (p, d, r) in pools.items()},
-            "scene.step()": scene.step}
+    ways = {
+        "python loop": loop,
+        "python threads": lambda: list(threads_pool.map(loop, chunks)),
+        **{f"rollout(nthread={n})": (lambda p=p, d=d, r=r: roll(p, d, r)) for n, (p, d, r) in pools.items()},
+        "scene.step()": scene.step,
+    }
     results = dict.fromkeys(ways, (0.0, 0.0))
     for _ in range(rounds):
         for way, fn in ways.items():
@@ -89,8 +95,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
-    print(f"mujoco {mujoco.__version__}, {args.envs} envs, {args.threads} threads, best of {args.rounds} rounds; "
-          f"env control steps (x4 physics steps) per second, load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"mujoco {mujoco.__version__}, {args.envs} envs, {args.threads} threads, best of {args.rounds} rounds; "
+        f"env control steps (x4 physics steps) per second, load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"{'':9s} {'':22s} {'wall':>9s} {'CPU':>9s}")
     for name in PRESETS:
         for way, (wall, cpu) in bench(name, args.envs, args.steps, args.threads, args.rounds).items():

@@ -27,8 +27,12 @@ DEFAULT_OPTIONS: dict[str, Any] = {"integrator": "implicitfast", "ls_tolerance":
 """Where these differ from MuJoCo's defaults they follow what Newton's MuJoCo solver sets, so both
 backends integrate the same way; ``SceneSpec.solver`` overrides them."""
 
-_ENUMS = {"integrator": (mujoco.mjtIntegrator, "mjINT_"), "cone": (mujoco.mjtCone, "mjCONE_"),
-          "solver": (mujoco.mjtSolver, "mjSOL_"), "jacobian": (mujoco.mjtJacobian, "mjJAC_")}
+_ENUMS = {
+    "integrator": (mujoco.mjtIntegrator, "mjINT_"),
+    "cone": (mujoco.mjtCone, "mjCONE_"),
+    "solver": (mujoco.mjtSolver, "mjSOL_"),
+    "jacobian": (mujoco.mjtJacobian, "mjJAC_"),
+}
 _OPTION_NAMES = sorted(n for n in dir(mujoco.MjOption) if not n.startswith("_") and n not in ("timestep",))
 
 # contact sensor intprm: data fields (bit 1 = force), reduction (3 = net force), number of slots
@@ -41,7 +45,7 @@ def _set_option(option: mujoco.MjOption, name: str, value: Any) -> None:
     if name in _ENUMS and isinstance(value, str):
         enum, prefix = _ENUMS[name]
         if not hasattr(enum, prefix + value.upper()):
-            choices = [n[len(prefix):].lower() for n in dir(enum) if n.startswith(prefix)]
+            choices = [n[len(prefix) :].lower() for n in dir(enum) if n.startswith(prefix)]
             raise ValueError(f"solver option {name}={value!r} is unknown; expected one of {choices}")
         value = getattr(enum, prefix + value.upper())
     setattr(option, name, value)
@@ -62,19 +66,36 @@ class SensorLayout:
 def _add_sensors(mj: mujoco.MjSpec, morphology: Morphology) -> None:
     xbody = mujoco.mjtObj.mjOBJ_XBODY  # the body's own frame, not its inertial frame
     for path in morphology.joint_paths:
-        mj.add_sensor(name=f"torque:{path}", type=mujoco.mjtSensor.mjSENS_JOINTACTFRC,
-                      objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=path)
-    for kind, bodies in (("base", [m.base_body for m in morphology.modules]),
-                         ("ee", [m.ee_body for m in morphology.modules])):
+        mj.add_sensor(
+            name=f"torque:{path}",
+            type=mujoco.mjtSensor.mjSENS_JOINTACTFRC,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            objname=path,
+        )
+    for kind, bodies in (
+        ("base", [m.base_body for m in morphology.modules]),
+        ("ee", [m.ee_body for m in morphology.modules]),
+    ):
         for body in bodies:
-            mj.add_sensor(name=f"{kind}:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=xbody, objname=body,
-                          reftype=xbody, refname=morphology.root_body)
+            mj.add_sensor(
+                name=f"{kind}:{body}",
+                type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                objtype=xbody,
+                objname=body,
+                reftype=xbody,
+                refname=morphology.root_body,
+            )
     for body in morphology.body_paths:
         mj.add_sensor(name=f"pos:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=xbody, objname=body)
         mj.add_sensor(name=f"quat:{body}", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=xbody, objname=body)
     for body in morphology.undesired_contact_bodies:
-        mj.add_sensor(name=f"contact:{body}", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                      objname=body, intprm=_CONTACT_NET_FORCE)
+        mj.add_sensor(
+            name=f"contact:{body}",
+            type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            objname=body,
+            intprm=_CONTACT_NET_FORCE,
+        )
 
 
 def _sensor_slices(model: mujoco.MjModel, morphology: Morphology) -> SensorLayout:
@@ -88,8 +109,9 @@ def _sensor_slices(model: mujoco.MjModel, morphology: Morphology) -> SensorLayou
         torque=np.concatenate([adr(f"torque:{p}", 1) for p in morphology.joint_paths]),
         base_pos=np.stack([adr(f"base:{m.base_body}", 3) for m in morphology.modules]),
         ee_pos=np.stack([adr(f"ee:{m.ee_body}", 3) for m in morphology.modules]),
-        contact_force=np.array([adr(f"contact:{b}", 3) for b in morphology.undesired_contact_bodies],
-                               dtype=np.int64).reshape(-1, 3),
+        contact_force=np.array(
+            [adr(f"contact:{b}", 3) for b in morphology.undesired_contact_bodies], dtype=np.int64
+        ).reshape(-1, 3),
         body_pos=np.stack([adr(f"pos:{b}", 3) for b in morphology.body_paths]),
         body_quat=np.stack([adr(f"quat:{b}", 4) for b in morphology.body_paths]),
     )

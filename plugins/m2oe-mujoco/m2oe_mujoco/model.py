@@ -38,8 +38,11 @@ ROBOT_CONTYPE = 1
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 # MuJoCo cylinders and capsules lie along their local z; these turn z onto a USD shape's axis.
-_Z_ONTO = {"Z": (1.0, 0.0, 0.0, 0.0), "Y": (math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0),
-           "X": (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)}
+_Z_ONTO = {
+    "Z": (1.0, 0.0, 0.0, 0.0),
+    "Y": (math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0),
+    "X": (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0),
+}
 
 
 def _frame(pos: Gf.Vec3f, rot: Gf.Quatf) -> np.ndarray:
@@ -82,7 +85,9 @@ def _add_geom(body: mujoco.MjsBody, prim: Usd.Prim, body_prim: Usd.Prim) -> None
         kind, size, axis = mujoco.mjtGeom.mjGEOM_BOX, scale * UsdGeom.Cube(prim).GetSizeAttr().Get() / 2, "Z"
     else:
         if not np.allclose(scale, 1.0):
-            raise ValueError(f"collision shape {prim.GetPath()} is scaled by {scale.tolist()}; only cubes may be scaled")
+            raise ValueError(
+                f"collision shape {prim.GetPath()} is scaled by {scale.tolist()}; only cubes may be scaled"
+            )
         if prim.IsA(UsdGeom.Sphere):
             kind, size, axis = mujoco.mjtGeom.mjGEOM_SPHERE, [UsdGeom.Sphere(prim).GetRadiusAttr().Get()], "Z"
         elif prim.IsA(UsdGeom.Capsule) or prim.IsA(UsdGeom.Cylinder):
@@ -91,11 +96,20 @@ def _add_geom(body: mujoco.MjsBody, prim: Usd.Prim, body_prim: Usd.Prim) -> None
             size = [shape.GetRadiusAttr().Get(), shape.GetHeightAttr().Get() / 2]
             axis = shape.GetAxisAttr().Get()
         else:
-            raise ValueError(f"collision shape {prim.GetPath()} is a {prim.GetTypeName()}; "
-                             "expected a Cube, Sphere, Capsule or Cylinder")
+            raise ValueError(
+                f"collision shape {prim.GetPath()} is a {prim.GetTypeName()}; "
+                "expected a Cube, Sphere, Capsule or Cylinder"
+            )
     pos, quat = _pos_quat(pose @ transform(quat_wxyz=_Z_ONTO[axis]))
-    geom = body.add_geom(name=str(prim.GetPath()), type=kind, size=list(size) + [0.0] * (3 - len(size)),
-                         pos=pos, quat=quat, contype=ROBOT_CONTYPE, conaffinity=0)
+    geom = body.add_geom(
+        name=str(prim.GetPath()),
+        type=kind,
+        size=list(size) + [0.0] * (3 - len(size)),
+        pos=pos,
+        quat=quat,
+        contype=ROBOT_CONTYPE,
+        conaffinity=0,
+    )
     friction = _friction(prim)
     if friction is not None:
         geom.friction = [friction, *geom.friction[1:]]
@@ -120,10 +134,13 @@ def _add_hinge(body: mujoco.MjsBody, joint: UsdPhysics.RevoluteJoint) -> None:
     lower, upper = joint.GetLowerLimitAttr().Get(), joint.GetUpperLimitAttr().Get()
     limited = lower is not None and upper is not None and math.isfinite(lower) and math.isfinite(upper)
     body.add_joint(
-        name=str(path), type=mujoco.mjtJoint.mjJNT_HINGE, pos=frame1[:3, 3].tolist(),
+        name=str(path),
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        pos=frame1[:3, 3].tolist(),
         axis=(frame1[:3, :3] @ _AXES[axis]).tolist(),
         limited=mujoco.mjtLimited.mjLIMITED_TRUE if limited else mujoco.mjtLimited.mjLIMITED_FALSE,
-        range=[math.radians(lower), math.radians(upper)] if limited else [0.0, 0.0])
+        range=[math.radians(lower), math.radians(upper)] if limited else [0.0, 0.0],
+    )
 
 
 def _add_actuator(spec: mujoco.MjSpec, joint_prim: Usd.Prim) -> None:
@@ -163,7 +180,9 @@ def _read_tree(morphology: Morphology) -> _Tree:
         raise ValueError(f"stage of {morphology.name!r} has up axis {UsdGeom.GetStageUpAxis(stage)!r}; expected 'Z'")
     units = (UsdGeom.GetStageMetersPerUnit(stage), UsdPhysics.GetStageKilogramsPerUnit(stage))
     if units != (1.0, 1.0):
-        raise ValueError(f"stage of {morphology.name!r} has (metersPerUnit, kilogramsPerUnit) = {units}; expected (1, 1)")
+        raise ValueError(
+            f"stage of {morphology.name!r} has (metersPerUnit, kilogramsPerUnit) = {units}; expected (1, 1)"
+        )
     bodies, children, shapes = {}, {}, {}
     for prim in Usd.PrimRange(stage.GetPrimAtPath(morphology.root_prim), Usd.TraverseInstanceProxies()):
         if prim.HasAPI(UsdPhysics.RigidBodyAPI):
@@ -216,12 +235,16 @@ def add_robot(spec: mujoco.MjSpec, morphology: Morphology) -> None:
             stack.append((child, child_body))
     unplaced = set(tree.bodies) - placed
     if unplaced:
-        raise ValueError(f"bodies {sorted(unplaced)} of {morphology.name!r} are not connected to {morphology.root_body}")
+        raise ValueError(
+            f"bodies {sorted(unplaced)} of {morphology.name!r} are not connected to {morphology.root_body}"
+        )
     stage = morphology.stage
     for joint_path in morphology.joint_paths:
         prim = stage.GetPrimAtPath(joint_path)
         if not prim.IsA(UsdPhysics.RevoluteJoint):
-            raise ValueError(f"actuated joint {joint_path!r} of {morphology.name!r} is not a revolute joint of its stage")
+            raise ValueError(
+                f"actuated joint {joint_path!r} of {morphology.name!r} is not a revolute joint of its stage"
+            )
         _add_actuator(spec, prim)
 
 
@@ -231,7 +254,7 @@ def default_qpos(model: mujoco.MjModel, morphology: Morphology) -> np.ndarray:
     qpos = model.qpos0.copy()
     root = model.joint(f"{morphology.root_body}/root").qposadr[0]
     x, y, z, w = morphology.default_root_quat
-    qpos[root:root + 7] = [*morphology.default_root_pos, w, x, y, z]
+    qpos[root : root + 7] = [*morphology.default_root_pos, w, x, y, z]
     for path, q in zip(morphology.joint_paths, np.asarray(morphology.default_joint_pos).ravel()):
         qpos[model.joint(path).qposadr[0]] = q
     return qpos

@@ -140,8 +140,13 @@ class MujocoRobotGroup(RobotGroup):
             "root_ang_vel_b": ang_b,
             "projected_gravity_b": _rotate_inverse(quat, gravity),
             "undesired_contact_force": np.linalg.norm(d[:, self._sensors.contact_force], axis=-1),
-            "body_pose_w": np.concatenate([d[:, self._sensors.body_pos] - self._origins[:, None],
-                                           d[:, self._sensors.body_quat][..., [1, 2, 3, 0]]], axis=-1),
+            "body_pose_w": np.concatenate(
+                [
+                    d[:, self._sensors.body_pos] - self._origins[:, None],
+                    d[:, self._sensors.body_quat][..., [1, 2, 3, 0]],
+                ],
+                axis=-1,
+            ),
         }
         self._readings = {}
         for name, value in readings.items():
@@ -173,12 +178,20 @@ class MujocoRobotGroup(RobotGroup):
     def set_targets(self, targets: torch.Tensor) -> None:
         expected = (self.num_envs, self.num_modules, JOINTS_PER_MODULE)
         if tuple(targets.shape) != expected:
-            raise ValueError(f"targets of {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}")
+            raise ValueError(
+                f"targets of {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
+            )
         self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_envs, -1).numpy()
 
-    def reset(self, env_ids: torch.Tensor, root_pos: torch.Tensor | None = None, root_quat: torch.Tensor | None = None,
-              joint_pos: torch.Tensor | None = None, joint_vel: torch.Tensor | None = None,
-              root_vel: torch.Tensor | None = None) -> None:
+    def reset(
+        self,
+        env_ids: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
+    ) -> None:
         ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
         if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
             raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
@@ -197,8 +210,10 @@ class MujocoRobotGroup(RobotGroup):
         quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
         norm = np.linalg.norm(quat, axis=1)
         if not (np.isfinite(norm) & (norm > 1e-6)).all():
-            raise ValueError(f"reset root_quat for {m.name!r} holds a zero or non-finite quaternion; "
-                             "expected (x, y, z, w) of non-zero length")
+            raise ValueError(
+                f"reset root_quat for {m.name!r} holds a zero or non-finite quaternion; "
+                "expected (x, y, z, w) of non-zero length"
+            )
         q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
         qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
         state = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
@@ -215,7 +230,6 @@ class MujocoRobotGroup(RobotGroup):
         self._evaluate(ids)
         self._refresh()
 
-
     def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
         ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
         self._state[ids[:, None], self._root_v[:3]] += lin_vel_w.detach().to("cpu", torch.float64).numpy()
@@ -230,8 +244,10 @@ class MujocoScene(Scene):
         if spec.differentiable:
             raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False")
         if spec.randomization is not None:
-            raise ValueError("the mujoco backend builds one model per morphology for all envs, so it cannot draw "
-                             f"physics per env; got randomization={spec.randomization!r}, expected None")
+            raise ValueError(
+                "the mujoco backend builds one model per morphology for all envs, so it cannot draw "
+                f"physics per env; got randomization={spec.randomization!r}, expected None"
+            )
         self.spec = spec
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -45,6 +45,7 @@ def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_envs: int) -> None:
     a = spec.amplitude
     span = max(2.0 * a, 1e-6)
     data = (spec.height(xs[None, :], ys[:, None]) + a) / span
-    mj.add_hfield(name="terrain", size=[hx, hy, span, _HFIELD_BASE], nrow=nrow, ncol=ncol,
-                  userdata=data.ravel().tolist())
+    mj.add_hfield(
+        name="terrain", size=[hx, hy, span, _HFIELD_BASE], nrow=nrow, ncol=ncol, userdata=data.ravel().tolist()
+    )
     mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0.0, 0.0, -a], **common)

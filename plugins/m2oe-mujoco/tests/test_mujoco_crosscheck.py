@@ -45,7 +45,9 @@ def _forward_sign(morphology) -> torch.Tensor:
     stage = morphology.stage
 
     def x_axis(path: str) -> np.ndarray:
-        return np.array(UsdGeom.Xformable(stage.GetPrimAtPath(path)).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))[0, :3]
+        return np.array(
+            UsdGeom.Xformable(stage.GetPrimAtPath(path)).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+        )[0, :3]
 
     root_x = x_axis(morphology.root_body)
     return torch.tensor([float(np.sign(x_axis(m.base_body) @ root_x)) for m in morphology.modules])
@@ -74,7 +76,9 @@ def _run(backend: str, terrain: str) -> dict:
         # The env origin sits on the wave but the wheels, a metre away, would start up to 6 cm
         # inside it, and how a solver resolves a deep initial overlap is no fair comparison.
         for g in scene.groups:
-            lifted = torch.as_tensor(g.morphology.default_root_pos, dtype=torch.float32) + torch.tensor([0, 0, WAVE_DROP])
+            lifted = torch.as_tensor(g.morphology.default_root_pos, dtype=torch.float32) + torch.tensor(
+                [0, 0, WAVE_DROP]
+            )
             g.reset(torch.arange(2), root_pos=lifted.repeat(2, 1))
     steps = round(SECONDS / scene.control_dt)
     traj = {m.name: [] for m in MORPHOLOGIES}
@@ -84,17 +88,23 @@ def _run(backend: str, terrain: str) -> dict:
         scene.step()
         for g in scene.groups:
             traj[g.morphology.name].append(torch.cat([g.root_pos_w[0], g.root_quat_w[0]]).numpy().copy())
-    result = {"traj": {n: np.array(v) for n, v in traj.items()},
-              "still_torque": {g.morphology.name: g.joint_torque[1].clone() for g in scene.groups},
-              "nonfinite": any(bool(g.nonfinite.any()) for g in scene.groups)}
+    result = {
+        "traj": {n: np.array(v) for n, v in traj.items()},
+        "still_torque": {g.morphology.name: g.joint_torque[1].clone() for g in scene.groups},
+        "nonfinite": any(bool(g.nonfinite.any()) for g in scene.groups),
+    }
     # Put env 1 into an unusual pose; both backends must place the module bodies alike.
     fk = {}
     for g in scene.groups:
         offsets = 0.05 * torch.arange(1, 10, dtype=torch.float32) * torch.tensor([1, -1, 1, -1, 1, -1, 1, 0, 0])
         q = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32) + offsets
         g.reset(torch.tensor([1]), joint_pos=q[None])
-        fk[g.morphology.name] = (g.joint_pos[1].clone(), g.module_base_pos_b[1].clone(), g.ee_pos_b[1].clone(),
-                                 g.body_pose_w[1].clone())
+        fk[g.morphology.name] = (
+            g.joint_pos[1].clone(),
+            g.module_base_pos_b[1].clone(),
+            g.ee_pos_b[1].clone(),
+            g.body_pose_w[1].clone(),
+        )
     result["fk"] = fk
     result["counts"] = _counts(backend, scene)
     scene.close()
@@ -130,8 +140,11 @@ def test_models_agree_on_mass_joints_and_dofs(runs):
     newton_counts, mujoco_counts = runs["newton"]["counts"], runs["mujoco"]["counts"]
     assert mujoco_counts[0] == pytest.approx(sum(m.total_mass for m in MORPHOLOGIES), rel=1e-6)
     assert newton_counts[0] == pytest.approx(mujoco_counts[0], rel=1e-6)
-    assert newton_counts[1:] == mujoco_counts[1:] == (sum(9 * m.num_modules for m in MORPHOLOGIES),
-                                                      sum(9 * m.num_modules + 6 for m in MORPHOLOGIES))
+    assert (
+        newton_counts[1:]
+        == mujoco_counts[1:]
+        == (sum(9 * m.num_modules for m in MORPHOLOGIES), sum(9 * m.num_modules + 6 for m in MORPHOLOGIES))
+    )
 
 
 @pytest.mark.parametrize("name", [m.name for m in MORPHOLOGIES])
@@ -156,7 +169,9 @@ def test_open_loop_root_trajectories_agree_for_two_seconds(request, terrain, nam
     gap = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
     yaw_gap = np.abs(np.angle(np.exp(1j * (_yaw(a[:, 3:]) - _yaw(b[:, 3:])))))
     travel = np.linalg.norm(a[-1, :2] - a[0, :2]), np.linalg.norm(b[-1, :2] - b[0, :2])
-    print(f"{name} on {terrain}: max root gap {gap.max():.4f} m, max yaw gap {yaw_gap.max():.4f} rad, travel {travel[0]:.3f} / {travel[1]:.3f} m")
+    print(
+        f"{name} on {terrain}: max root gap {gap.max():.4f} m, max yaw gap {yaw_gap.max():.4f} rad, travel {travel[0]:.3f} / {travel[1]:.3f} m"
+    )
     assert travel[0] > 0.5  # the run is a real drive, not a robot standing still
     assert gap.max() < pos_tol
     assert yaw_gap.max() < yaw_tol

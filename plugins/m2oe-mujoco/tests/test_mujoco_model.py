@@ -78,8 +78,12 @@ def test_collision_shapes_are_the_stages_and_never_meet_each_other(built):
     shapes = [p for p in morphology.stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI)]
     robot = [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0]
     assert sorted(model.geom(g).name for g in robot) == sorted(str(p.GetPath()) for p in shapes)
-    kinds = {"Cube": mujoco.mjtGeom.mjGEOM_BOX, "Cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
-             "Capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "Sphere": mujoco.mjtGeom.mjGEOM_SPHERE}
+    kinds = {
+        "Cube": mujoco.mjtGeom.mjGEOM_BOX,
+        "Cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+        "Capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+        "Sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    }
     for prim in shapes:
         assert model.geom_type[model.geom(str(prim.GetPath())).id] == kinds[prim.GetTypeName()]
     contype, conaffinity = model.geom_contype[robot], model.geom_conaffinity[robot]

@@ -41,8 +41,15 @@ def _site_view(tmp_path: Path, hide_plugin: bool) -> Path:
 
 def _probe(tmp_path: Path, hide_plugin: bool) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    out = subprocess.run([sys.executable, "-S", "-c", _PROBE, str(_site_view(tmp_path, hide_plugin))],
-                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-S", "-c", _PROBE, str(_site_view(tmp_path, hide_plugin))],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

@@ -24,19 +24,42 @@ def scene():
 
 
 def _readings(group) -> dict[str, torch.Tensor]:
-    names = ["joint_pos", "joint_vel", "joint_torque", "module_base_pos_b", "ee_pos_b", "root_pos_w", "root_quat_w",
-             "root_lin_vel_w", "root_ang_vel_w", "root_lin_vel_b", "root_ang_vel_b", "projected_gravity_b",
-             "undesired_contact_force"]
+    names = [
+        "joint_pos",
+        "joint_vel",
+        "joint_torque",
+        "module_base_pos_b",
+        "ee_pos_b",
+        "root_pos_w",
+        "root_quat_w",
+        "root_lin_vel_w",
+        "root_ang_vel_w",
+        "root_lin_vel_b",
+        "root_ang_vel_b",
+        "projected_gravity_b",
+        "undesired_contact_force",
+    ]
     return {n: getattr(group, n).clone() for n in names}
 
 
 def test_tensors_have_the_contract_shapes_and_start_at_the_default_state(scene):
     for g in scene.groups:
         m, b = g.num_modules, len(g.morphology.undesired_contact_bodies)
-        shapes = {"joint_pos": (E, m, 9), "joint_vel": (E, m, 9), "joint_torque": (E, m, 9),
-                  "module_base_pos_b": (E, m, 3), "ee_pos_b": (E, m, 3), "root_pos_w": (E, 3), "root_quat_w": (E, 4),
-                  "root_lin_vel_w": (E, 3), "root_ang_vel_w": (E, 3), "root_lin_vel_b": (E, 3),
-                  "root_ang_vel_b": (E, 3), "projected_gravity_b": (E, 3), "undesired_contact_force": (E, b)}
+        shapes = {
+            "joint_pos": (E, m, 9),
+            "joint_vel": (E, m, 9),
+            "joint_torque": (E, m, 9),
+            "module_base_pos_b": (E, m, 3),
+            "ee_pos_b": (E, m, 3),
+            "root_pos_w": (E, 3),
+            "root_quat_w": (E, 4),
+            "root_lin_vel_w": (E, 3),
+            "root_ang_vel_w": (E, 3),
+            "root_lin_vel_b": (E, 3),
+            "root_ang_vel_b": (E, 3),
+            "projected_gravity_b": (E, 3),
+            "undesired_contact_force": (E, b),
+        }
         readings = _readings(g)
         assert {n: tuple(t.shape) for n, t in readings.items()} == shapes
         assert all(t.device.type == "cpu" and t.dtype == torch.float32 for t in readings.values())
@@ -74,8 +97,15 @@ def test_velocities_in_world_and_root_frames_agree(scene):
     yaw = torch.tensor([0.0, 1.0, 2.5])
     quat = torch.stack([torch.zeros(E), torch.zeros(E), torch.sin(yaw / 2), torch.cos(yaw / 2)], dim=1)
     g.reset(torch.arange(E), root_quat=quat)
-    g.set_targets(torch.cat([torch.as_tensor(MINIMAL.default_joint_pos, dtype=torch.float32)[None, :, :7].repeat(E, 1, 1),
-                             torch.full((E, 1, 2), 3.0)], dim=-1))
+    g.set_targets(
+        torch.cat(
+            [
+                torch.as_tensor(MINIMAL.default_joint_pos, dtype=torch.float32)[None, :, :7].repeat(E, 1, 1),
+                torch.full((E, 1, 2), 3.0),
+            ],
+            dim=-1,
+        )
+    )
     for _ in range(20):
         scene.step()
     c, s = torch.cos(yaw), torch.sin(yaw)
@@ -132,8 +162,12 @@ def test_undesired_contact_force_is_the_net_of_mj_contact_force(scene):
     g.reset(torch.tensor([0]), root_pos=torch.tensor([[0.0, 0.0, 0.6]]), root_quat=pitched)
     for _ in range(50):
         scene.step()
-    g.reset(torch.tensor([0]), root_pos=g.root_pos_w[:1].clone(), root_quat=g.root_quat_w[:1].clone(),
-            joint_pos=g.joint_pos[:1].clone())
+    g.reset(
+        torch.tensor([0]),
+        root_pos=g.root_pos_w[:1].clone(),
+        root_quat=g.root_quat_w[:1].clone(),
+        joint_pos=g.joint_pos[:1].clone(),
+    )
     model, data = g.model, g.mjdata(0)
     net = {b: np.zeros(3) for b in MINIMAL.undesired_contact_bodies}
     force = np.zeros(6)
@@ -162,12 +196,18 @@ def test_wave_terrain_scene_starts_each_env_on_its_patch():
     scene.close()
 
 
-@pytest.mark.parametrize("change, message", [
-    (dict(device="cuda:0"), "runs on the CPU only; got device 'cuda:0'"),
-    (dict(differentiable=True), "not differentiable"),
-    (dict(solver={"warp_speed": 9}), "solver option 'warp_speed' is not a MuJoCo option"),
-    (dict(solver={"integrator": "leapfrog"}), r"integrator='leapfrog' is unknown; expected one of \[.*'implicitfast'"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(device="cuda:0"), "runs on the CPU only; got device 'cuda:0'"),
+        (dict(differentiable=True), "not differentiable"),
+        (dict(solver={"warp_speed": 9}), "solver option 'warp_speed' is not a MuJoCo option"),
+        (
+            dict(solver={"integrator": "leapfrog"}),
+            r"integrator='leapfrog' is unknown; expected one of \[.*'implicitfast'",
+        ),
+    ],
+)
 def test_what_cannot_be_honoured_is_refused_clearly(change, message):
     with pytest.raises(ValueError, match=message):
         MujocoBackend().build(SceneSpec([MINIMAL], **change))
@@ -229,6 +269,7 @@ def test_the_task_keeps_broken_actions_and_quaternions_out_of_the_plugin(monkeyp
     env.reset()
     received = {}
     for g in scene.groups:
+
         def spy(targets: torch.Tensor, name: str = g.morphology.name, send=g.set_targets) -> None:
             received[name] = targets.clone()
             send(targets)

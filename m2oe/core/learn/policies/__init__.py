@@ -36,8 +36,17 @@ POLICIES: dict[str, PolicySpec] = {
 }
 """Every policy kind by name, in the order ``--policy`` lists them."""
 
-__all__ = ["POLICIES", "ActorCritic", "ActorOutput", "PolicyEvaluation", "PolicySpec", "build_actor_critic",
-           "gate_entropy", "load_balancing_loss", "policy_spec"]
+__all__ = [
+    "POLICIES",
+    "ActorCritic",
+    "ActorOutput",
+    "PolicyEvaluation",
+    "PolicySpec",
+    "build_actor_critic",
+    "gate_entropy",
+    "load_balancing_loss",
+    "policy_spec",
+]
 
 
 def policy_spec(kind: str) -> PolicySpec:

@@ -31,5 +31,4 @@ class JointMLPActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype))
 
 
-
 SPEC = PolicySpec("jointmlp", actor=JointMLPActor, critic=MLPCritic, fixed_module_count=True)

@@ -81,5 +81,4 @@ class M2oEActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype), gates, queries)
 
 
-
 SPEC = PolicySpec("m2oe", actor=M2oEActor, critic=AttentionCritic, has_gates=True)

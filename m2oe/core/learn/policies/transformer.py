@@ -38,5 +38,4 @@ class TransformerActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype))
 
 
-
 SPEC = PolicySpec("transformer", actor=TransformerActor, critic=AttentionCritic)
