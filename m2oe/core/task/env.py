@@ -195,8 +195,8 @@ class MultiMorphEnv:
         ``lin_vel`` (``|v_x − v_x*|``, Table III's Lin. as the original computes it), ``lin_vel_xy``
         (``‖v_xy − v_xy*‖``) and ``ang_vel`` (``|ω_z − ω_z*|``) errors ``[E]``; ``nonfinite_actions``,
         ``[E]`` counts of non-finite action entries replaced by zero; ``limited_targets``, ``[E]``
-        counts of drive targets the drive limits changed.  Nothing here reads a tensor
-        back to the host.
+        counts of drive targets the drive limits changed.  The counts stay on the device; the
+        resets of finished envs still read their ids back to the host.
         """
         expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
         if tuple(actions.shape) != expected:
