@@ -234,7 +234,8 @@ def test_broken_and_huge_actions_reach_the_backend_as_targets_within_the_drive_l
     actions[1, :, 7] = -float("inf")
     _, _, _, extras = env.step(actions)
     assert extras["nonfinite_actions"][0] > 0 and extras["nonfinite_actions"][2] == 0
-    assert (extras["limited_targets"] > 0).all()  # every env asked for targets beyond the limits
+    # env 0's NaN actions became zeros, which ask for nothing beyond the limits; every other env did
+    assert extras["limited_targets"][0] == 0 and (extras["limited_targets"][1:] > 0).all()
     check_targets_within_limits(scene, received, env.dt)
 
 

@@ -134,9 +134,10 @@ class NewtonScene(Scene):
             wheel_paths = {w for module in morphology.modules for w in module.wheel_bodies}
             wheels = [b for b, path in zip(idx.bodies, morphology.body_paths) if path in wheel_paths]
             wheel_bodies = (world_offset + np.asarray(wheels)[None, :]).ravel()
-            friction = dict(zip(wheel_bodies.tolist(), rng.uniform(*r.wheel_friction, wheel_bodies.size)))
-            for shape in np.flatnonzero(np.isin(shape_body, wheel_bodies)):
-                mu[shape] = friction[int(shape_body[shape])]
+            friction = np.zeros(len(mass))  # by body
+            friction[wheel_bodies] = rng.uniform(*r.wheel_friction, wheel_bodies.size)
+            on_wheel = np.isin(shape_body, wheel_bodies)
+            mu[on_wheel] = friction[shape_body[on_wheel]]
             roots = world_offset[:, 0] + idx.root_body
             scale = rng.uniform(*r.base_mass_scale, e)
             mass[roots] *= scale
