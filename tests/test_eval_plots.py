@@ -112,3 +112,18 @@ def test_report_cli_writes_learning_curves(tmp_path, capsys):
     assert main(["report", str(run), "--out", str(tmp_path / "figs")]) == 0
     png(tmp_path / "figs" / "learning_curves.png")
     assert "skipping the expert utilization" in capsys.readouterr().out
+
+
+def test_the_video_skeleton_joins_every_body_of_every_preset_into_one_figure() -> None:
+    from m2oe.core.eval.video import check_video_path, skeleton
+    from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+
+    for morphology in (MINIMAL, DRAGON, TRICYCLE):
+        pairs = skeleton(morphology)
+        joined = {0}
+        for _ in pairs:  # a union over the segments reaches every body from the first
+            joined |= {b for a, b in pairs if a in joined} | {a for a, b in pairs if b in joined}
+        assert joined == set(range(len(morphology.body_paths))), morphology.name
+        assert len(pairs) == len(morphology.body_paths) - 1  # a tree: one segment per joint
+    with pytest.raises(ValueError, match="must end in .gif"):
+        check_video_path("rollout.mp4")

@@ -148,13 +148,20 @@ def test_onnx_actor_matches_the_torch_actor(runs, tmp_path, kind):
 
 
 def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs, tmp_path):
+    from PIL import Image
+
     from m2oe.cli.play import play
     from m2oe.core.eval.recording import UsdRecording
+    from m2oe.core.eval.video import GifRecording
 
     trained = load_trained_policy(runs["m2oe"])
     env = eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=5))
     recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt)
-    play(env, trained, 5, recording)
+    video = GifRecording([g.morphology for g in env.groups], 1.0 / env.dt, stride=2)
+    play(env, trained, 5, [recording, video])
+    gif = Image.open(video.save(tmp_path / "rollout.gif"))
+    assert gif.format == "GIF" and gif.n_frames == 3  # frames 0, 2 and 4 of the rollout
+    assert gif.size[0] > 2 * gif.size[1]  # one panel per morphology, side by side
     stage = Usd.Stage.Open(str(recording.save(tmp_path / "rollout.usd")))
     for g in env.groups:
         prims = recording.body_prims(g.morphology.name)

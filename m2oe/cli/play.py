@@ -2,9 +2,11 @@
 
 * ``--record out.usd`` rolls the policy out on one env of every morphology under the evaluation
   command and writes the bodies' poses as a time-sampled USD stage (open it with usdview);
+* ``--video out.gif`` draws the same rollout as an animated GIF, a stick figure per morphology
+  (matplotlib, so it works headless on any machine);
 * ``--export-onnx policy.onnx`` writes the actor, normalizer included, as an ONNX model.
 
-Without ``--record`` the rollout still runs and its tracking errors are printed; with only
+Without ``--record`` or ``--video`` the rollout still runs and its tracking errors are printed; with only
 ``--export-onnx`` no scene is built.  One env per morphology and 500 steps (10 s) by default, on
 a CPU as on a GPU (33 s on a shared 2-core CPU with the kernels compiled).
 """
@@ -22,6 +24,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("play", help="roll a checkpoint out (USD recording) or export it to ONNX")
     p.add_argument("checkpoint", type=Path, help="a model_<iteration>.pt file, or a run directory (its latest)")
     p.add_argument("--record", type=Path, metavar="OUT.usd", help="write the rollout as time-sampled USD")
+    p.add_argument("--video", type=Path, metavar="OUT.gif", help="draw the rollout as an animated GIF")
     p.add_argument("--export-onnx", type=Path, metavar="POLICY.onnx", help="write the actor as an ONNX model")
     p.add_argument("--onnx-modules", type=int, help="module slots of the ONNX model (default: the trained M_max)")
     p.add_argument("--onnx-batch", type=int, default=1, help="robots per ONNX call (default: 1)")
@@ -36,9 +39,9 @@ def first_env_poses(env: Any) -> dict[str, Any]:
     return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
 
 
-def play(env: Any, trained: Any, num_steps: int, recording: Any | None, progress: bool = False) -> list[Any]:
-    """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to
-    ``recording`` after each step; returns the per-morphology tracking results.  ``progress``
+def play(env: Any, trained: Any, num_steps: int, recordings: list[Any], progress: bool = False) -> list[Any]:
+    """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to each
+    of ``recordings`` after each step; returns the per-morphology tracking results.  ``progress``
     shows a progress bar with the time left."""
     from tqdm import tqdm
 
@@ -47,7 +50,7 @@ def play(env: Any, trained: Any, num_steps: int, recording: Any | None, progress
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     for step in tqdm(rollout(env, trained, num_steps), total=num_steps, desc="play", unit="step", disable=not progress):
         tracking.add_step(step)
-        if recording is not None:
+        for recording in recordings:
             recording.add_frame(first_env_poses(env))
     return tracking.results()
 
@@ -56,26 +59,32 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.recording import UsdRecording, check_recording_path
+    from m2oe.core.eval.video import GifRecording, check_video_path
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it
+    if args.video is not None:
+        check_video_path(args.video)
     device = prepare(args)
     trained = load_trained_policy(args.checkpoint, device)
     if args.export_onnx is not None:
         from m2oe.core.eval.onnx_export import export_onnx
 
         print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
-        if args.record is None:
+        if args.record is None and args.video is None:
             return 0
     protocol = EvalProtocol(num_envs=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
     try:
-        recording = None
+        morphologies = [g.morphology for g in env.groups]
+        outputs = {}
         if args.record is not None:
-            recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt, args.spacing)
-        status(f"rolling out {protocol.num_steps} steps" + (f", recording to {args.record}" if recording else ""))
-        results = play(env, trained, protocol.num_steps, recording, progress=True)
+            outputs[args.record] = UsdRecording(morphologies, 1.0 / env.dt, args.spacing)
+        if args.video is not None:
+            outputs[args.video] = GifRecording(morphologies, 1.0 / env.dt)
+        status(f"rolling out {protocol.num_steps} steps" + "".join(f", recording to {p}" for p in outputs))
+        results = play(env, trained, protocol.num_steps, list(outputs.values()), progress=True)
     finally:
         env.close()
     for r in results:
@@ -83,6 +92,6 @@ def run(args: argparse.Namespace) -> int:
             f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
             f"{r.falls} fall(s) in {r.episodes} episode(s)"
         )
-    if recording is not None:
-        print(f"wrote {recording.save(args.record)} ({recording.frames} frames)")
+    for path, recording in outputs.items():
+        print(f"wrote {recording.save(path)} ({recording.frames} frames)")
     return 0
