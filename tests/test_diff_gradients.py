@@ -138,7 +138,7 @@ def test_bad_shape_names_the_input(setup) -> None:
 
 
 def test_from_spec_builds_the_described_scene() -> None:
-    spec = SceneSpec([MINIMAL], dt=2e-3, decimation=5, differentiable=True, terrain=TerrainSpec(friction=0.8))
+    spec = SceneSpec([MINIMAL], dt=2e-3, decimation=5, terrain=TerrainSpec(friction=0.8))
     sim = DiffRollout.from_spec(spec, horizon=2)
     assert (sim.dt, sim.substeps, sim.horizon) == (2e-3, 5, 2)
     assert float(sim.model.shape_material_mu.numpy()[-1]) == pytest.approx(0.8)
@@ -146,6 +146,6 @@ def test_from_spec_builds_the_described_scene() -> None:
 
 
 def test_from_spec_names_what_does_not_fit() -> None:
-    spec = SceneSpec([MINIMAL], num_envs=4, terrain=TerrainSpec(kind="wave"), differentiable=True)
+    spec = SceneSpec([MINIMAL], num_envs=4, terrain=TerrainSpec(kind="wave"))
     with pytest.raises(ValueError, match=r"num_envs 4 \(expected 1\); terrain kind 'wave' \(expected 'flat'\)"):
         DiffRollout.from_spec(spec, horizon=2)

@@ -168,7 +168,6 @@ class SceneSpec:
     decimation: int = 4
     solver: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
-    differentiable: bool = False
     gravity: float = LUNAR_GRAVITY
     randomization: PhysicsRandomization | None = None
 

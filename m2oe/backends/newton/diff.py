@@ -22,7 +22,8 @@ match finite differences over many steps: each step gets its own Featherstone sy
 wrenches Featherstone converts in place are put back before its adjoint replays, and a wheel's rim
 contact is re-expressed so that it stays under the axle as the wheel turns.
 ``docs/differentiable.md`` gives the measured agreement and limits; :meth:`DiffRollout.from_spec`
-builds this scene from a ``SceneSpec(differentiable=True)``.
+builds this scene from a ``SceneSpec`` of one env (the training scene's solver, MuJoCo-Warp, has
+no gradients: a differentiable scene is always this separate one).
 """
 
 from __future__ import annotations
@@ -251,12 +252,11 @@ class DiffRollout:
 
     @classmethod
     def from_spec(cls, spec: SceneSpec, horizon: int) -> DiffRollout:
-        """The differentiable scene a ``SceneSpec(differentiable=True)`` describes: one env of one
-        morphology on flat ground, ``spec.dt`` per physics step, ``spec.decimation`` per action."""
+        """The differentiable scene a ``SceneSpec`` of one env of one morphology on flat ground
+        describes: ``spec.dt`` per physics step, ``spec.decimation`` per action, its gravity."""
         problems = [
             f"{name} {value!r} (expected {want})"
             for name, value, ok, want in (
-                ("differentiable", spec.differentiable, spec.differentiable, "True"),
                 ("morphologies", [m.name for m in spec.morphologies], len(spec.morphologies) == 1, "exactly one"),
                 ("num_envs", spec.num_envs, spec.num_envs == 1, "1"),
                 ("terrain kind", spec.terrain.kind, spec.terrain.kind == "flat", "'flat'"),

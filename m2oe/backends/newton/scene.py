@@ -31,12 +31,6 @@ class NewtonScene(Scene):
     """A built Newton model with its MuJoCo-Warp solver, states and per-morphology groups."""
 
     def __init__(self, spec: SceneSpec):
-        if spec.differentiable:
-            raise ValueError(
-                "differentiable=True: the training scene's MuJoCo-Warp solver has no gradients; expected "
-                "differentiable=False here, and m2oe.backends.newton.diff.DiffRollout.from_spec(spec, horizon) "
-                "for a differentiable (Featherstone) rollout"
-            )
         self.spec = spec
         self.wp_device = wp.get_device(spec.device)
         self.torch_device = torch.device(str(self.wp_device))

@@ -241,8 +241,6 @@ class MujocoScene(Scene):
     def __init__(self, spec: SceneSpec, nthread: int | None = None):
         if torch.device(spec.device).type != "cpu":
             raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
-        if spec.differentiable:
-            raise ValueError("the mujoco backend is not differentiable; got differentiable=True, expected False")
         if spec.randomization is not None:
             raise ValueError(
                 "the mujoco backend builds one model per morphology for all envs, so it cannot draw "

@@ -200,7 +200,6 @@ def test_wave_terrain_scene_starts_each_env_on_its_patch():
     "change, message",
     [
         (dict(device="cuda:0"), "runs on the CPU only; got device 'cuda:0'"),
-        (dict(differentiable=True), "not differentiable"),
         (dict(solver={"warp_speed": 9}), "solver option 'warp_speed' is not a MuJoCo option"),
         (
             dict(solver={"integrator": "leapfrog"}),
