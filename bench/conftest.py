@@ -111,7 +111,7 @@ def build_scene(worlds: int):
     from m2oe.backends.newton import NewtonBackend
     from m2oe.morph import PRESETS
 
-    built = NewtonBackend().build(SceneSpec(list(PRESETS.values()), num_envs=worlds, device=DEVICE))
+    built = NewtonBackend().build(SceneSpec(list(PRESETS.values()), num_worlds=worlds, device=DEVICE))
     for _ in range(WARMUP_STEPS):
         built.step()
     synchronize()

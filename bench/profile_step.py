@@ -94,7 +94,7 @@ def main(steps: int) -> None:
     scene = build_scene(WORLDS[0])
     env = MultiMorphEnv(scene)
     env.reset()
-    actions = torch.randn(steps, env.num_envs, env.max_modules, env.module_action_dim, device=env.device)
+    actions = torch.randn(steps, env.num_robots, env.max_modules, env.module_action_dim, device=env.device)
     step = iter(range(10**9))
 
     def env_step() -> None:

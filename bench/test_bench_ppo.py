@@ -21,12 +21,12 @@ ROUNDS = 3
 def test_ppo_iteration(benchmark, measure, scene, env, kind) -> None:
     runner = Runner(env, PolicyConfig(kind=kind), PPOConfig(), RunnerConfig())
     metrics, steps = [], runner.cfg.num_steps_per_env
-    counts = dict(env_steps=steps * scene.num_envs, robot_steps=steps * env.num_envs)
+    counts = dict(env_steps=steps * scene.num_worlds, robot_steps=steps * env.num_robots)
     measure(lambda: metrics.append(runner.iterate()), ROUNDS, **counts)
     timed = metrics[-ROUNDS:]  # without the warm-up round
     benchmark.extra_info.update(
         policy=kind,
-        worlds=scene.num_envs,
+        worlds=scene.num_worlds,
         steps_per_env=steps,
         update_share=statistics.median(m["perf/update_s"] / (m["perf/collect_s"] + m["perf/update_s"]) for m in timed),
         nonfinite_resets=sum(m["env/nonfinite_resets"] for m in timed),

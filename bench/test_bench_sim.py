@@ -31,14 +31,14 @@ def random_actions(*shape: int, device) -> torch.Tensor:
 
 
 def record_scene(benchmark, scene) -> None:
-    worlds = scene.num_envs
+    worlds = scene.num_worlds
     benchmark.extra_info.update(worlds=worlds, robots=worlds * len(scene.groups))
     benchmark.extra_info["overflow_worlds"] = int((scene.check_overflow() != 0).sum())
 
 
 def test_raw_step(benchmark, measure, scene) -> None:
     # Drive targets as the env maps actions to them: standing pose + scale · action.
-    scale, worlds = ActionsConfig(), scene.num_envs
+    scale, worlds = ActionsConfig(), scene.num_worlds
     targets = []
     for g in scene.groups:
         a = random_actions(worlds, g.num_modules, JOINTS_PER_MODULE, device=scene.device)
@@ -58,10 +58,10 @@ def test_raw_step(benchmark, measure, scene) -> None:
 
 
 def test_env_step(benchmark, measure, scene, env) -> None:
-    worlds = scene.num_envs
-    actions = random_actions(env.num_envs, env.max_modules, env.module_action_dim, device=env.device)
+    worlds = scene.num_worlds
+    actions = random_actions(env.num_robots, env.max_modules, env.module_action_dim, device=env.device)
     i = itertools.count()
-    seconds = measure(lambda: env.step(actions[next(i) % BANK]), ROUNDS, env_steps=worlds, robot_steps=env.num_envs)
+    seconds = measure(lambda: env.step(actions[next(i) % BANK]), ROUNDS, env_steps=worlds, robot_steps=env.num_robots)
     if worlds in _raw_seconds:  # absent when the raw benchmark was deselected
         benchmark.extra_info["ratio_to_raw"] = _raw_seconds[worlds] / seconds
     record_scene(benchmark, scene)

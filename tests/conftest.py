@@ -24,7 +24,7 @@ def flat_scene(presets):
     standing tests run under."""
     from m2oe.backends import EARTH_GRAVITY, SceneSpec, load
 
-    scene = load("newton").build(SceneSpec(presets, num_envs=NUM_ENVS, device="cpu", gravity=EARTH_GRAVITY))
+    scene = load("newton").build(SceneSpec(presets, num_worlds=NUM_ENVS, device="cpu", gravity=EARTH_GRAVITY))
     yield scene
     scene.close()
 
@@ -36,7 +36,7 @@ def wave_scene(presets):
     from m2oe.backends import EARTH_GRAVITY, SceneSpec, TerrainSpec, load
 
     spec = SceneSpec(
-        presets[:1], num_envs=NUM_ENVS, device="cpu", terrain=TerrainSpec(kind="wave"), gravity=EARTH_GRAVITY
+        presets[:1], num_worlds=NUM_ENVS, device="cpu", terrain=TerrainSpec(kind="wave"), gravity=EARTH_GRAVITY
     )
     scene = load("newton").build(spec)
     yield scene

@@ -22,14 +22,14 @@ MIN_DRIVE_DISTANCE = 0.6  # m in 2 s; rolling without slip gives 2 m (the tricyc
 
 
 def reset_all(scene) -> None:
-    ids = torch.arange(scene.num_envs)
+    ids = torch.arange(scene.num_worlds)
     for g in scene.groups:
         g.reset(ids)
 
 
 def hold(group, wheel_speed: float = 0.0) -> torch.Tensor:
     """Targets: default arm pose, both wheels at ``wheel_speed``."""
-    t = torch.zeros(group.num_envs, group.num_modules, 9)
+    t = torch.zeros(group.num_worlds, group.num_modules, 9)
     t[..., :7] = torch.as_tensor(group.morphology.default_joint_pos[:, :7], dtype=torch.float32)
     t[..., 7:] = wheel_speed
     return t
@@ -62,7 +62,7 @@ def snapshot(group, env: int) -> dict[str, torch.Tensor]:
 
 def test_counts_match_layouts(flat_scene, presets):
     scene = flat_scene
-    e = scene.num_envs
+    e = scene.num_worlds
     assert [g.morphology.name for g in scene.groups] == [m.name for m in presets]
     assert scene.model.world_count == e
     assert scene.model.body_count == e * sum(len(m.body_paths) for m in presets)
@@ -138,8 +138,8 @@ def test_robot_never_meets_another_layer(flat_scene):
     reset_all(scene)
     dragon = scene.group("dragon")
     layer_gap = scene.spec.terrain.layer_spacing
-    start = torch.tensor([[0.0, 0.0, float(dragon.morphology.default_root_pos[2]) - layer_gap]] * scene.num_envs)
-    dragon.reset(torch.arange(scene.num_envs), root_pos=start)
+    start = torch.tensor([[0.0, 0.0, float(dragon.morphology.default_root_pos[2]) - layer_gap]] * scene.num_worlds)
+    dragon.reset(torch.arange(scene.num_worlds), root_pos=start)
 
     terrain_layer = {s: k for k, s in enumerate(scene.terrain_shapes)}
     shape_group = scene.model.shape_collision_group.numpy()
@@ -204,7 +204,7 @@ def test_undesired_contact_is_reported(flat_scene):
 
 def test_use_mujoco_cpu_refused_for_several_envs(flat_scene):
     with pytest.raises(ValueError, match="use_mujoco_cpu=True simulates only world 0"):
-        make_solver(flat_scene.model, flat_scene.num_envs, {"use_mujoco_cpu": True})
+        make_solver(flat_scene.model, flat_scene.num_worlds, {"use_mujoco_cpu": True})
 
 
 def test_wave_terrain_changes_root_height(wave_scene):
@@ -237,8 +237,8 @@ def test_randomization_draws_wheel_friction_and_base_mass_per_world(presets):
     from m2oe.backends import PhysicsRandomization, SceneSpec, load
 
     r = PhysicsRandomization(wheel_friction=(0.5, 0.7), base_mass_scale=(1.5, 2.0))
-    scene = load("newton").build(SceneSpec(presets[:1], num_envs=3, device="cpu", randomization=r, seed=1))
-    plain = load("newton").build(SceneSpec(presets[:1], num_envs=3, device="cpu"))
+    scene = load("newton").build(SceneSpec(presets[:1], num_worlds=3, device="cpu", randomization=r, seed=1))
+    plain = load("newton").build(SceneSpec(presets[:1], num_worlds=3, device="cpu"))
     try:
         morphology, model = presets[0], scene.model
         labels, shape_body = list(model.body_label), model.shape_body.numpy()

@@ -10,7 +10,7 @@ from m2oe.backends.newton.terrain import TerrainLayers, layer_collision_group
 
 
 def test_env_grid_is_centred_and_spaced():
-    t = TerrainLayers(TerrainSpec(env_spacing=6.0), num_layers=3, num_envs=5)
+    t = TerrainLayers(TerrainSpec(env_spacing=6.0), num_layers=3, num_worlds=5)
     assert t.grid_shape == (2, 3)
     xy = t.env_xy
     assert xy.shape == (5, 2)
@@ -20,7 +20,7 @@ def test_env_grid_is_centred_and_spaced():
 
 
 def test_layers_are_stacked_and_grouped():
-    t = TerrainLayers(TerrainSpec(layer_spacing=10.0), num_layers=3, num_envs=4)
+    t = TerrainLayers(TerrainSpec(layer_spacing=10.0), num_layers=3, num_worlds=4)
     assert np.allclose(t.layer_z, [0.0, 10.0, 20.0])
     origins = t.env_origins()
     assert origins.shape == (3, 4, 3)
@@ -30,7 +30,7 @@ def test_layers_are_stacked_and_grouped():
 
 def test_wave_samples_the_analytic_surface():
     spec = TerrainSpec(kind="wave", amplitude=0.08, wavelength=3.0)
-    t = TerrainLayers(spec, num_layers=1, num_envs=4)
+    t = TerrainLayers(spec, num_layers=1, num_worlds=4)
     hx, hy = t.half_extent
     hf = t._heightfield(hx, hy)
     z = hf.min_z + np.asarray(hf.data) * (hf.max_z - hf.min_z)

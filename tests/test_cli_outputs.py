@@ -30,7 +30,7 @@ def test_evaluations_that_differ_in_anything_get_their_own_names():
         stem(morphs=("star4_arm",)),
         stem(checkpoints=("runs/a/model_000020.pt",)),
         stem(checkpoints=("runs/a/model_000010.pt", "runs/b/model_000010.pt")),
-        stem(num_envs=8),
+        stem(num_worlds=8),
         stem(num_steps=100),
         stem(seed=1),
     ]
@@ -47,7 +47,7 @@ def test_evaluations_that_differ_in_anything_get_their_own_names():
 def test_two_evaluations_in_one_directory_keep_both_tables(tmp_path):
     table3 = make_result([(0.1, 0.2, 0.0)] * 3)
     zero_shot = dataclasses.replace(
-        make_result([(0.3, 0.4, 0.0)]), protocol=EvalProtocol(num_envs=4, num_steps=25, terrain="wave")
+        make_result([(0.3, 0.4, 0.0)]), protocol=EvalProtocol(num_worlds=4, num_steps=25, terrain="wave")
     )
     written = [*write_tables([table3], tmp_path), *write_tables([zero_shot], tmp_path)]
     assert len({p.name for p in written}) == 4 and all(p.exists() for p in written)
@@ -75,14 +75,14 @@ def test_sizes_fit_the_device_unless_given_and_help_says_so(command, capsys):
     parser = build_parser()
     target = ["runs/x"]
     args = parser.parse_args([command, *target])
-    assert (protocol_from(args, "cpu").num_envs, protocol_from(args, "cpu").num_steps) == (16, 1000)
-    assert (protocol_from(args, "cuda").num_envs, protocol_from(args, "cuda").num_steps) == (64, 3000)
+    assert (protocol_from(args, "cpu").num_worlds, protocol_from(args, "cpu").num_steps) == (16, 1000)
+    assert (protocol_from(args, "cuda").num_worlds, protocol_from(args, "cuda").num_steps) == (64, 3000)
     given = parser.parse_args([command, *target, "--envs", "3", "--steps", "7", "--terrain", "wave"])
-    assert protocol_from(given, "cpu") == EvalProtocol(num_envs=3, num_steps=7, terrain="wave")
+    assert protocol_from(given, "cpu") == EvalProtocol(num_worlds=3, num_steps=7, terrain="wave")
     with pytest.raises(SystemExit):
         parser.parse_args([command, "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert f"{DEFAULTS.num_envs} on a GPU, {CPU_DEFAULTS.num_envs} on a CPU" in text
+    assert f"{DEFAULTS.num_worlds} on a GPU, {CPU_DEFAULTS.num_worlds} on a CPU" in text
     assert f"{DEFAULTS.num_steps} on a GPU, {CPU_DEFAULTS.num_steps} on a CPU" in text
 
 
@@ -101,7 +101,7 @@ import warnings
 from m2oe.backends import SceneSpec, TerrainSpec, load
 from m2oe.morph import DRAGON, MINIMAL
 warnings.simplefilter("default")
-load("newton").build(SceneSpec([MINIMAL, DRAGON], num_envs=1, device="cpu", terrain=TerrainSpec(kind="wave"))).close()
+load("newton").build(SceneSpec([MINIMAL, DRAGON], num_worlds=1, device="cpu", terrain=TerrainSpec(kind="wave"))).close()
 """
 
 

@@ -19,7 +19,7 @@ SETTLE, MEASURE = 100, 50  # control steps at 50 Hz: 2 s to reach the speed (tra
 
 @pytest.fixture(scope="module")
 def minimal():
-    scene = NewtonBackend().build(SceneSpec([MINIMAL], num_envs=len(SPEEDS)))
+    scene = NewtonBackend().build(SceneSpec([MINIMAL], num_worlds=len(SPEEDS)))
     yield scene
     scene.close()
 
@@ -27,10 +27,10 @@ def minimal():
 def _drive(scene, left: torch.Tensor, right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean root-frame forward speed and yaw rate over MEASURE steps after SETTLE steps."""
     group = scene.groups[0]
-    group.reset(torch.arange(group.num_envs))
-    targets = torch.as_tensor(MINIMAL.default_joint_pos, dtype=torch.float32).repeat(group.num_envs, 1, 1)
+    group.reset(torch.arange(group.num_worlds))
+    targets = torch.as_tensor(MINIMAL.default_joint_pos, dtype=torch.float32).repeat(group.num_worlds, 1, 1)
     targets[:, 0, 7], targets[:, 0, 8] = left, right
-    speed, yaw_rate = torch.zeros(group.num_envs), torch.zeros(group.num_envs)
+    speed, yaw_rate = torch.zeros(group.num_worlds), torch.zeros(group.num_worlds)
     for step in range(SETTLE + MEASURE):
         group.set_targets(targets)
         scene.step()

@@ -79,7 +79,7 @@ def make_result(values: list[tuple[float, float, float]], kind: str = "m2oe", ru
         MorphologyResult(f"m{i}", lin, ang, fall, lin_vel_xy_mae=lin, falls=i, episodes=10, env_steps=100)
         for i, (lin, ang, fall) in enumerate(values)
     ]
-    return EvalResult(kind, f"{run}/model_000001.pt", EvalProtocol(num_envs=4, num_steps=25), morphs)
+    return EvalResult(kind, f"{run}/model_000001.pt", EvalProtocol(num_worlds=4, num_steps=25), morphs)
 
 
 def test_table_average_is_the_mean_over_morphologies():
@@ -197,7 +197,7 @@ def test_evaluation_task_fixes_the_command_and_removes_noise():
     assert task.seed == 7 and trained.observations.add_noise  # the training config is not changed
 
 
-@pytest.mark.parametrize("bad", [{"num_envs": 0}, {"num_steps": -1}, {"terrain": "moon"}, {"command": (0.8, 0.0)}])
+@pytest.mark.parametrize("bad", [{"num_worlds": 0}, {"num_steps": -1}, {"terrain": "moon"}, {"command": (0.8, 0.0)}])
 def test_protocol_refuses_bad_values(bad):
     with pytest.raises(ValueError, match="evaluation"):
         EvalProtocol(**bad)

@@ -27,7 +27,7 @@ from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import morphology_from_string
 
-PROTOCOL = EvalProtocol(num_envs=2, num_steps=12)
+PROTOCOL = EvalProtocol(num_worlds=2, num_steps=12)
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +67,9 @@ def test_evaluation_measures_every_env_step_of_every_morphology(m2oe_result, tmp
     assert trained.task is not None and trained.iteration == 1
     assert [m.name for m in result.morphologies] == ["minimal", "dragon", "tricycle"]
     for m in result.morphologies:
-        assert m.env_steps == PROTOCOL.num_envs * PROTOCOL.num_steps
+        assert m.env_steps == PROTOCOL.num_worlds * PROTOCOL.num_steps
         assert np.isfinite([m.lin_vel_mae, m.ang_vel_mae, m.fall_rate]).all() and m.lin_vel_mae > 0
-        assert m.episodes >= PROTOCOL.num_envs
+        assert m.episodes >= PROTOCOL.num_worlds
     md, csv_path = write_tables([result], tmp_path)
     assert "| Model | Minimal Lin. | Minimal Ang. | Dragon Lin." in md.read_text()
     rows = list(csv.DictReader(csv_path.open()))
@@ -121,9 +121,9 @@ def test_joint_mlp_refuses_more_modules_than_it_was_trained_for(runs):
 def test_joint_mlp_is_evaluated_too(flat_scene, runs):
     trained = load_trained_policy(runs["jointmlp"])
     result = evaluate(
-        eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=3)),
+        eval_env(flat_scene, trained, EvalProtocol(num_worlds=2, num_steps=3)),
         trained,
-        EvalProtocol(num_envs=2, num_steps=3),
+        EvalProtocol(num_worlds=2, num_steps=3),
     )
     assert all(np.isfinite(m.lin_vel_mae) for m in result.morphologies)
 
@@ -155,7 +155,7 @@ def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs,
     from m2oe.core.eval.video import GifRecording
 
     trained = load_trained_policy(runs["m2oe"])
-    env = eval_env(flat_scene, trained, EvalProtocol(num_envs=2, num_steps=5))
+    env = eval_env(flat_scene, trained, EvalProtocol(num_worlds=2, num_steps=5))
     recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt)
     video = GifRecording([g.morphology for g in env.groups], 1.0 / env.dt, stride=2)
     play(env, trained, 5, [recording, video])

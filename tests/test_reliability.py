@@ -31,11 +31,11 @@ TESTS = Path(__file__).parent
 SMALL = ["--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu", "--save-every", "1"]
 
 
-def small_env_of(morphs: list[str], num_envs: int, *args, **kwargs) -> ReachTargetsEnv:
+def small_env_of(morphs: list[str], num_worlds: int, *args, **kwargs) -> ReachTargetsEnv:
     """test_runner's small env, named after the morphologies asked for, as a real env is."""
     from m2oe.morph import morphology_from_string
 
-    return ReachTargetsEnv(worlds=num_envs, names=tuple(morphology_from_string(m).name for m in morphs))
+    return ReachTargetsEnv(worlds=num_worlds, names=tuple(morphology_from_string(m).name for m in morphs))
 
 
 @pytest.fixture

@@ -50,7 +50,7 @@ class ReachTargetsEnv:
     ):
         self.morph_names = list(names)
         self.max_modules = 3
-        self.num_envs = e = worlds * len(names)
+        self.num_robots = e = worlds * len(names)
         self.device = d = torch.device(device)
         self.morph_ids = torch.arange(e, device=d) % len(names)
         self.mask = torch.arange(3, device=d).unsqueeze(0) < (self.morph_ids + 1).unsqueeze(1)
@@ -73,8 +73,8 @@ class ReachTargetsEnv:
 
     def _obs(self) -> Observations:
         state = torch.stack([self.x - self.target, self.x, self.target], -1)
-        tokens = torch.cat([state, self.last_action, torch.zeros(self.num_envs, 3, 21, device=self.device)], -1)
-        general = torch.zeros(self.num_envs, 12, device=self.device)
+        tokens = torch.cat([state, self.last_action, torch.zeros(self.num_robots, 3, 21, device=self.device)], -1)
+        general = torch.zeros(self.num_robots, 12, device=self.device)
         general[:, 0] = self.t / self.episode_length
         return Observations(tokens * self.mask.unsqueeze(-1), general, self.mask.clone())
 
@@ -106,7 +106,7 @@ class ReachTargetsEnv:
         return self._obs(), reward, dones, {"time_outs": time_outs, "finished": finished, "nonfinite_resets": 0}
 
     def reset(self) -> Observations:
-        self._reset(torch.arange(self.num_envs, device=self.device))
+        self._reset(torch.arange(self.num_robots, device=self.device))
         return self._obs()
 
     def close(self) -> None:
@@ -153,7 +153,7 @@ def make_runner(
 def evaluation_returns(runner: Runner) -> torch.Tensor:
     """Mean return per morphology of the deterministic policy over one episode of fixed targets."""
     env = ReachTargetsEnv(worlds=16, seed=123)
-    obs, total = env.reset(), torch.zeros(env.num_envs)
+    obs, total = env.reset(), torch.zeros(env.num_robots)
     with torch.no_grad():
         for _ in range(env.episode_length):
             normalized = runner.normalizer(obs)
@@ -256,10 +256,10 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     """``m2oe train`` end to end, with the scene-building glue swapped for the small env."""
     built = []
 
-    def build_env(morphs, num_envs, backend, device, task_cfg, gravity):
-        built.append((morphs, num_envs, backend, device, task_cfg.seed, gravity))
+    def build_env(morphs, num_worlds, backend, device, task_cfg, gravity):
+        built.append((morphs, num_worlds, backend, device, task_cfg.seed, gravity))
         names = tuple(morphology_from_string(m).name for m in morphs)  # the resume check compares names
-        return ReachTargetsEnv(worlds=num_envs, seed=task_cfg.seed, names=names)
+        return ReachTargetsEnv(worlds=num_worlds, seed=task_cfg.seed, names=names)
 
     monkeypatch.setattr(train_cli, "build_env", build_env)
     run = tmp_path / "run"

@@ -33,13 +33,13 @@ DETERMINISTIC = ResetsConfig(
 @pytest.fixture(scope="module")
 def scene():
     torch.set_num_threads(1)
-    built = load("newton").build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=N))
+    built = load("newton").build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_worlds=N))
     yield built
     built.close()
 
 
 def zeros(env: MultiMorphEnv) -> torch.Tensor:
-    return torch.zeros(env.num_envs, env.max_modules, env.module_action_dim)
+    return torch.zeros(env.num_robots, env.max_modules, env.module_action_dim)
 
 
 def test_interface_and_flattened_observation_sizes_are_table_i(scene) -> None:
@@ -47,11 +47,11 @@ def test_interface_and_flattened_observation_sizes_are_table_i(scene) -> None:
     obs = env.reset()
     assert env.morph_names == ["minimal", "dragon", "tricycle"]
     assert env.morph_ids.tolist() == [0, 0, 1, 1, 2, 2]
-    dims = (env.num_envs, env.max_modules, env.module_obs_dim, env.general_obs_dim, env.module_action_dim)
+    dims = (env.num_robots, env.max_modules, env.module_obs_dim, env.general_obs_dim, env.module_action_dim)
     assert dims == (6, 3, 33, 12, 9)
     assert obs.tokens.shape == (6, 3, 33) and obs.general.shape == (6, 12) and obs.mask.shape == (6, 3)
     assert obs.critic is None
-    for e in range(env.num_envs):
+    for e in range(env.num_robots):
         flat = torch.cat([obs.general[e], obs.tokens[e][obs.mask[e]].flatten()])
         assert flat.numel() == {0: 45, 1: 78, 2: 111}[int(env.morph_ids[e])]
         assert int(obs.mask[e].sum()) * env.module_action_dim == {0: 9, 1: 18, 2: 27}[int(env.morph_ids[e])]
@@ -73,7 +73,7 @@ def test_tokens_and_actions_follow_the_module_order(scene, monkeypatch) -> None:
     actions = torch.cat([0.1 * rank.expand(6, 3, 7), 0.2 * rank.expand(6, 3, 2)], dim=-1).contiguous()
     obs, *_ = env.step(actions)
 
-    for e in range(env.num_envs):
+    for e in range(env.num_robots):
         g = scene.groups[int(env.morph_ids[e])]
         local, default = e % N, torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32)
         for k in range(g.num_modules):
@@ -110,7 +110,7 @@ def test_resets_randomize_yaw_and_arm_joints_around_the_standing_pose(scene) -> 
     env = MultiMorphEnv(scene)
     env.reset()
     yaws = torch.cat([yaw_from_quat(g.root_quat_w) for g in scene.groups])
-    assert len({round(y, 3) for y in yaws.tolist()}) == env.num_envs
+    assert len({round(y, 3) for y in yaws.tolist()}) == env.num_robots
     for g in scene.groups:
         offset = g.joint_pos[..., :7] - torch.as_tensor(g.morphology.default_joint_pos[:, :7], dtype=torch.float32)
         assert 0 < offset.abs().max() <= env.cfg.resets.joint_pos_noise + 1e-5
@@ -165,7 +165,7 @@ def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
     )
     env = MultiMorphEnv(scene, cfg)
     env.reset()
-    total = torch.zeros(env.num_envs)
+    total = torch.zeros(env.num_robots)
     for step in range(10):
         obs, rewards, dones, extras = env.step(zeros(env))
         total += rewards
@@ -193,7 +193,7 @@ def test_constant_wheel_speed_earns_more_tracking_reward_for_the_matching_comman
         env.reset()
         actions = zeros(env)
         actions[:N, 0, 7:] = 0.5 / MINIMAL.modules[0].wheel_radius / env.cfg.actions.wheel_scale  # rim speed 0.5 m/s
-        total = torch.zeros(env.num_envs)
+        total = torch.zeros(env.num_robots)
         for _ in range(40):
             obs, rewards, *_ = env.step(actions)
             total += rewards
@@ -229,7 +229,7 @@ def test_broken_and_huge_actions_reach_the_backend_as_targets_within_the_drive_l
     env = MultiMorphEnv(scene, TaskConfig(resets=DETERMINISTIC))
     env.reset()
     received = spy_targets(scene, monkeypatch)
-    actions = torch.full((env.num_envs, env.max_modules, env.module_action_dim), 1e38)
+    actions = torch.full((env.num_robots, env.max_modules, env.module_action_dim), 1e38)
     actions[0] = float("nan")
     actions[1, :, 7] = -float("inf")
     _, _, _, extras = env.step(actions)

@@ -1,7 +1,7 @@
 """The seam between learning and simulation.
 
 Everything in ``m2oe.core`` talks to a simulator only through the types in this file.  A backend
-builds a :class:`Scene` from a :class:`SceneSpec`; the scene holds ``num_envs`` copies of every
+builds a :class:`Scene` from a :class:`SceneSpec`; the scene holds ``num_worlds`` copies of every
 requested morphology and exposes each morphology as a :class:`RobotGroup` of batched torch tensors
 on the scene's device, refreshed after every control step.
 
@@ -161,7 +161,7 @@ class SceneSpec:
     ``seed``."""
 
     morphologies: Sequence[Morphology]
-    num_envs: int = 1
+    num_worlds: int = 1
     terrain: TerrainSpec = field(default_factory=TerrainSpec)
     device: str = "cpu"
     dt: float = 0.005
@@ -177,8 +177,8 @@ class SceneSpec:
         names = [m.name for m in self.morphologies]
         if len(set(names)) != len(names):
             raise ValueError(f"morphology names must be unique within a scene, got {names}")
-        if not isinstance(self.num_envs, int) or self.num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {self.num_envs!r}")
+        if not isinstance(self.num_worlds, int) or self.num_worlds < 1:
+            raise ValueError(f"num_worlds must be a positive integer, got {self.num_worlds!r}")
         if not self.dt > 0:
             raise ValueError(f"dt must be > 0 seconds, got {self.dt!r}")
         if not isinstance(self.decimation, int) or self.decimation < 1:
@@ -194,14 +194,14 @@ class SceneSpec:
 
 
 class RobotGroup(abc.ABC):
-    """All ``num_envs`` copies of one morphology in a scene, as batched tensors.
+    """All ``num_worlds`` copies of one morphology in a scene, as batched tensors.
 
     Tensors are read-only views or batched copies refreshed by :meth:`Scene.step` and
     :meth:`Scene.reset`; callers must not write into them.
     """
 
     morphology: Morphology
-    num_envs: int
+    num_worlds: int
     device: torch.device
 
     @property
@@ -325,14 +325,14 @@ class RobotGroup(abc.ABC):
 
 
 class Scene(abc.ABC):
-    """A built simulation: ``num_envs`` worlds, each holding one robot of every morphology."""
+    """A built simulation: ``num_worlds`` worlds, each holding one robot of every morphology."""
 
     spec: SceneSpec
     groups: list[RobotGroup]
 
     @property
-    def num_envs(self) -> int:
-        return self.spec.num_envs
+    def num_worlds(self) -> int:
+        return self.spec.num_worlds
 
     @property
     def device(self) -> torch.device:

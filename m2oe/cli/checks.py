@@ -130,8 +130,8 @@ def check_output_file(option: str, value: Path | str, suffixes: Sequence[str]) -
     return path
 
 
-def estimated_bytes(morphologies: Sequence[Any], num_envs: int, rollout_steps: int) -> int:
-    """A lower bound on the memory ``num_envs`` worlds of ``morphologies`` take (see the constants)."""
+def estimated_bytes(morphologies: Sequence[Any], num_worlds: int, rollout_steps: int) -> int:
+    """A lower bound on the memory ``num_worlds`` worlds of ``morphologies`` take (see the constants)."""
     from m2oe.core.task.observations import obs_dim  # here: torch, which `m2oe --help` does not need
 
     max_modules = max(m.num_modules for m in morphologies)
@@ -144,7 +144,7 @@ def estimated_bytes(morphologies: Sequence[Any], num_envs: int, rollout_steps: i
         per_world += (
             rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)
         )  # actor + critic, action + mean
-    return per_world * num_envs
+    return per_world * num_worlds
 
 
 def available_bytes(device: str) -> int:
@@ -162,9 +162,9 @@ def available_bytes(device: str) -> int:
     return fields.get("MemAvailable", 0) + fields.get("SwapFree", 0)
 
 
-def check_memory(option: str, num_envs: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
-    """Refuse ``num_envs`` when even the lower-bound estimate exceeds the device's free memory."""
-    need = estimated_bytes(morphologies, num_envs, rollout_steps)
+def check_memory(option: str, num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
+    """Refuse ``num_worlds`` when even the lower-bound estimate exceeds the device's free memory."""
+    need = estimated_bytes(morphologies, num_worlds, rollout_steps)
     try:
         free = available_bytes(device)
     except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
@@ -172,7 +172,7 @@ def check_memory(option: str, num_envs: int, morphologies: Sequence[Any], device
     if need > free:
         gib = 2.0**30
         raise ValueError(
-            f"{option} {num_envs}: {len(morphologies)} morphologies x {num_envs} worlds need at least "
+            f"{option} {num_worlds}: {len(morphologies)} morphologies x {num_worlds} worlds need at least "
             f"{need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free; use fewer worlds"
         )
 

@@ -22,7 +22,7 @@ from m2oe.cli.checks import check_output_dir, gravity_argument
 from m2oe.core.eval.evaluation import EvalProtocol
 
 DEFAULTS = EvalProtocol()
-CPU_DEFAULTS = EvalProtocol(num_envs=16, num_steps=1000)
+CPU_DEFAULTS = EvalProtocol(num_worlds=16, num_steps=1000)
 COMPILE_NOTE = "compiling simulator kernels (first run only, ~1 min)…"
 
 
@@ -67,7 +67,7 @@ def add_size_arguments(p: argparse.ArgumentParser, what: str) -> None:
         "--envs",
         type=int,
         help=f"envs per morphology of {what} (default: the paper's "
-        f"{DEFAULTS.num_envs} on a GPU, {CPU_DEFAULTS.num_envs} on a CPU)",
+        f"{DEFAULTS.num_worlds} on a GPU, {CPU_DEFAULTS.num_worlds} on a CPU)",
     )
     p.add_argument(
         "--steps",
@@ -93,9 +93,9 @@ def prepare(args: argparse.Namespace) -> str:
 def protocol_from(args: argparse.Namespace, device: str) -> EvalProtocol:
     """The protocol of ``args``: the paper's sizes on a GPU, :data:`CPU_DEFAULTS` on a CPU, unless given."""
     sizes = CPU_DEFAULTS if torch.device(device).type == "cpu" else DEFAULTS
-    envs = sizes.num_envs if args.envs is None else args.envs
+    envs = sizes.num_worlds if args.envs is None else args.envs
     steps = sizes.num_steps if args.steps is None else args.steps
-    return EvalProtocol(num_envs=envs, num_steps=steps, terrain=args.terrain, seed=args.seed)
+    return EvalProtocol(num_worlds=envs, num_steps=steps, terrain=args.terrain, seed=args.seed)
 
 
 def status(message: str) -> None:
@@ -106,7 +106,7 @@ def status(message: str) -> None:
 
 def building_status(morphs: list[str] | None, protocol: EvalProtocol, device: str) -> None:
     what = ", ".join(morphs) if morphs else "the trained morphologies"
-    status(f"building {protocol.num_envs} env(s) of {what} on {device} ({protocol.terrain} terrain); {COMPILE_NOTE}")
+    status(f"building {protocol.num_worlds} env(s) of {what} on {device} ({protocol.terrain} terrain); {COMPILE_NOTE}")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
         if args.record is None and args.video is None:
             return 0
-    protocol = EvalProtocol(num_envs=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
+    protocol = EvalProtocol(num_worlds=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
     try:

@@ -141,8 +141,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
-    """The multi-morphology env: one scene holding ``num_envs`` copies of every morphology, under
+def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
+    """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology, under
     ``gravity`` m/s²."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, load
@@ -152,7 +152,7 @@ def build_env(morphs: list[str], num_envs: int, backend: str, device: str, task_
     morphologies = [morphology_from_string(m) for m in morphs]
     spec = SceneSpec(
         morphologies=morphologies,
-        num_envs=num_envs,
+        num_worlds=num_worlds,
         device=device,
         seed=task_cfg.seed,
         gravity=gravity,

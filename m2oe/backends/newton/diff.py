@@ -258,7 +258,7 @@ class DiffRollout:
             f"{name} {value!r} (expected {want})"
             for name, value, ok, want in (
                 ("morphologies", [m.name for m in spec.morphologies], len(spec.morphologies) == 1, "exactly one"),
-                ("num_envs", spec.num_envs, spec.num_envs == 1, "1"),
+                ("num_worlds", spec.num_worlds, spec.num_worlds == 1, "1"),
                 ("terrain kind", spec.terrain.kind, spec.terrain.kind == "flat", "'flat'"),
                 ("solver options", spec.solver, not spec.solver, "none: the solver is Featherstone"),
             )

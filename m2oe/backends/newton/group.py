@@ -57,7 +57,7 @@ class NewtonRobotGroup(RobotGroup):
         ``contact_force`` ``[E, B_u, 3]`` views the contact sensor's totals; ``sync_reset``
         brings the solver and body poses in line after :meth:`reset` wrote joint state."""
         self.morphology = morphology
-        self.num_envs = origins.shape[0]
+        self.num_worlds = origins.shape[0]
         self.device = origins.device
         self.origins = origins
         self._views = views
@@ -85,7 +85,7 @@ class NewtonRobotGroup(RobotGroup):
         self._default_root_quat = torch.as_tensor(morphology.default_root_quat, **f32)
         self._default_joint_pos = torch.as_tensor(morphology.default_joint_pos, **f32)
 
-        e = self.num_envs
+        e = self.num_worlds
         self._joint_pos = torch.zeros(e, m, 9, **f32)
         self._joint_vel = torch.zeros(e, m, 9, **f32)
         self._joint_torque = torch.zeros(e, m, 9, **f32)
@@ -109,7 +109,7 @@ class NewtonRobotGroup(RobotGroup):
         v = self._views
         self._nonfinite |= nonfinite_worlds
         bad = self._nonfinite
-        e, m = self.num_envs, self.morphology.num_modules
+        e, m = self.num_worlds, self.morphology.num_modules
 
         root = v.body_q[:, self._root_body]
         root_pos, root_quat = root[:, :3], root[:, 3:]
@@ -163,14 +163,14 @@ class NewtonRobotGroup(RobotGroup):
 
     # --- writing ------------------------------------------------------------------------
     def set_targets(self, targets: torch.Tensor) -> None:
-        expected = (self.num_envs, self.morphology.num_modules, 9)
+        expected = (self.num_worlds, self.morphology.num_modules, 9)
         if tuple(targets.shape) != expected:
             raise ValueError(
                 f"targets for {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
             )
         targets = targets.to(device=self.device, dtype=torch.float32)
-        self._views.target_q[:, self._arm_coords] = targets[..., ARM].reshape(self.num_envs, -1)
-        self._views.target_qd[:, self._wheel_dofs] = targets[..., WHEELS].reshape(self.num_envs, -1)
+        self._views.target_q[:, self._arm_coords] = targets[..., ARM].reshape(self.num_worlds, -1)
+        self._views.target_qd[:, self._wheel_dofs] = targets[..., WHEELS].reshape(self.num_worlds, -1)
 
     def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
         # MuJoCo-Warp takes the Newton state's joint velocities at every step, so writing the free
@@ -191,8 +191,8 @@ class NewtonRobotGroup(RobotGroup):
         n, m = env_ids.shape[0], self.morphology.num_modules
         if n == 0:
             return
-        if env_ids.min() < 0 or env_ids.max() >= self.num_envs:
-            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got {env_ids.tolist()}")
+        if env_ids.min() < 0 or env_ids.max() >= self.num_worlds:
+            raise ValueError(f"env_ids must lie in [0, {self.num_worlds}), got {env_ids.tolist()}")
 
         def given(x: torch.Tensor | None, default: torch.Tensor, shape: tuple[int, ...], name: str) -> torch.Tensor:
             if x is None:

@@ -34,8 +34,8 @@ class NewtonScene(Scene):
         self.spec = spec
         self.wp_device = wp.get_device(spec.device)
         self.torch_device = torch.device(str(self.wp_device))
-        e, g = spec.num_envs, len(spec.morphologies)
-        self.terrain = TerrainLayers(spec.terrain, num_layers=g, num_envs=e)
+        e, g = spec.num_worlds, len(spec.morphologies)
+        self.terrain = TerrainLayers(spec.terrain, num_layers=g, num_worlds=e)
 
         self.model, world_indices, counts = self._build_model()
         self._check_layout(counts)
@@ -118,7 +118,7 @@ class NewtonScene(Scene):
         """Draw every wheel's friction and scale every root body's mass and inertia, per world and
         robot, in the model arrays the solver is then built from (MuJoCo-Warp keeps them per world)."""
         rng = np.random.default_rng(self.spec.seed)
-        e, m = self.spec.num_envs, self.model
+        e, m = self.spec.num_worlds, self.model
         world_offset = np.arange(e)[:, None] * bodies_per_world
         shape_body = m.shape_body.numpy()
         mu = m.shape_material_mu.numpy()
@@ -149,7 +149,7 @@ class NewtonScene(Scene):
 
     def _check_layout(self, counts: tuple[int, int, int]) -> None:
         """The views below assume contiguous homogeneous worlds and no global bodies or joints."""
-        e = self.spec.num_envs
+        e = self.spec.num_worlds
         got = (self.model.joint_coord_count, self.model.joint_dof_count, self.model.body_count)
         want = tuple(e * c for c in counts)
         if got != want or self.model.world_count != e:
@@ -172,7 +172,7 @@ class NewtonScene(Scene):
         return newton.CollisionPipeline(self.model, rigid_contact_max=capacity, soft_contact_max=0)
 
     def _make_views(self, counts: tuple[int, int, int]) -> StateViews:
-        e, (nq, nd, nb) = self.spec.num_envs, counts
+        e, (nq, nd, nb) = self.spec.num_worlds, counts
         s = self.states[0]
         return StateViews(
             joint_q=wp.to_torch(s.joint_q).view(e, nq),
@@ -186,7 +186,7 @@ class NewtonScene(Scene):
 
     def _make_sensor(self, idx: RobotIndices, bodies_per_world: int) -> SensorContact:
         """Total contact force on each undesired body, rows env-major: ``[E * B_u]``."""
-        worlds = np.arange(self.spec.num_envs)[:, None] * bodies_per_world
+        worlds = np.arange(self.spec.num_worlds)[:, None] * bodies_per_world
         bodies = (worlds + idx.undesired_bodies[None, :]).reshape(-1)
         return SensorContact(self.model, sensing_bodies=bodies.tolist(), request_contact_attributes=False)
 
@@ -286,7 +286,7 @@ class NewtonScene(Scene):
             warnings.warn(
                 f"MuJoCo-Warp buffers overflowed in {int((bits != 0).sum())} of {bits.size} worlds "
                 f"(bits {sorted({str(flags(int(b))) for b in bits[bits != 0]})}) with nconmax="
-                f"{self.solver.mjw_data.naconmax // self.spec.num_envs}, njmax={self.solver.mjw_data.njmax}; "
+                f"{self.solver.mjw_data.naconmax // self.spec.num_worlds}, njmax={self.solver.mjw_data.njmax}; "
                 "raise them through SceneSpec.solver={'nconmax': ..., 'njmax': ...}",
                 RuntimeWarning,
                 stacklevel=2,

@@ -79,7 +79,7 @@ def buffer_sizes(model: newton.Model, heightfield_cell: float | None = None) -> 
 
 
 def make_solver(
-    model: newton.Model, num_envs: int, options: dict[str, Any], heightfield_cell: float | None = None
+    model: newton.Model, num_worlds: int, options: dict[str, Any], heightfield_cell: float | None = None
 ) -> newton.solvers.SolverMuJoCo:
     """Build the MuJoCo solver for ``model``; ``options`` are passed to :class:`SolverMuJoCo` unchanged.
 
@@ -88,10 +88,10 @@ def make_solver(
     dense one made a CPU step 1.5x slower, and the bounds above leave most rows unused.
     """
     options = dict(options)
-    if options.get("use_mujoco_cpu") and num_envs != 1:
+    if options.get("use_mujoco_cpu") and num_worlds != 1:
         raise ValueError(
             f"solver option use_mujoco_cpu=True simulates only world 0 of a multi-world model; "
-            f"got num_envs={num_envs}, expected 1 (or leave use_mujoco_cpu unset for MuJoCo-Warp)"
+            f"got num_worlds={num_worlds}, expected 1 (or leave use_mujoco_cpu unset for MuJoCo-Warp)"
         )
     nconmax, njmax = buffer_sizes(model, heightfield_cell)
     options.setdefault("nconmax", nconmax)

@@ -41,24 +41,24 @@ class TerrainLayers:
 
     spec: TerrainSpec
     num_layers: int
-    num_envs: int
+    num_worlds: int
 
     def __post_init__(self) -> None:
         if self.num_layers < 1:
             raise ValueError(f"terrain needs at least one layer, got num_layers={self.num_layers}")
-        if self.num_envs < 1:
-            raise ValueError(f"terrain needs at least one env, got num_envs={self.num_envs}")
+        if self.num_worlds < 1:
+            raise ValueError(f"terrain needs at least one env, got num_worlds={self.num_worlds}")
 
     # --- layout ---------------------------------------------------------------------------
     @property
     def grid_shape(self) -> tuple[int, int]:
         """``(rows, cols)`` of the env grid (:meth:`TerrainSpec.grid_shape`)."""
-        return self.spec.grid_shape(self.num_envs)
+        return self.spec.grid_shape(self.num_worlds)
 
     @property
     def env_xy(self) -> np.ndarray:
         """Env origins in the horizontal plane, ``[E, 2]`` (m), centred on ``(0, 0)``."""
-        return self.spec.env_xy(self.num_envs)
+        return self.spec.env_xy(self.num_worlds)
 
     @property
     def layer_z(self) -> np.ndarray:
@@ -77,7 +77,7 @@ class TerrainLayers:
         """Origin of every env on every layer, ``[L, E, 3]`` (m): the grid point on the surface."""
         xy = self.env_xy
         z = self.spec.height(xy[:, 0], xy[:, 1])
-        origins = np.empty((self.num_layers, self.num_envs, 3))
+        origins = np.empty((self.num_layers, self.num_worlds, 3))
         origins[:, :, :2] = xy
         origins[:, :, 2] = self.layer_z[:, None] + z[None, :]
         return origins

@@ -47,14 +47,14 @@ PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
 class EvalProtocol:
     """What one evaluation runs; the defaults are the paper's (Sec. V-B)."""
 
-    num_envs: int = 64
+    num_worlds: int = 64
     num_steps: int = 3000
     command: FixedCommand = PAPER_COMMAND
     terrain: str = "flat"
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("num_envs", "num_steps"):
+        for name in ("num_worlds", "num_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"evaluation {name} = {value!r} is invalid; expected a positive integer")
@@ -130,7 +130,7 @@ def evaluation_scene(
         gravity = trained_under.pop() if trained_under else LUNAR_GRAVITY
     spec = SceneSpec(
         morphologies,
-        num_envs=protocol.num_envs,
+        num_worlds=protocol.num_worlds,
         terrain=TerrainSpec(kind=protocol.terrain),
         device=device,
         seed=protocol.seed,

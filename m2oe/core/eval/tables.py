@@ -45,7 +45,7 @@ def table_markdown(results: list[EvalResult]) -> str:
     lines = [
         "# Evaluation",
         "",
-        f"{p.num_envs} envs per morphology, {p.num_steps} control steps, command "
+        f"{p.num_worlds} envs per morphology, {p.num_steps} control steps, command "
         f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
         "",
         "Average step error, Table III's metric as the paper's code computes it: Lin. = mean |v_x* − v_x| (m/s, "
@@ -119,7 +119,7 @@ def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], pro
     names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
     stem = (
         f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
-        f"_{protocol.num_envs}x{protocol.num_steps}"
+        f"_{protocol.num_worlds}x{protocol.num_steps}"
     )
     return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
 

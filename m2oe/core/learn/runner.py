@@ -105,7 +105,7 @@ class Runner:
         self.ppo = PPO(self.policy, ppo_cfg, self.dist)
         self.storage = RolloutStorage(
             runner_cfg.num_steps_per_env,
-            env.num_envs,
+            env.num_robots,
             env.max_modules,
             env.module_obs_dim,
             env.general_obs_dim,
@@ -169,7 +169,7 @@ class Runner:
         n = len(ROLLOUT_MEANS)
         rollout = torch.cat([self.dist.all_reduce_mean(totals[:n]), self.dist.all_reduce_sum(totals[n:])]).tolist()
         self.stats.reset_rollout()
-        steps = self.cfg.num_steps_per_env * self.env.num_envs * self.dist.world_size
+        steps = self.cfg.num_steps_per_env * self.env.num_robots * self.dist.world_size
         metrics.update(
             {
                 "iteration": float(self.iteration),
@@ -267,7 +267,8 @@ class Runner:
             "runner": to_dict(self.cfg),
             "morph_names": self.morph_names,
             "dims": self.dims,
-            "num_envs": int(self.env.num_envs),
+            "num_worlds": int(self.env.num_robots) // len(self.morph_names),
+            "num_robots": int(self.env.num_robots),
             "world_size": self.dist.world_size,
             **self.extra_config,
         }

@@ -57,12 +57,12 @@ class Batch:
 
 
 class RolloutStorage:
-    """``num_steps`` transitions of ``num_envs`` envs, filled by :meth:`add`, read by :meth:`mini_batches`."""
+    """``num_steps`` transitions of ``num_robots`` robots, filled by :meth:`add`, read by :meth:`mini_batches`."""
 
     def __init__(
         self,
         num_steps: int,
-        num_envs: int,
+        num_robots: int,
         max_modules: int,
         module_obs_dim: int,
         general_obs_dim: int,
@@ -70,7 +70,7 @@ class RolloutStorage:
         critic_obs_dim: int,
         device: torch.device | str,
     ) -> None:
-        t, e, m = num_steps, num_envs, max_modules
+        t, e, m = num_steps, num_robots, max_modules
 
         def zeros(*shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.zeros(*shape, dtype=dtype, device=device)

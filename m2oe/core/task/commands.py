@@ -15,18 +15,18 @@ from m2oe.core.task.math_utils import wrap_to_pi
 
 
 class VelocityCommand:
-    """Commands of ``num_envs`` envs, drawn from ``generator``."""
+    """Commands of ``num_robots`` robots, drawn from ``generator``."""
 
-    def __init__(self, num_envs: int, cfg: CommandsConfig, device: torch.device, generator: torch.Generator) -> None:
+    def __init__(self, num_robots: int, cfg: CommandsConfig, device: torch.device, generator: torch.Generator) -> None:
         self.cfg = cfg
         self.device = device
         self.generator = generator
-        self.command = torch.zeros(num_envs, 3, device=device)
+        self.command = torch.zeros(num_robots, 3, device=device)
         """``[E, 3]``: v_x, v_y (root frame, m/s), ω_z (rad/s)."""
-        self.heading_target = torch.zeros(num_envs, device=device)
-        self.is_heading = torch.zeros(num_envs, dtype=torch.bool, device=device)
-        self.is_standing = torch.zeros(num_envs, dtype=torch.bool, device=device)
-        self.time_left = torch.zeros(num_envs, device=device)
+        self.heading_target = torch.zeros(num_robots, device=device)
+        self.is_heading = torch.zeros(num_robots, dtype=torch.bool, device=device)
+        self.is_standing = torch.zeros(num_robots, dtype=torch.bool, device=device)
+        self.time_left = torch.zeros(num_robots, device=device)
 
     def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
         low, high = bounds

@@ -87,8 +87,8 @@ class MultiMorphEnv:
         self.groups = list(scene.groups)
         self.device = scene.device
         self.dt = scene.control_dt
-        per_group = scene.num_envs
-        self.num_envs = per_group * len(self.groups)
+        per_group = scene.num_worlds
+        self.num_robots = per_group * len(self.groups)
         self.max_modules = max(g.num_modules for g in self.groups)
         self.morph_names = [g.morphology.name for g in self.groups]
         self.morph_ids = torch.arange(len(self.groups), device=self.device).repeat_interleave(per_group)
@@ -103,21 +103,21 @@ class MultiMorphEnv:
         for k, stream in enumerate(_RANDOM_STREAMS):
             self._generators[stream] = torch.Generator(device=self.device)
             self._generators[stream].manual_seed(self.cfg.seed * len(_RANDOM_STREAMS) + k)
-        self.commands = VelocityCommand(self.num_envs, self.cfg.commands, self.device, self._generators["commands"])
+        self.commands = VelocityCommand(self.num_robots, self.cfg.commands, self.device, self._generators["commands"])
 
-        E, M, J = self.num_envs, self.max_modules, JOINTS_PER_MODULE
+        E, M, J = self.num_robots, self.max_modules, JOINTS_PER_MODULE
         self.action = torch.zeros(E, M, J, device=self.device)  # last applied, module order
         self.last_joint_vel = torch.zeros(E, M, J, device=self.device)
         self.module_order = torch.arange(M, device=self.device).repeat(E, 1)
         self.arm_target = self.morph.default_joint_pos[..., ARM].clone()  # the targets last applied
         self.push_time_left = torch.zeros(E, device=self.device)  # s until the next push
-        self._all_rows = [torch.arange(g.num_envs, device=self.device) for g in self.groups]
+        self._all_rows = [torch.arange(g.num_worlds, device=self.device) for g in self.groups]
         self.episode_length = torch.zeros(E, dtype=torch.long, device=self.device)  # drives the time-out
         self._episode: dict[str, torch.Tensor] = {}  # per-episode sums, created on first use
 
     # --- construction -------------------------------------------------------------------------
     def _morphology_batch(self) -> MorphologyBatch:
-        E, M = self.num_envs, self.max_modules
+        E, M = self.num_robots, self.max_modules
         mask = torch.zeros(E, M, dtype=torch.bool, device=self.device)
         default_q = torch.zeros(E, M, JOINTS_PER_MODULE, device=self.device)
         height = torch.zeros(E, device=self.device)
@@ -146,7 +146,7 @@ class MultiMorphEnv:
 
     def _drive_limits(self) -> DriveLimits:
         """Each module's joint ranges and velocity limits, from its module type's spec."""
-        E, M = self.num_envs, self.max_modules
+        E, M = self.num_robots, self.max_modules
         lower, upper, arm_vel = (torch.zeros(E, M, 7, device=self.device) for _ in range(3))
         wheel_vel = torch.zeros(E, M, 2, device=self.device)
         for g, rows in zip(self.groups, self._rows):
@@ -159,7 +159,7 @@ class MultiMorphEnv:
         return DriveLimits(arm_lower=lower, arm_upper=upper, arm_velocity=arm_vel, wheel_velocity=wheel_vel)
 
     def _default_root_quats(self) -> torch.Tensor:
-        quat = torch.zeros(self.num_envs, 4, device=self.device)
+        quat = torch.zeros(self.num_robots, 4, device=self.device)
         for g, rows in zip(self.groups, self._rows):
             quat[rows] = torch.as_tensor(g.morphology.default_root_quat, dtype=torch.float32, device=self.device)
         return quat
@@ -168,11 +168,11 @@ class MultiMorphEnv:
     def reset(self) -> Observations:
         """Reset every env; with ``random_initial_episode_length`` the episode clocks start at
         random points so that time-outs spread out."""
-        self._reset_envs(torch.arange(self.num_envs, device=self.device))
+        self._reset_envs(torch.arange(self.num_robots, device=self.device))
         if self.cfg.resets.random_initial_episode_length:
             self.episode_length = torch.randint(
                 self.max_episode_length,
-                (self.num_envs,),
+                (self.num_robots,),
                 device=self.device,
                 generator=self._generators["episode_length"],
             )
@@ -198,7 +198,7 @@ class MultiMorphEnv:
         counts of drive targets the drive limits changed.  The counts stay on the device; the
         resets of finished envs still read their ids back to the host.
         """
-        expected = (self.num_envs, self.max_modules, JOINTS_PER_MODULE)
+        expected = (self.num_robots, self.max_modules, JOINTS_PER_MODULE)
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
         actions, nonfinite_actions = sanitize(actions.to(device=self.device, dtype=torch.float32))
@@ -288,19 +288,19 @@ class MultiMorphEnv:
         self.push_time_left -= self.dt
         due = (self.push_time_left <= 0.0).unsqueeze(-1).to(torch.float32)
         gen = self._generators["pushes"]
-        delta = torch.zeros(self.num_envs, 3, device=self.device)
-        delta[:, :2] = cfg.velocity * (2.0 * torch.rand(self.num_envs, 2, generator=gen, device=self.device) - 1.0)
+        delta = torch.zeros(self.num_robots, 3, device=self.device)
+        delta[:, :2] = cfg.velocity * (2.0 * torch.rand(self.num_robots, 2, generator=gen, device=self.device) - 1.0)
         for g, rows, ids in zip(self.groups, self._rows, self._all_rows):
             g.push(ids, (delta * due)[rows])
         low, high = cfg.interval_s
-        interval = low + (high - low) * torch.rand(self.num_envs, generator=gen, device=self.device)
+        interval = low + (high - low) * torch.rand(self.num_robots, generator=gen, device=self.device)
         self.push_time_left = torch.where(due.squeeze(-1) > 0, interval, self.push_time_left)
 
     def _gather(self) -> RobotState:
         """Every group's tensors in one padded batch.  Non-finite state is the backend's to catch:
         by the contract (:attr:`m2oe.backends.base.RobotGroup.nonfinite`) such an env reads zeros
         and is flagged, so nothing here scrubs again."""
-        E, M = self.num_envs, self.max_modules
+        E, M = self.num_robots, self.max_modules
         values: dict[str, torch.Tensor] = {}
         for name, width in _MODULE_FIELDS.items():
             values[name] = torch.zeros(E, M, width, device=self.device)

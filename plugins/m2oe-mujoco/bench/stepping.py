@@ -47,7 +47,7 @@ def bench(
     shared machine only ever slows a round down, so the best round is the closest to the machine's
     own speed.  The CPU rate is the cost, which other work barely changes; the wall-clock rate shows
     what threads gain, where cores are free."""
-    scene = MujocoBackend().build(SceneSpec([PRESETS[name]], num_envs=envs, decimation=decimation))
+    scene = MujocoBackend().build(SceneSpec([PRESETS[name]], num_worlds=envs, decimation=decimation))
     group = scene.groups[0]
     model, state = group.model, group._state.copy()
     ctrl = np.repeat(group._ctrl[:, None, :], decimation, axis=1)

@@ -129,7 +129,7 @@ def build_model(morphology: Morphology, spec: SceneSpec) -> tuple[mujoco.MjModel
     mj.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     for name, value in {**DEFAULT_OPTIONS, **spec.solver}.items():
         _set_option(mj.option, name, value)
-    add_terrain(mj, spec.terrain, spec.num_envs)
+    add_terrain(mj, spec.terrain, spec.num_worlds)
     add_robot(mj, morphology)
     _add_sensors(mj, morphology)
     model = mj.compile()

@@ -51,13 +51,13 @@ class MujocoRobotGroup(RobotGroup):
 
     def __init__(self, morphology: Morphology, spec: SceneSpec, pool: rollout.Rollout, nthread: int):
         self.morphology = morphology
-        self.num_envs = spec.num_envs
+        self.num_worlds = spec.num_worlds
         self.device = torch.device("cpu")
         self.model, self._sensors = build_model(morphology, spec)
         self._pool = pool
         self._decimation = spec.decimation
         self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
-        self._origins = env_origins(spec.terrain, spec.num_envs)
+        self._origins = env_origins(spec.terrain, spec.num_worlds)
         self._default_root_pos = morphology.default_root_pos + [0.0, 0.0, spec.terrain.spawn_clearance]
         self.origins = torch.from_numpy(self._origins.astype(np.float32))
         """Each env's origin in this model's world, ``[E, 3]`` (m)."""
@@ -77,13 +77,13 @@ class MujocoRobotGroup(RobotGroup):
         data.qpos[:] = default_qpos(m, morphology)
         self._default_state = np.empty(mujoco.mj_stateSize(m, _STATE))
         mujoco.mj_getState(m, data, self._default_state, _STATE)
-        shape = (self.num_envs, len(self._default_state))
+        shape = (self.num_worlds, len(self._default_state))
         self._state = np.broadcast_to(self._default_state, shape).copy()
-        self._ctrl = np.zeros((self.num_envs, m.nu))
-        self._sensordata = np.zeros((self.num_envs, m.nsensordata))
-        self._torque = np.zeros((self.num_envs, m.nu))
-        self._nonfinite = np.zeros(self.num_envs, dtype=bool)
-        self.reset(torch.arange(self.num_envs))
+        self._ctrl = np.zeros((self.num_worlds, m.nu))
+        self._sensordata = np.zeros((self.num_worlds, m.nsensordata))
+        self._torque = np.zeros((self.num_worlds, m.nu))
+        self._nonfinite = np.zeros(self.num_worlds, dtype=bool)
+        self.reset(torch.arange(self.num_worlds))
 
     # --- stepping ------------------------------------------------------------------------------
     def advance(self) -> None:
@@ -122,7 +122,7 @@ class MujocoRobotGroup(RobotGroup):
 
     def _refresh(self) -> None:
         """Rebuild the torch readings from the state and sensor arrays."""
-        s, d, e = self._state, self._sensordata, self.num_envs
+        s, d, e = self._state, self._sensordata, self.num_worlds
         quat = s[:, self._root_q[3:]]
         lin_w, ang_b = s[:, self._root_v[:3]], s[:, self._root_v[3:]]
         gravity = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (e, 3))
@@ -176,12 +176,12 @@ class MujocoRobotGroup(RobotGroup):
         return torch.from_numpy(self._nonfinite.copy())
 
     def set_targets(self, targets: torch.Tensor) -> None:
-        expected = (self.num_envs, self.num_modules, JOINTS_PER_MODULE)
+        expected = (self.num_worlds, self.num_modules, JOINTS_PER_MODULE)
         if tuple(targets.shape) != expected:
             raise ValueError(
                 f"targets of {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
             )
-        self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_envs, -1).numpy()
+        self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_worlds, -1).numpy()
 
     def reset(
         self,
@@ -193,8 +193,8 @@ class MujocoRobotGroup(RobotGroup):
         root_vel: torch.Tensor | None = None,
     ) -> None:
         ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_worlds):
+            raise ValueError(f"env_ids must lie in [0, {self.num_worlds}), got {ids.min()}..{ids.max()}")
         n, m = len(ids), self.morphology
 
         def given(value: torch.Tensor | None, default: np.ndarray, name: str) -> np.ndarray:
@@ -236,7 +236,7 @@ class MujocoRobotGroup(RobotGroup):
 
 
 class MujocoScene(Scene):
-    """``num_envs`` worlds of every morphology in ``spec``, simulated by MuJoCo on the CPU."""
+    """``num_worlds`` worlds of every morphology in ``spec``, simulated by MuJoCo on the CPU."""
 
     def __init__(self, spec: SceneSpec, nthread: int | None = None):
         if torch.device(spec.device).type != "cpu":
@@ -249,7 +249,7 @@ class MujocoScene(Scene):
         self.spec = spec
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-        nthread = min(nthread, spec.num_envs) if nthread > 1 else 0  # 0: run on the calling thread
+        nthread = min(nthread, spec.num_worlds) if nthread > 1 else 0  # 0: run on the calling thread
         self._pool = rollout.Rollout(nthread=nthread)
         self.groups = [MujocoRobotGroup(m, spec, self._pool, nthread) for m in spec.morphologies]
 

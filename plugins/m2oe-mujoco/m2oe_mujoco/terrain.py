@@ -23,19 +23,19 @@ from m2oe_mujoco.model import ROBOT_CONTYPE
 _HFIELD_BASE = 1.0  # depth (m) of the heightfield's solid base below its lowest point
 
 
-def env_origins(spec: TerrainSpec, num_envs: int) -> np.ndarray:
+def env_origins(spec: TerrainSpec, num_worlds: int) -> np.ndarray:
     """Where each env starts, ``[E, 3]`` (m): its grid point on the ground."""
-    xy = spec.env_xy(num_envs)
+    xy = spec.env_xy(num_worlds)
     return np.concatenate([xy, spec.height(xy[:, 0], xy[:, 1])[:, None]], axis=1)
 
 
-def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_envs: int) -> None:
+def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_worlds: int) -> None:
     """Add the ground to ``mj``: it collides with robot geoms, which do not collide with each other."""
     common = dict(name="terrain", contype=0, conaffinity=ROBOT_CONTYPE, friction=[spec.friction, 0.005, 0.0001])
     if spec.kind == "flat":
         mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 1.0], **common)
         return
-    xy = spec.env_xy(num_envs)
+    xy = spec.env_xy(num_worlds)
     hx, hy = np.abs(xy).max(axis=0) + spec.border
     step = spec.heightfield_cell
     ncol, nrow = int(math.ceil(2.0 * hx / step)) + 1, int(math.ceil(2.0 * hy / step)) + 1

@@ -70,7 +70,7 @@ def _yaw(quat_xyzw: np.ndarray) -> np.ndarray:
 def _run(backend: str, terrain: str) -> dict:
     # Earth gravity: the open-loop tolerances below were set on the six times larger wheel loads,
     # under which neither solver's contact slips at these wheel speeds
-    spec = SceneSpec(list(MORPHOLOGIES), num_envs=2, terrain=TerrainSpec(kind=terrain), gravity=EARTH_GRAVITY)
+    spec = SceneSpec(list(MORPHOLOGIES), num_worlds=2, terrain=TerrainSpec(kind=terrain), gravity=EARTH_GRAVITY)
     scene = load(backend).build(spec)
     if terrain == "wave":
         # The env origin sits on the wave but the wheels, a metre away, would start up to 6 cm
@@ -116,7 +116,7 @@ def _counts(backend: str, scene) -> tuple[float, int, int]:
     if backend == "newton":
         import newton
 
-        model, e = scene.model, scene.num_envs
+        model, e = scene.model, scene.num_worlds
         revolute = int((model.joint_type.numpy() == int(newton.JointType.REVOLUTE)).sum())
         return float(model.body_mass.numpy().sum()) / e, revolute // e, model.joint_dof_count // e
     import mujoco
@@ -197,7 +197,7 @@ def task_observations():
         task = TaskConfig(seed=0, randomization=None, resets=ResetsConfig(joint_pos_noise=0.05))
         env = build_env([m.name for m in MORPHOLOGIES], 2, backend, "cpu", task, LUNAR_GRAVITY)
         first = env.reset()
-        zeros = torch.zeros(env.num_envs, env.max_modules, env.module_action_dim)
+        zeros = torch.zeros(env.num_robots, env.max_modules, env.module_action_dim)
         for _ in range(25):
             obs, reward, _, _ = env.step(zeros)
         out[backend] = (first, obs, reward)

@@ -102,7 +102,7 @@ def _ground_height(model: mujoco.MjModel, x: float, y: float) -> float:
 def test_wave_terrain_follows_the_formula_and_env_origins_lie_on_it():
     terrain = TerrainSpec(kind="wave", amplitude=0.08, wavelength=3.0, env_spacing=6.0)
     morphology = PRESETS["minimal"]
-    model, _ = build_model(morphology, SceneSpec([morphology], num_envs=4, terrain=terrain))
+    model, _ = build_model(morphology, SceneSpec([morphology], num_worlds=4, terrain=terrain))
     rng = np.random.default_rng(0)
     # linear interpolation between samples a wavelength/16 apart is off by at most a(kh)²/8 ≈ 1.6 mm
     tolerance = terrain.amplitude * (2 * math.pi / TerrainSpec.SAMPLES_PER_WAVELENGTH) ** 2 / 8 * 2
@@ -114,6 +114,6 @@ def test_wave_terrain_follows_the_formula_and_env_origins_lie_on_it():
 
 def test_flat_terrain_is_the_plane_z_0():
     morphology = PRESETS["minimal"]
-    model, _ = build_model(morphology, SceneSpec([morphology], num_envs=9))
+    model, _ = build_model(morphology, SceneSpec([morphology], num_worlds=9))
     assert _ground_height(model, 3.3, -7.1) == pytest.approx(0.0, abs=1e-9)
     np.testing.assert_allclose(env_origins(TerrainSpec(), 9)[:, 2], 0.0)

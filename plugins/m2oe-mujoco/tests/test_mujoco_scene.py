@@ -18,7 +18,7 @@ E = 3
 @pytest.fixture
 def scene():
     # Earth gravity: the thresholds on speeds and contact forces below were set on its loads
-    scene = MujocoBackend().build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_envs=E, gravity=EARTH_GRAVITY))
+    scene = MujocoBackend().build(SceneSpec([MINIMAL, DRAGON, TRICYCLE], num_worlds=E, gravity=EARTH_GRAVITY))
     yield scene
     scene.close()
 
@@ -186,7 +186,7 @@ def test_undesired_contact_force_is_the_net_of_mj_contact_force(scene):
 
 def test_wave_terrain_scene_starts_each_env_on_its_patch():
     terrain = TerrainSpec(kind="wave", amplitude=0.08)
-    scene = MujocoBackend().build(SceneSpec([MINIMAL], num_envs=4, terrain=terrain))
+    scene = MujocoBackend().build(SceneSpec([MINIMAL], num_worlds=4, terrain=terrain))
     g = scene.groups[0]
     for _ in range(25):
         scene.step()
@@ -243,7 +243,7 @@ def test_a_saturated_drive_on_a_light_link_stays_physical(scene):
 def test_results_do_not_depend_on_the_thread_count():
     finals = []
     for nthread in (0, 2):
-        scene = MujocoScene(SceneSpec([MINIMAL, TRICYCLE], num_envs=4), nthread=nthread)
+        scene = MujocoScene(SceneSpec([MINIMAL, TRICYCLE], num_worlds=4), nthread=nthread)
         generator = torch.Generator().manual_seed(0)
         for _ in range(10):
             for g in scene.groups:
@@ -263,7 +263,7 @@ def test_the_task_keeps_broken_actions_and_quaternions_out_of_the_plugin(monkeyp
     from m2oe.core.task.env import MultiMorphEnv
     from m2oe.morph.arm import ARM as SPEC
 
-    scene = MujocoBackend().build(SceneSpec([MINIMAL, TRICYCLE], num_envs=2))
+    scene = MujocoBackend().build(SceneSpec([MINIMAL, TRICYCLE], num_worlds=2))
     env = MultiMorphEnv(scene, TaskConfig(randomization=None))
     env.reset()
     received = {}
@@ -274,7 +274,7 @@ def test_the_task_keeps_broken_actions_and_quaternions_out_of_the_plugin(monkeyp
             send(targets)
 
         monkeypatch.setattr(g, "set_targets", spy)
-    actions = torch.full((env.num_envs, env.max_modules, 9), 1e38)
+    actions = torch.full((env.num_robots, env.max_modules, 9), 1e38)
     actions[0], actions[3, :, 8] = float("nan"), -float("inf")
     env.step(actions)
     limit = torch.tensor([link.limit for link in SPEC.links])
