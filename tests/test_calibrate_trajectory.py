@@ -1,4 +1,4 @@
-"""``m2oe calibrate --trajectory FILE`` fits a recorded trajectory (:class:`m2oe.cli.calibrate.Recording`).
+"""``m2oe calibrate --trajectory FILE`` fits a recorded trajectory (:class:`m2oe.backends.newton.calibration.Recording`).
 
 The shipped example (``examples/minimal_trajectory.npz``: Minimal, 10 steps of 20 ms, wheel mu 0.8
 and a 12 kg wheel-module body, written by ``m2oe calibrate --true-friction 0.8 --true-mass 12
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from m2oe.backends.newton.calibration import Recording
 from m2oe.cli import build_parser, main
-from m2oe.cli.calibrate import Recording
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "minimal_trajectory.npz"
 RTOL = 0.01

@@ -11,9 +11,9 @@ import json
 
 import pytest
 
+from m2oe.backends.newton.calibration import Physical, calibrate
 from m2oe.backends.newton.diff import DiffRollout
 from m2oe.cli import main
-from m2oe.cli.calibrate import Physical, calibrate
 from m2oe.morph import MINIMAL
 
 RTOL = 0.005

@@ -1,385 +1,20 @@
-"""``m2oe calibrate``: recover a module's physical parameters from a recorded trajectory with
-gradients through the differentiable Newton simulator.
-
-Why: a simulator's wheel friction and link masses are guesses; a real robot's logged motion is
-not.  ``--trajectory FILE`` fits a recording of the robot's own (:class:`Recording` is the file
-format); without it the recording is simulated here with the ``--true-*`` parameters, so that the
-recovery can be checked (``--write-trajectory FILE`` keeps that recording, in the same format).  The
-excitation makes both parameters visible in the motion: the wheels are commanded to a speed the
-drive torque cannot reach without slipping, so the traction force is the friction limit (``mu``
-times the wheel load), and the limb swings, so the wheel-module body's mass changes both the wheel
-load and how the body moves under the limb's reaction.  Parameters are optimized in log space
-(they are positive and of different scales) by L-BFGS with a strong-Wolfe line search, which needs
-nothing but the loss and its gradient and copes with the two parameters' coupling.
-
-The loss compares what a robot's own sensors give: the root pose and the joint angles at every
-recorded step after the first (:func:`trajectory_error`).
-"""
+"""``m2oe calibrate``: the command line of :mod:`m2oe.backends.newton.calibration`, which fits wheel
+friction and a body mass to a recorded trajectory through the differentiable Newton simulator.
+Newton loads only when a calibration runs, not for ``m2oe --help``."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import textwrap
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-import torch
+from m2oe.core.learn.checkpoint import atomic_write_text
 
-from m2oe.backends.base import LUNAR_GRAVITY, WHEELS
-from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
-
-if TYPE_CHECKING:  # newton and warp load only when a calibration runs, not for ``m2oe --help``
+if TYPE_CHECKING:
+    from m2oe.backends.newton.calibration import Recording
     from m2oe.backends.newton.diff import DiffRollout
-
-PARAMETERS = ("wheel_friction", "body_mass")
-MAX_PHYSICS_DT = 2e-3  # s: DiffRollout's stable range; a recorded step is split into physics steps of at most this
-ANGLE_LENGTH = 0.25  # m per rad: an angle error counts as the distance a wheel's rim (radius 0.25 m) moves
-
-
-@dataclass(frozen=True)
-class Physical:
-    """The calibrated parameters: one Coulomb ``mu`` for every wheel, and the mass (kg) of one body."""
-
-    wheel_friction: float
-    body_mass: float
-
-    def __post_init__(self) -> None:
-        for name in PARAMETERS:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.wheel_friction, self.body_mass])
-
-
-@dataclass(frozen=True)
-class Recording:
-    """A recorded trajectory: the file ``m2oe calibrate --trajectory`` reads and ``--write-trajectory`` writes.
-
-    An ``.npz`` (``numpy.savez``) of named arrays, ``T`` samples of a robot of ``M`` modules, all
-    float but the strings:
-
-    * ``time`` ``[T]``: s, strictly increasing and evenly spaced; sample ``k`` is taken just
-      before the ``k``-th command is applied (T >= 2).
-    * ``root_pos`` ``[T, 3]``: m, the root body's origin in the world frame (z up, ground at 0).
-    * ``root_quat`` ``[T, 4]``: the root body's orientation, unit quaternion ``x, y, z, w``.
-    * ``joint_pos`` ``[T, M, 9]``: rad, each module's ``arm_joint1..7`` angles, then its left
-      and right wheel's angle (unwrapped: it keeps counting past ±π).
-    * ``actions`` ``[T - 1, M, 9]``: the commands held from sample ``k`` to ``k + 1``: arm
-      position targets (rad), then wheel velocity targets (rad/s) — the drives' targets, not
-      policy actions.
-    * ``morphology`` (a string): a preset (``minimal``) or module list (``arm,arm,arm``).
-
-    Optional: ``root_vel0`` ``[6]`` (the root's centre-of-mass velocity, m/s, and angular velocity,
-    rad/s, world frame, at ``time[0]``) and ``joint_vel0`` ``[M, 9]`` (rad/s at ``time[0]``), both
-    zero if absent (the robot at rest); ``gravity`` (m/s² along −z, default the moon's 1.62);
-    for a simulated recording, the parameters it was made with: ``body`` (a string, the body in
-    ``sim.body_labels``), ``true_wheel_friction`` and ``true_body_mass`` (kg).
-    """
-
-    time: np.ndarray
-    root_pos: np.ndarray
-    root_quat: np.ndarray
-    joint_pos: np.ndarray
-    actions: np.ndarray
-    morphology: str
-    root_vel0: np.ndarray
-    joint_vel0: np.ndarray
-    gravity: float = LUNAR_GRAVITY
-    body: str | None = None
-    truth: Physical | None = None
-
-    def __post_init__(self) -> None:
-        t, m = len(self.time), self.joint_pos.shape[1] if self.joint_pos.ndim == 3 else -1
-        shapes = {
-            "time": (t,),
-            "root_pos": (t, 3),
-            "root_quat": (t, 4),
-            "joint_pos": (t, m, JOINTS_PER_MODULE),
-            "actions": (t - 1, m, JOINTS_PER_MODULE),
-            "root_vel0": (6,),
-            "joint_vel0": (m, JOINTS_PER_MODULE),
-        }
-        for name, shape in shapes.items():
-            value = getattr(self, name)
-            if value.shape != shape or m < 1:
-                raise ValueError(f"{name} has shape {value.shape}; expected {shape} (T = {t} samples, M modules)")
-            if not np.isfinite(value).all():
-                raise ValueError(f"{name} holds non-finite values; expected finite numbers")
-        steps = np.diff(self.time)
-        if t < 2 or steps.min() <= 0 or np.ptp(steps) > 1e-3 * steps.mean():
-            raise ValueError(
-                "time must hold at least 2 strictly increasing, evenly spaced samples (s); "
-                f"got {t} samples with steps {steps.min() if t > 1 else None}..{steps.max() if t > 1 else None}"
-            )
-        norms = np.linalg.norm(self.root_quat, axis=1)
-        if np.abs(norms - 1).max() > 1e-3:
-            raise ValueError(
-                f"root_quat must hold unit quaternions (x, y, z, w); norms range {norms.min():.4g}..{norms.max():.4g}"
-            )
-        if not (math.isfinite(self.gravity) and self.gravity > 0):
-            raise ValueError(f"gravity {self.gravity!r} is invalid; expected m/s² > 0 along −z")
-        if (self.truth is None) != (self.body is None):
-            raise ValueError("body, true_wheel_friction and true_body_mass go together; expected all or none")
-
-    @property
-    def control_dt(self) -> float:
-        """s between samples."""
-        return float(self.time[1] - self.time[0])
-
-    def save(self, path: Path) -> None:
-        arrays = {
-            k: getattr(self, k)
-            for k in ("time", "root_pos", "root_quat", "joint_pos", "actions", "root_vel0", "joint_vel0")
-        }
-        extra: dict = {"gravity": self.gravity}
-        if self.truth is not None:
-            extra |= {
-                "body": self.body,
-                "true_wheel_friction": self.truth.wheel_friction,
-                "true_body_mass": self.truth.body_mass,
-            }
-        with path.open("wb") as f:  # np.savez would append .npz to a path without it
-            np.savez(f, **arrays, morphology=self.morphology, **extra)
-
-    @classmethod
-    def load(cls, path: Path) -> Recording:
-        """The recording in ``path``; a missing or malformed array is refused naming it."""
-        try:
-            data = dict(np.load(path, allow_pickle=False))
-        except (OSError, ValueError) as exc:  # numpy raises ValueError for a file that is no .npz
-            raise ValueError(f"--trajectory {str(path)!r} cannot be read as an .npz file ({exc})") from exc
-        required = ("time", "root_pos", "root_quat", "joint_pos", "actions", "morphology")
-        missing = [k for k in required if k not in data]
-        if missing:
-            raise ValueError(
-                f"--trajectory {str(path)!r} lacks the arrays {missing}; expected {list(required)} "
-                "(see `m2oe calibrate --help`)"
-            )
-        joint_pos = data["joint_pos"].astype(np.float64)
-        modules = joint_pos.shape[1] if joint_pos.ndim == 3 else 1
-        truth = None
-        if "true_wheel_friction" in data or "true_body_mass" in data:
-            truth = Physical(float(data.get("true_wheel_friction", np.nan)), float(data.get("true_body_mass", np.nan)))
-        try:
-            return cls(
-                time=data["time"].astype(np.float64),
-                root_pos=data["root_pos"].astype(np.float64),
-                root_quat=data["root_quat"].astype(np.float64),
-                joint_pos=joint_pos,
-                actions=data["actions"].astype(np.float64),
-                morphology=str(data["morphology"]),
-                root_vel0=data.get("root_vel0", np.zeros(6)).astype(np.float64),
-                joint_vel0=data.get("joint_vel0", np.zeros((modules, JOINTS_PER_MODULE))).astype(np.float64),
-                gravity=float(data.get("gravity", LUNAR_GRAVITY)),
-                body=str(data["body"]) if "body" in data else None,
-                truth=truth,
-            )
-        except ValueError as exc:
-            raise ValueError(f"--trajectory {str(path)!r}: {exc}") from exc
-
-
-@dataclass
-class CalibrationResult:
-    """Every evaluated parameter set with its trajectory error (m², :func:`trajectory_error`), in
-    evaluation order; ``truth`` is known only for a simulated recording."""
-
-    truth: Physical | None
-    initial: Physical
-    body: str
-    losses: list[float] = field(default_factory=list)
-    estimates: list[Physical] = field(default_factory=list)
-
-    @property
-    def estimate(self) -> Physical:
-        """The evaluated parameters with the lowest trajectory error."""
-        return self.estimates[int(np.argmin(self.losses))]
-
-    @property
-    def relative_error(self) -> dict[str, float] | None:
-        if self.truth is None:
-            return None
-        est, truth = self.estimate.as_array(), self.truth.as_array()
-        return dict(zip(PARAMETERS, (np.abs(est - truth) / truth).tolist()))
-
-    def to_json(self) -> dict:
-        return {
-            "body": self.body,
-            "truth": None if self.truth is None else vars(self.truth),
-            "initial": vars(self.initial),
-            "estimate": vars(self.estimate),
-            "relative_error": self.relative_error,
-            "losses": self.losses,
-        }
-
-
-def rollout_for(recording: Recording) -> DiffRollout:
-    """The differentiable scene a recording is fitted in: its robot and gravity, one control step
-    per sample interval, split into the fewest physics steps of at most 2 ms."""
-    from m2oe.backends.newton.diff import DiffRollout
-
-    substeps = math.ceil(recording.control_dt / MAX_PHYSICS_DT - 1e-9)
-    return DiffRollout(
-        morphology_from_string(recording.morphology),
-        dt=recording.control_dt / substeps,
-        substeps=substeps,
-        horizon=len(recording.time) - 1,
-        gravity=recording.gravity,
-    )
-
-
-def excitation(sim: DiffRollout, wheel_speed: float = 12.0, swing: float = 0.3) -> torch.Tensor:
-    """Wheels commanded to ``wheel_speed`` rad/s from the first step; every module's shoulder
-    (arm_joint2) swings by ``swing`` rad once over the horizon.  ``[H, M, 9]``."""
-    actions = sim.default_actions()
-    phase = torch.linspace(0.0, 2 * math.pi, sim.horizon)
-    actions[:, :, 1] += swing * torch.sin(phase)[:, None]
-    actions[:, :, WHEELS] = wheel_speed
-    return actions
-
-
-def settle(sim: DiffRollout, rollouts: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
-    """The state after holding the standing pose for ``rollouts`` horizons: the robot at rest on
-    its contacts, so the recording starts from equilibrium rather than from a drop."""
-    q, qd = sim.default_joint_q(), sim.default_joint_qd()
-    with torch.no_grad():
-        for _ in range(rollouts):
-            tr = sim(joint_q0=q, joint_qd0=qd)
-            q, qd = tr.joint_q[-1].clone(), tr.joint_qd[-1].clone()
-    return q, qd
-
-
-def _parameters(
-    sim: DiffRollout, body_index: int, friction: torch.Tensor, mass: torch.Tensor
-) -> dict[str, torch.Tensor]:
-    defaults = sim.default_parameters()
-    stage = defaults["body_mass"]
-    masses = torch.cat([stage[:body_index], mass.reshape(1), stage[body_index + 1 :]])  # keeps mass on the graph
-    return {"wheel_friction": friction.expand_as(defaults["wheel_friction"]), "body_mass": masses}
-
-
-def _body_index(sim: DiffRollout, body: str) -> int:
-    if body not in sim.body_labels:
-        raise ValueError(f"body {body!r} is not in the model; expected one of {sim.body_labels}")
-    return sim.body_labels.index(body)
-
-
-def record(sim: DiffRollout, truth: Physical, body: str, morphology: str) -> Recording:
-    """What the robot does under :func:`excitation` with the ``truth`` parameters, from rest,
-    sampled at every control step as a :class:`Recording` (of ``morphology``, the string that
-    names ``sim``'s robot)."""
-    index = _body_index(sim, body)
-    q0, qd0 = settle(sim)
-    actions = excitation(sim)
-    with torch.no_grad():
-        q = (
-            sim(
-                actions,
-                q0,
-                qd0,
-                **_parameters(sim, index, torch.tensor(truth.wheel_friction), torch.tensor(truth.body_mass)),
-            )
-            .joint_q.double()
-            .numpy()
-        )
-    root, joints = sim.root_coords, sim.joint_coords
-    return Recording(
-        time=np.arange(sim.horizon + 1) * sim.dt * sim.substeps,
-        root_pos=q[:, root[:3]],
-        root_quat=q[:, root[3:]],
-        joint_pos=q[:, joints],
-        actions=actions.double().numpy(),
-        morphology=morphology,
-        root_vel0=qd0.double().numpy()[sim.root_dofs],
-        joint_vel0=qd0.double().numpy()[sim.joint_dofs],
-        gravity=round(float(-sim.model.gravity.numpy().reshape(-1)[2]), 6),
-        body=body,
-        truth=truth,
-    )
-
-
-def trajectory_error(sim: DiffRollout, joint_q: torch.Tensor, recording: Recording) -> torch.Tensor:
-    """Mean over the samples after the first of the squared root position error (m²) plus, as a
-    rim distance (``ANGLE_LENGTH`` m per rad), the root's rotation angle and every joint angle's
-    error squared: a length in both, so neither part's units decide the fit."""
-    target = {
-        k: torch.as_tensor(getattr(recording, k)[1:], dtype=joint_q.dtype)
-        for k in ("root_pos", "root_quat", "joint_pos")
-    }
-    q = joint_q[1:]
-    position = (q[:, sim.root_coords[:3]] - target["root_pos"]).square().sum(-1)
-    # the rotation from recorded to simulated, conj(t)·q: its vector part is sin(angle/2) along the
-    # axis, so 4|vec|² ≈ angle² for either quaternion sign, and stays accurate in float32 near zero
-    v, w = q[:, sim.root_coords[3:6]], q[:, sim.root_coords[6:7]]
-    u, c = target["root_quat"][:, :3], target["root_quat"][:, 3:]
-    rotation = 4 * (c * v - w * u - torch.linalg.cross(u, v)).square().sum(-1)
-    joints = (q[:, sim.joint_coords] - target["joint_pos"]).square().sum((-2, -1))
-    return (position + ANGLE_LENGTH**2 * (rotation + joints)).mean()
-
-
-def fit(
-    sim: DiffRollout, recording: Recording, initial: Physical, body: str, evaluations: int = 20
-) -> CalibrationResult:
-    """Fit the wheel friction and ``body``'s mass to ``recording`` from ``initial`` with about
-    ``evaluations`` rollouts (torch's L-BFGS checks its budget between line searches, so the last
-    search may run a few more), each followed by its backward pass.  ``result.losses``/``estimates``
-    hold every evaluation, line-search trials included, and ``estimate`` is the best one."""
-    index = _body_index(sim, body)
-    if not isinstance(evaluations, int) or evaluations < 1:
-        raise ValueError(f"evaluations must be a positive integer, got {evaluations!r}")
-    if len(recording.time) != sim.horizon + 1 or recording.joint_pos.shape[1] != sim.num_modules:
-        raise ValueError(
-            f"the recording has {len(recording.time)} samples of {recording.joint_pos.shape[1]} modules; "
-            f"expected {sim.horizon + 1} of {sim.num_modules} (see rollout_for)"
-        )
-    q0, qd0 = sim.default_joint_q(), sim.default_joint_qd()
-    q0[sim.root_coords] = torch.as_tensor(
-        np.concatenate([recording.root_pos[0], recording.root_quat[0]]), dtype=q0.dtype
-    )
-    q0[sim.joint_coords] = torch.as_tensor(recording.joint_pos[0], dtype=q0.dtype)
-    qd0[sim.root_dofs] = torch.as_tensor(recording.root_vel0, dtype=qd0.dtype)
-    qd0[sim.joint_dofs] = torch.as_tensor(recording.joint_vel0, dtype=qd0.dtype)
-    actions = torch.as_tensor(recording.actions, dtype=torch.float32)
-    truth = recording.truth if recording.body == body else None
-
-    log_params = torch.tensor(np.log(initial.as_array()), dtype=torch.float32, requires_grad=True)
-    optimizer = torch.optim.LBFGS(
-        [log_params],
-        lr=1.0,
-        max_iter=evaluations,
-        max_eval=evaluations,
-        tolerance_grad=1e-12,
-        tolerance_change=1e-14,
-        line_search_fn="strong_wolfe",
-    )
-    result = CalibrationResult(truth=truth, initial=initial, body=body)
-
-    def closure() -> torch.Tensor:
-        optimizer.zero_grad()
-        friction, mass = log_params.exp()
-        loss = trajectory_error(
-            sim, sim(actions, q0, qd0, **_parameters(sim, index, friction, mass)).joint_q, recording
-        )
-        result.losses.append(loss.item())
-        result.estimates.append(Physical(friction.item(), mass.item()))
-        scaled = loss / result.losses[0]  # the line search's tolerances assume a loss of order one
-        scaled.backward()
-        return scaled
-
-    optimizer.step(closure)
-    return result
-
-
-def calibrate(
-    sim: DiffRollout, truth: Physical, initial: Physical, body: str, evaluations: int = 20
-) -> CalibrationResult:
-    """Record with ``truth`` (:func:`record`), then :func:`fit` that recording from ``initial``."""
-    return fit(sim, record(sim, truth, body, sim.morphology.name), initial, body, evaluations)
 
 
 FORMAT_HELP = """\
@@ -479,7 +114,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
     """The scene, the recording to fit and the body whose mass is fitted: the --trajectory file's,
     or one simulated here with the --true-* parameters."""
+    from m2oe.backends.newton.calibration import Physical, Recording, body_index, record, rollout_for
     from m2oe.backends.newton.diff import DiffRollout
+    from m2oe.morph import morphology_from_string
 
     if args.trajectory is not None:
         given = [
@@ -500,7 +137,7 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
     morphology = args.morphology or "minimal"
     sim = DiffRollout(morphology_from_string(morphology), horizon=15 if args.horizon is None else args.horizon)
     body = args.body or sim.morphology.modules[0].base_body
-    stage_mass = float(sim.default_parameters()["body_mass"][_body_index(sim, body)])
+    stage_mass = float(sim.default_parameters()["body_mass"][body_index(sim, body)])
     truth = Physical(args.true_friction, stage_mass if args.true_mass is None else args.true_mass)
     recording = record(sim, truth, body, morphology)
     if args.write_trajectory is not None:
@@ -510,8 +147,10 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from m2oe.backends.newton.calibration import Physical, body_index, fit
+
     sim, recording, body = _recording(args)
-    stage_mass = float(sim.default_parameters()["body_mass"][_body_index(sim, body)])
+    stage_mass = float(sim.default_parameters()["body_mass"][body_index(sim, body)])
     if args.init_mass is not None:
         init_mass = args.init_mass
     else:
@@ -529,6 +168,6 @@ def run(args: argparse.Namespace) -> int:
             f"truth mu {result.truth.wheel_friction:.4f}, mass {result.truth.body_mass:.3f} kg; relative error: {errors}"
         )
     if args.out is not None:
-        args.out.write_text(json.dumps(result.to_json(), indent=2))
+        atomic_write_text(args.out, json.dumps(result.to_json(), indent=2) + "\n")
         print(f"result: {args.out}")
     return 0
