@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 
 from m2oe.core.task.observations import obs_dim
-from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, check_usd_output, compose, preset
+from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, preset
 from m2oe.morph.modules import MODULE_TYPES
+from m2oe.morph.usd_file import check_usd_output
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -21,13 +21,12 @@ import functools
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdUtils
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 from m2oe.morph.arm import (
     BASE_TO_TIP,
@@ -43,6 +42,7 @@ from m2oe.morph.arm import (
 )
 from m2oe.morph.kinematics import joint_tree_poses, matrix_to_quat, transform
 from m2oe.morph.modules import module_type
+from m2oe.morph.usd_file import write_stage
 
 MAX_MODULES = 8
 TOPOLOGIES = ("single", "chain", "star")
@@ -153,59 +153,7 @@ class Morphology:
         normal umask mode.  Refused with a ``ValueError`` before anything is written: another
         extension, a missing or unwritable directory, a directory or a read-only file as target.
         """
-        path = check_usd_output(path)
-        if flatten:
-            layer = self.stage.Flatten()
-        else:
-            layer = Sdf.Layer.CreateAnonymous(".usda")
-            layer.TransferContent(self.stage.GetRootLayer())
-            UsdUtils.ModifyAssetPaths(layer, lambda asset: _relative_asset_path(asset, path.parent))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
-        os.close(fd)
-        try:
-            if not layer.Export(tmp):
-                raise OSError(f"USD could not write {path}")
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
-
-
-USD_EXTENSIONS = (".usda", ".usd", ".usdc")
-
-
-def check_usd_output(path: str | os.PathLike) -> Path:
-    """``path`` as a :class:`Path` if a USD layer can be written there, else a one-line ``ValueError``
-    naming it: checked before any work is spent on what would be written."""
-    given = os.fspath(path)
-    path = Path(path)
-    if not given or path.suffix not in USD_EXTENSIONS:
-        raise ValueError(f"output path {given!r} must end in one of {', '.join(USD_EXTENSIONS)}")
-    if path.is_dir():
-        raise ValueError(
-            f"output path {given!r} is a directory; expected a file name such as {str(path / 'robot.usda')!r}"
-        )
-    directory = path.parent
-    if not directory.is_dir():
-        raise ValueError(f"output directory {str(directory)!r} of {given!r} does not exist; create it first")
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise ValueError(f"output directory {str(directory)!r} of {given!r} is not writable")
-    if path.exists() and not (os.access(path, os.W_OK) and path.stat().st_mode & 0o222):  # root passes access()
-        raise ValueError(f"output file {given!r} is read-only; remove it or choose another path")
-    return path
-
-
-def _relative_asset_path(asset: str, directory: Path) -> str:
-    """An absolute asset path rewritten relative to ``directory`` (``./`` or ``../`` anchored, as
-    USD reads relative references); other paths unchanged."""
-    if not os.path.isabs(asset):
-        return asset
-    relative = os.path.relpath(asset, directory.resolve())
-    return relative if relative.startswith("..") else f"./{relative}"
+        return write_stage(self.stage, path, flatten)
 
 
 def _default_topology(count: int) -> str:
