@@ -132,6 +132,36 @@ def test_reset_restores_given_state_and_leaves_others(flat_scene):
             assert torch.equal(value, others[name]), f"{g.morphology.name}.{name} of env 1 changed on reset of env 0"
 
 
+def test_scene_reset_by_mask_resets_exactly_the_masked_robots(flat_scene):
+    """One call resets robots of several groups; rows outside the mask (a zero quaternion there)
+    and padding modules (NaN there) are ignored, and every other robot keeps its state exactly."""
+    scene = flat_scene
+    reset_all(scene)
+    run(scene, 5, WHEEL_SPEED)
+    mask = torch.tensor([[True, False], [False, True], [False, False]])  # [groups, worlds]
+    default = scene.default_state
+    root_pos = default.root_pos + torch.tensor([0.3, -0.2, 0.05])
+    root_quat = torch.zeros(3, 2, 4)
+    root_quat[mask] = torch.tensor([0.0, 0.0, math.sin(0.35), math.cos(0.35)])
+    joint_pos = default.joint_pos + 0.05
+    joint_pos[0, :, 1:] = joint_pos[1, :, 2:] = float("nan")  # Minimal's and Dragon's padding
+    before = [[snapshot(g, w) for w in range(2)] for g in scene.groups]
+    scene.reset(mask, root_pos=root_pos, root_quat=root_quat, joint_pos=joint_pos)
+    for k, g in enumerate(scene.groups):
+        for w in range(2):
+            if not mask[k, w]:
+                assert all(torch.equal(v, before[k][w][n]) for n, v in snapshot(g, w).items()), (g.morphology.name, w)
+                continue
+            torch.testing.assert_close(g.root_pos_w[w], root_pos[k, w], atol=1e-5, rtol=0)
+            torch.testing.assert_close(g.root_quat_w[w], root_quat[k, w], atol=1e-6, rtol=0)
+            torch.testing.assert_close(g.joint_pos[w], joint_pos[k, w, : g.num_modules], atol=1e-6, rtol=0)
+            assert g.joint_vel[w].abs().max() == 0 and g.root_lin_vel_w[w].abs().max() == 0
+    with pytest.raises(
+        ValueError, match=r"reset mask is torch.bool of shape \(2,\); expected torch.bool of shape \(3, 2\)"
+    ):
+        scene.reset(torch.ones(2, dtype=torch.bool))
+
+
 def test_robot_never_meets_another_layer(flat_scene):
     """Drop the dragon (layer 1) onto layer 0, right onto the minimal robot: it must fall through both."""
     scene = flat_scene

@@ -33,11 +33,13 @@ B = torch.tensor
 
 
 def finished(env_ids: list[int], time_out: list[float], nonfinite: list[float]) -> dict[str, torch.Tensor]:
-    """``extras["finished"]`` as :meth:`MultiMorphEnv.step` reports it (only the keys read here)."""
+    """``extras["finished"]`` of four envs as :meth:`MultiMorphEnv.step` reports it (only the keys
+    read here); rows not in the mask hold a failed, non-finite end, which must be ignored."""
+    ids = (B(env_ids, dtype=torch.long),)
     return {
-        "env_ids": B(env_ids, dtype=torch.long),
-        "termination/time_out": B(time_out),
-        "termination/nonfinite": B(nonfinite),
+        "mask": torch.zeros(4, dtype=torch.bool).index_put_(ids, B(True)),
+        "termination/time_out": torch.zeros(4).index_put_(ids, B(time_out, dtype=torch.float32)),
+        "termination/nonfinite": torch.ones(4).index_put_(ids, B(nonfinite, dtype=torch.float32)),
     }
 
 

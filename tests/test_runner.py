@@ -21,6 +21,7 @@ from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.runner import Runner
+from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.morph import morphology_from_string
 
 
@@ -92,17 +93,16 @@ class ReachTargetsEnv:
         self.sums += torch.stack([reward, err.sum(1) / n, push.abs().sum(1) / n, effort], 1)
         time_outs = self.t >= self.episode_length
         dones = time_outs | (self.x.abs() > 3).any(1)
-        ids = dones.nonzero().flatten()
-        length = self.t[ids].float()
+        length = self.t.float()
         finished = {
-            "env_ids": ids,
-            "return": self.sums[ids, 0],
+            "mask": dones,
+            "return": self.sums[:, 0].clone(),
             "length": length,
-            "lin_vel_mae": self.sums[ids, 1] / length,  # this env's tracking errors
-            "ang_vel_mae": self.sums[ids, 2] / length,
-            "reward/effort": self.sums[ids, 3],
+            "lin_vel_mae": self.sums[:, 1] / length,  # this env's tracking errors
+            "ang_vel_mae": self.sums[:, 2] / length,
+            "reward/effort": self.sums[:, 3].clone(),
         }
-        self._reset(ids)
+        self._reset(dones.nonzero().flatten())
         return self._obs(), reward, dones, {"time_outs": time_outs, "finished": finished, "nonfinite_resets": 0}
 
     def reset(self) -> Observations:
@@ -220,6 +220,15 @@ def test_resume_repeats_the_uninterrupted_run_bitwise(tmp_path: Path) -> None:
     assert list((tmp_path / "a").glob("events.out.tfevents.*"))
     report = (tmp_path / "a" / "report.md").read_text()
     assert "| three | reward per step |" in report and "| three | fall share |" in report
+
+
+def test_finished_episodes_join_the_windows_in_order_and_only_where_masked() -> None:
+    """The env's mask-based ``finished`` waits on the device and is read at ``state_dict``: rows
+    outside the mask (9s here) are ignored, and each window keeps its latest episodes in order."""
+    stats = MorphologyStatistics(["a", "b"], torch.tensor([0, 0, 1, 1]), window=2)
+    for mask, ret in (([True, False, False, True], [1.0, 9, 9, 2]), ([True, True, False, True], [3.0, 4, 9, 5])):
+        stats.add_finished({"mask": torch.tensor(mask), "return": torch.tensor(ret)})
+    assert stats.state_dict() == {"a": {"return": [3.0, 4.0]}, "b": {"return": [2.0, 5.0]}}
 
 
 def test_resume_through_the_run_dir_truncates_later_rows(tmp_path: Path) -> None:

@@ -130,8 +130,8 @@ def test_a_fall_terminates_and_resets_only_that_env(scene) -> None:
     obs, rewards, dones, extras = env.step(zeros(env))
     assert dones.tolist() == [False, False, False, True, False, False]
     finished = extras["finished"]
-    assert finished["env_ids"].tolist() == [3]
-    assert finished["termination/fall"].tolist() == [1.0] and finished["termination/time_out"].tolist() == [0.0]
+    assert torch.equal(finished["mask"], dones)
+    assert finished["termination/fall"][3] == 1.0 and finished["termination/time_out"][3] == 0.0
     assert env.episode_length.tolist() == [4, 4, 4, 0, 4, 4]
     assert dragon.projected_gravity_b[1, 2] < -0.95  # standing again
     torch.testing.assert_close(obs.general[3, 9:], dragon.projected_gravity_b[1])
@@ -149,7 +149,8 @@ def test_a_non_finite_world_is_reset_and_counted_without_poisoning_the_batch(sce
     obs, rewards, dones, extras = env.step(actions)
     assert extras["nonfinite_resets"] == 3  # world 1 holds env 1 of every morphology
     assert dones.tolist() == [False, True, False, True, False, True]
-    assert extras["finished"]["termination/nonfinite"].tolist() == [1.0, 1.0, 1.0]
+    finished = extras["finished"]
+    assert finished["termination/nonfinite"][finished["mask"]].tolist() == [1.0, 1.0, 1.0]
     assert rewards[[1, 3, 5]].eq(0).all() and torch.isfinite(rewards).all()
     assert torch.isfinite(obs.tokens).all() and torch.isfinite(obs.general).all()
     obs, rewards, dones, extras = env.step(zeros(env))
@@ -172,7 +173,7 @@ def test_time_outs_end_every_episode_with_consistent_statistics(scene) -> None:
         assert dones.all() == (step == 9)
     assert extras["time_outs"].all()
     finished = extras["finished"]
-    assert finished["env_ids"].tolist() == list(range(6)) and finished["length"].eq(10).all()
+    assert finished["mask"].all() and finished["length"].eq(10).all()
     torch.testing.assert_close(finished["return"], total)
     terms = sum(v for k, v in finished.items() if k.startswith("reward/"))
     torch.testing.assert_close(terms, finished["return"])

@@ -308,7 +308,7 @@ def test_undesired_contact_terminates_only_when_configured() -> None:
 def test_commands_stay_in_their_ranges_with_a_share_of_standing_envs() -> None:
     cfg = CommandsConfig(lin_vel_x=(-1.0, 1.0), lin_vel_y=(-0.3, 0.3), rel_heading_envs=0.0, rel_standing_envs=0.25)
     c = VelocityCommand(4000, cfg, torch.device("cpu"), torch.Generator().manual_seed(1))
-    c.resample(torch.arange(4000))
+    c.resample(torch.ones(4000, dtype=torch.bool))
     c.update(0.02, torch.zeros(4000))
     standing = (c.command == 0).all(dim=1)
     assert 0.2 < standing.float().mean() < 0.3
@@ -320,7 +320,7 @@ def test_commands_stay_in_their_ranges_with_a_share_of_standing_envs() -> None:
 def test_heading_mode_turns_towards_the_heading_within_the_yaw_range() -> None:
     cfg = CommandsConfig(fixed_command=(0.8, 0.0, 0.0), heading_stiffness=0.5, ang_vel_z=(-1.0, 1.0))
     c = VelocityCommand(4, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
-    c.resample(torch.arange(4))
+    c.resample(torch.ones(4, dtype=torch.bool))
     yaw = torch.tensor([0.0, 0.4, -1.0, 3.0])
     c.update(0.02, yaw)
     torch.testing.assert_close(c.command[:, 0], torch.full((4,), 0.8))
@@ -330,7 +330,7 @@ def test_heading_mode_turns_towards_the_heading_within_the_yaw_range() -> None:
 def test_commands_are_resampled_when_their_timer_runs_out() -> None:
     cfg = CommandsConfig(resampling_time_s=(1.0, 1.0), rel_heading_envs=0.0, rel_standing_envs=0.0)
     c = VelocityCommand(3, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
-    c.resample(torch.arange(3))
+    c.resample(torch.ones(3, dtype=torch.bool))
     first = c.command.clone()
     for _ in range(49):
         c.update(0.02, torch.zeros(3))
@@ -346,7 +346,7 @@ def test_a_fixed_command_fixes_every_env() -> None:
         and CommandsConfig(fixed_command=[0.8, 0, 0]).fixed_command == cfg.fixed_command
     )
     c = VelocityCommand(5, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
-    c.resample(torch.arange(5))
+    c.resample(torch.ones(5, dtype=torch.bool))
     c.update(0.02, torch.zeros(5))
     torch.testing.assert_close(c.command, torch.tensor([[0.8, 0.0, 0.0]]).expand(5, 3))
 

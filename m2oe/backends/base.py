@@ -1,9 +1,10 @@
 """The seam between learning and simulation.
 
 Everything in ``m2oe.core`` talks to a simulator only through the types in this file.  A backend
-builds a :class:`Scene` from a :class:`SceneSpec`; the scene holds ``num_worlds`` copies of every
-requested morphology and exposes each morphology as a :class:`RobotGroup` of batched torch tensors
-on the scene's device, refreshed after every control step.
+builds a :class:`Scene` from a :class:`SceneSpec` (:mod:`m2oe.backends.spec`, re-exported here);
+the scene holds ``num_worlds`` worlds, each with one robot of every requested morphology, and
+exposes each morphology as a :class:`RobotGroup` of batched torch tensors on the scene's device,
+refreshed after every control step.
 
 Conventions (every backend follows them, so a policy moves between simulators unchanged):
 
@@ -16,181 +17,70 @@ Conventions (every backend follows them, so a policy moves between simulators un
   right wheel).
 * Actions: one ``[E, M, 9]`` tensor of targets; the first 7 entries of a module are arm joint
   *position* targets in radians, the last 2 are wheel *velocity* targets in rad/s.
+* Resets belong to the scene: :meth:`Scene.reset` puts the robots a ``[G, W]`` mask selects (group
+  ``g`` of ``Scene.groups``, world ``w``) into a given state, for every group at once and without a
+  host sync, so the task can reset by mask at every step.  It is the one reset a backend writes;
+  :meth:`RobotGroup.reset` (ids of one group, checked on the host) is built on it here.
 """
 
 from __future__ import annotations
 
 import abc
-import math
-from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+import functools
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from m2oe.backends.spec import (
+    EARTH_GRAVITY,
+    GRAVITY_NAMES,
+    LUNAR_GRAVITY,
+    PhysicsRandomization,
+    SceneSpec,
+    TerrainKind,
+    TerrainSpec,
+    parse_gravity,
+)
 from m2oe.morph import Morphology
 from m2oe.morph.arm import ARM_JOINTS, JOINT_NAMES
+
+__all__ = [
+    "ARM",
+    "EARTH_GRAVITY",
+    "GRAVITY_NAMES",
+    "LUNAR_GRAVITY",
+    "WHEELS",
+    "Backend",
+    "PhysicsRandomization",
+    "ResetState",
+    "RobotGroup",
+    "Scene",
+    "SceneSpec",
+    "TerrainKind",
+    "TerrainSpec",
+    "parse_gravity",
+]
 
 ARM = slice(0, len(ARM_JOINTS))
 """A module's seven arm joints (position drives) within its nine, in every ``[E, M, 9]`` tensor."""
 WHEELS = slice(len(ARM_JOINTS), len(JOINT_NAMES))
 """A module's left and right wheel (velocity drives) within its nine."""
-TerrainKind = Literal["flat", "wave"]
-
-LUNAR_GRAVITY = 1.62
-"""m/s², the paper's own code's gravity (Moonbot is a lunar robot)."""
-EARTH_GRAVITY = 9.81
-GRAVITY_NAMES = {"moon": LUNAR_GRAVITY, "earth": EARTH_GRAVITY}
 
 
-def parse_gravity(value: str | float) -> float:
-    """``"moon"``, ``"earth"`` or a number of m/s² (the magnitude, pointing along −z) → m/s²."""
-    if isinstance(value, str) and value.strip().lower() in GRAVITY_NAMES:
-        return GRAVITY_NAMES[value.strip().lower()]
-    try:
-        g = float(value)
-    except (TypeError, ValueError):
-        g = math.nan
-    if not (math.isfinite(g) and g > 0):
-        raise ValueError(f"gravity {value!r} is invalid; expected 'moon', 'earth' or a number of m/s² > 0")
-    return g
+@dataclass(frozen=True)
+class ResetState:
+    """What :meth:`Scene.reset` puts robots into, full size for ``G`` groups and ``W`` worlds:
+    root position relative to the env origin ``[G, W, 3]`` (m), root quaternion ``[G, W, 4]``
+    ``(x, y, z, w)``, joint positions and velocities ``[G, W, M_max, 9]`` (rad, rad/s; modules
+    beyond a group's own are padding), root velocity ``[G, W, 6]``: linear (world frame, m/s),
+    then angular (rad/s)."""
 
-
-@dataclass
-class TerrainSpec:
-    """One terrain layer per morphology, stacked along z.
-
-    ``wave`` is the paper's zero-shot test terrain: ``h(x, y) = amplitude * sin(2πx/λ) * cos(2πy/λ)``.
-    """
-
-    kind: TerrainKind = "flat"
-    amplitude: float = 0.08
-    wavelength: float = 3.0
-    env_spacing: float = 6.0
-    layer_spacing: float = 10.0
-    border: float = 10.0
-    """How far (m) each layer extends beyond the outermost env origins."""
-    friction: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("flat", "wave"):
-            raise ValueError(f"terrain kind {self.kind!r} is unknown; expected 'flat' or 'wave'")
-        for name in ("wavelength", "env_spacing", "layer_spacing", "border"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"terrain {name} must be > 0, got {getattr(self, name)!r}")
-        if self.amplitude < 0:
-            raise ValueError(f"terrain amplitude must be >= 0, got {self.amplitude!r}")
-        if self.friction < 0:
-            raise ValueError(f"terrain friction must be >= 0, got {self.friction!r}")
-
-    @property
-    def spawn_clearance(self) -> float:
-        """How far above its standing height a robot starts by default (m), so that no wheel
-        starts inside the terrain: env origins lie on the surface, but a robot's wheels a metre
-        away may stand up to the wave's peak-to-trough ``2·amplitude`` higher.  0 on flat ground."""
-        return 2.0 * self.amplitude if self.kind == "wave" else 0.0
-
-    SAMPLES_PER_WAVELENGTH = 16
-    """Heightfield samples per wavelength: the sampled wave's peak within 2 % of the analytic one
-    (cos(π/16) = 0.98), few enough that a 2048-world layer stays a few MiB."""
-
-    @property
-    def heightfield_cell(self) -> float | None:
-        """Heightfield sample spacing (m) every backend samples :meth:`height` at; ``None`` when flat."""
-        return self.wavelength / self.SAMPLES_PER_WAVELENGTH if self.kind == "wave" else None
-
-    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Ground height at ``(x, y)`` (m) above the layer's base: the analytic field every backend
-        samples (written once here, so the backends' terrains cannot drift apart)."""
-        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-        if self.kind == "flat":
-            return np.zeros(np.broadcast(x, y).shape)
-        k = 2.0 * math.pi / self.wavelength
-        return self.amplitude * np.sin(k * x) * np.cos(k * y)
-
-    def grid_shape(self, num_worlds: int) -> tuple[int, int]:
-        """``(rows, cols)`` of the grid of ``num_worlds`` env origins: as square as possible, filled row by row."""
-        cols = math.ceil(math.sqrt(num_worlds))
-        return math.ceil(num_worlds / cols), cols
-
-    def env_xy(self, num_worlds: int) -> np.ndarray:
-        """Env origins in the horizontal plane, ``[E, 2]`` (m), centred on ``(0, 0)``."""
-        rows, cols = self.grid_shape(num_worlds)
-        idx = np.arange(num_worlds)
-        x = (idx % cols - (cols - 1) / 2.0) * self.env_spacing
-        y = (idx // cols - (rows - 1) / 2.0) * self.env_spacing
-        return np.stack([x, y], axis=1)
-
-
-@dataclass
-class PhysicsRandomization:
-    """Physical parameters drawn once per world and robot when the scene is built (the original
-    code's startup events): every wheel's friction coefficient uniform in ``wheel_friction`` and
-    the root body's mass (and inertia) scaled by a factor uniform in ``base_mass_scale``.
-
-    MuJoCo has one sliding friction per contact, so the original's static (0.8–1.2) and dynamic
-    (0.4–0.9) ranges become the static one: a rolling wheel grips with static friction.
-    """
-
-    wheel_friction: tuple[float, float] = (0.8, 1.2)
-    base_mass_scale: tuple[float, float] = (0.8, 1.2)
-
-    def __post_init__(self) -> None:
-        for name in ("wheel_friction", "base_mass_scale"):
-            value = getattr(self, name)
-            value = tuple(value) if isinstance(value, list) else value
-            ok = (
-                isinstance(value, tuple)
-                and len(value) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-                and 0 < value[0] <= value[1]
-            )
-            if not ok:
-                raise ValueError(
-                    f"PhysicsRandomization.{name} = {value!r} is invalid; expected a (low, high) "
-                    "pair of finite numbers with 0 < low <= high"
-                )
-            setattr(self, name, (float(value[0]), float(value[1])))
-
-
-@dataclass
-class SceneSpec:
-    """What to simulate.  Defaults are the paper's: 200 Hz physics, control at 50 Hz, and its
-    code's lunar ``gravity`` (m/s², the magnitude of gravity along −z).  ``randomization`` (None:
-    the authored values) draws wheel friction and base masses per world and robot, seeded by
-    ``seed``."""
-
-    morphologies: Sequence[Morphology]
-    num_worlds: int = 1
-    terrain: TerrainSpec = field(default_factory=TerrainSpec)
-    device: str = "cpu"
-    dt: float = 0.005
-    decimation: int = 4
-    solver: dict[str, Any] = field(default_factory=dict)
-    seed: int = 0
-    gravity: float = LUNAR_GRAVITY
-    randomization: PhysicsRandomization | None = None
-
-    def __post_init__(self) -> None:
-        if len(self.morphologies) == 0:
-            raise ValueError("SceneSpec needs at least one morphology, got none")
-        names = [m.name for m in self.morphologies]
-        if len(set(names)) != len(names):
-            raise ValueError(f"morphology names must be unique within a scene, got {names}")
-        if not isinstance(self.num_worlds, int) or self.num_worlds < 1:
-            raise ValueError(f"num_worlds must be a positive integer, got {self.num_worlds!r}")
-        if not self.dt > 0:
-            raise ValueError(f"dt must be > 0 seconds, got {self.dt!r}")
-        if not isinstance(self.decimation, int) or self.decimation < 1:
-            raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
-        ok = isinstance(self.gravity, (int, float)) and not isinstance(self.gravity, bool)
-        if not (ok and math.isfinite(self.gravity) and self.gravity > 0):
-            raise ValueError(f"gravity must be a finite number of m/s² > 0 (along −z), got {self.gravity!r}")
-
-    @property
-    def control_dt(self) -> float:
-        """Seconds between two policy actions."""
-        return self.dt * self.decimation
+    root_pos: torch.Tensor
+    root_quat: torch.Tensor
+    joint_pos: torch.Tensor
+    joint_vel: torch.Tensor
+    root_vel: torch.Tensor
 
 
 class RobotGroup(abc.ABC):
@@ -203,6 +93,10 @@ class RobotGroup(abc.ABC):
     morphology: Morphology
     num_worlds: int
     device: torch.device
+    scene: Scene
+    """The scene this group belongs to; its resets go through :meth:`Scene.reset`."""
+    index: int
+    """This group's position in ``scene.groups``: its row of the scene's ``[G, W]`` reset mask."""
 
     @property
     def num_modules(self) -> int:
@@ -298,7 +192,6 @@ class RobotGroup(abc.ABC):
         """Set drive targets, ``[E, M, 9]``: arm position targets (rad), then wheel velocity
         targets (rad/s).  They hold until set again."""
 
-    @abc.abstractmethod
     def reset(
         self,
         env_ids: torch.Tensor,
@@ -316,7 +209,47 @@ class RobotGroup(abc.ABC):
         velocity (rad/s).  Anything left ``None`` takes the morphology's default standing state at
         rest, the root raised by ``TerrainSpec.spawn_clearance``.  Drive targets of these envs are
         set to hold the new joint positions with wheels still.  Other envs are not touched.
+
+        The checked form of :meth:`Scene.reset` for one group, for tests and tools: ids in range,
+        shapes, and quaternions of non-zero finite length, which it reads on the host.  The task
+        resets every group at once, by mask and without a host sync, through the scene.
         """
+        ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device).reshape(-1)
+        if ids.numel() == 0:
+            return
+        if ids.min() < 0 or ids.max() >= self.num_worlds:
+            raise ValueError(f"env_ids must lie in [0, {self.num_worlds}), got {ids.tolist()}")
+        default = self.scene.default_state
+
+        def full(name: str, value: torch.Tensor | None) -> torch.Tensor | None:
+            """The scene-wide tensor: defaults everywhere but this group's rows ``ids``."""
+            if value is None:
+                return None
+            out = getattr(default, name).clone(memory_format=torch.contiguous_format)
+            mine = out[self.index, :, : self.num_modules] if out.dim() == 4 else out[self.index]
+            shape = (ids.numel(), *mine.shape[1:])
+            value = torch.as_tensor(value, dtype=torch.float32, device=self.device)
+            if tuple(value.shape) != shape:
+                raise ValueError(
+                    f"reset {name} for {self.morphology.name!r} has shape {tuple(value.shape)}; expected {shape}"
+                )
+            mine[ids] = value  # a view: this writes into out
+            return out
+
+        given = dict(
+            root_pos=root_pos, root_quat=root_quat, joint_pos=joint_pos, joint_vel=joint_vel, root_vel=root_vel
+        )
+        values = {name: full(name, value) for name, value in given.items()}
+        if root_quat is not None:
+            norm = torch.linalg.vector_norm(values["root_quat"][self.index, ids], dim=-1)
+            if not bool((torch.isfinite(norm) & (norm > 1e-6)).all()):
+                raise ValueError(
+                    f"reset root_quat for {self.morphology.name!r} holds a zero or non-finite quaternion; "
+                    "expected (x, y, z, w) of non-zero length"
+                )
+        mask = torch.zeros(len(self.scene.groups), self.num_worlds, dtype=torch.bool, device=self.device)
+        mask[self.index, ids] = True
+        self.scene.reset(mask, **values)
 
     @abc.abstractmethod
     def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
@@ -349,9 +282,87 @@ class Scene(abc.ABC):
                 return g
         raise KeyError(f"no morphology {name!r} in this scene; it has {[g.morphology.name for g in self.groups]}")
 
+    @property
+    def max_modules(self) -> int:
+        """The most modules any morphology of the scene has: ``M_max`` of a :class:`ResetState`."""
+        return max(g.num_modules for g in self.groups)
+
     @abc.abstractmethod
     def step(self) -> None:
         """Advance one control step (``decimation`` physics steps) and refresh every group."""
+
+    @abc.abstractmethod
+    def reset(
+        self,
+        mask: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
+    ) -> None:
+        """Put the robots where ``mask`` (bool ``[G, W]``: group ``g`` of :attr:`groups`, world
+        ``w``) is set into the given state, at rest otherwise, and refresh their groups.  Every
+        other robot is untouched.
+
+        Values are full size, shaped as :class:`ResetState` says; their rows where ``mask`` is
+        False and their padding modules are ignored, and ``None`` takes each group's
+        :attr:`default_state`.  Drive targets of the reset robots hold the new joint positions with
+        wheels still.  Backends start from :meth:`resolve_reset` and must not synchronise with the
+        host on an accelerator (``torch.where`` and masked writes; no ``.any()``, ``.nonzero()``,
+        ``.item()`` or boolean-mask indexing), because the task resets by mask at every step.  A
+        zero quaternion cannot be seen here without a sync: :meth:`RobotGroup.reset` refuses it.
+        """
+
+    def resolve_reset(
+        self,
+        mask: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
+    ) -> ResetState:
+        """What :meth:`reset` writes: shapes checked (host metadata, so no sync), ``None``
+        replaced by :attr:`default_state`, quaternions normalized, all on the scene's device."""
+        expected = (len(self.groups), self.num_worlds)
+        if mask.dtype != torch.bool or tuple(mask.shape) != expected:
+            raise ValueError(
+                f"reset mask is {mask.dtype} of shape {tuple(mask.shape)}; expected torch.bool of shape "
+                f"{expected} (groups, worlds)"
+            )
+        values = dict(
+            root_pos=root_pos, root_quat=root_quat, joint_pos=joint_pos, joint_vel=joint_vel, root_vel=root_vel
+        )
+        state = {}
+        for name, value in values.items():
+            default = getattr(self.default_state, name)
+            if value is not None and tuple(value.shape) != tuple(default.shape):
+                raise ValueError(f"reset {name} has shape {tuple(value.shape)}; expected {tuple(default.shape)}")
+            state[name] = default if value is None else value.to(device=self.device, dtype=torch.float32)
+        quat = state["root_quat"]
+        state["root_quat"] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(1e-12)
+        return ResetState(**state)
+
+    @functools.cached_property
+    def default_state(self) -> ResetState:
+        """Every robot's default standing state at rest, the root raised by
+        ``TerrainSpec.spawn_clearance``: built once on the device, so that a reset copies nothing
+        from the host."""
+        g, w, m = len(self.groups), self.num_worlds, self.max_modules
+        pos, quat, joints = np.zeros((g, 3)), np.zeros((g, 4)), np.zeros((g, m, 9))
+        for k, group in enumerate(self.groups):
+            morph = group.morphology
+            pos[k] = morph.default_root_pos + [0.0, 0.0, self.spec.terrain.spawn_clearance]
+            quat[k] = morph.default_root_quat
+            joints[k, : group.num_modules] = morph.default_joint_pos
+
+        def per_world(a: np.ndarray) -> torch.Tensor:
+            t = torch.as_tensor(a, dtype=torch.float32, device=self.device)
+            return t[:, None].expand(g, w, *a.shape[1:])
+
+        zeros = per_world(np.zeros((g, m, 9)))
+        return ResetState(per_world(pos), per_world(quat), per_world(joints), zeros, per_world(np.zeros((g, 6))))
 
     def close(self) -> None:
         """Release simulator resources.  The scene is unusable afterwards."""

@@ -8,12 +8,11 @@ robot's indices inside its world are the same in every world.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import torch
 
-from m2oe.backends.base import ARM, WHEELS, RobotGroup
+from m2oe.backends.base import ARM, WHEELS, ResetState, RobotGroup, Scene
 from m2oe.backends.newton.robot import RobotIndices
 from m2oe.morph import Morphology
 
@@ -46,24 +45,22 @@ class NewtonRobotGroup(RobotGroup):
         morphology: Morphology,
         indices: RobotIndices,
         origins: torch.Tensor,
-        spawn_clearance: float,
         views: StateViews,
         contact_force: torch.Tensor,
-        sync_reset: Callable[[torch.Tensor, int], None],
-        group_index: int,
+        scene: Scene,
+        index: int,
     ):
         """``indices`` are world-local; ``origins`` ``[E, 3]`` are the env origins on this group's
-        layer; ``spawn_clearance`` raises the default root above its standing height (m);
-        ``contact_force`` ``[E, B_u, 3]`` views the contact sensor's totals; ``sync_reset``
-        brings the solver and body poses in line after :meth:`reset` wrote joint state."""
+        layer; ``contact_force`` ``[E, B_u, 3]`` views the contact sensor's totals; ``index`` is
+        this group's position in ``scene.groups``."""
         self.morphology = morphology
         self.num_worlds = origins.shape[0]
         self.device = origins.device
         self.origins = origins
         self._views = views
         self._contact_force = contact_force
-        self._sync_reset = sync_reset
-        self._group_index = group_index
+        self.scene = scene
+        self.index = index
 
         def t(a: np.ndarray | int) -> torch.Tensor:
             return torch.as_tensor(np.asarray(a), dtype=torch.long, device=self.device)
@@ -81,10 +78,6 @@ class NewtonRobotGroup(RobotGroup):
         self._bodies = t(indices.bodies)
 
         f32 = dict(dtype=torch.float32, device=self.device)
-        self._default_root_pos = torch.as_tensor(morphology.default_root_pos + [0.0, 0.0, spawn_clearance], **f32)
-        self._default_root_quat = torch.as_tensor(morphology.default_root_quat, **f32)
-        self._default_joint_pos = torch.as_tensor(morphology.default_joint_pos, **f32)
-
         e = self.num_worlds
         self._joint_pos = torch.zeros(e, m, 9, **f32)
         self._joint_vel = torch.zeros(e, m, 9, **f32)
@@ -178,56 +171,24 @@ class NewtonRobotGroup(RobotGroup):
         rows = torch.as_tensor(env_ids, dtype=torch.long, device=self.device).reshape(-1, 1)
         self._views.joint_qd[rows, self._root_dofs[:3]] += lin_vel_w.to(device=self.device, dtype=torch.float32)
 
-    def reset(
-        self,
-        env_ids: torch.Tensor,
-        root_pos: torch.Tensor | None = None,
-        root_quat: torch.Tensor | None = None,
-        joint_pos: torch.Tensor | None = None,
-        joint_vel: torch.Tensor | None = None,
-        root_vel: torch.Tensor | None = None,
-    ) -> None:
-        env_ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device).reshape(-1)
-        n, m = env_ids.shape[0], self.morphology.num_modules
-        if n == 0:
-            return
-        if env_ids.min() < 0 or env_ids.max() >= self.num_worlds:
-            raise ValueError(f"env_ids must lie in [0, {self.num_worlds}), got {env_ids.tolist()}")
-
-        def given(x: torch.Tensor | None, default: torch.Tensor, shape: tuple[int, ...], name: str) -> torch.Tensor:
-            if x is None:
-                return default.expand(shape)
-            x = torch.as_tensor(x, dtype=torch.float32, device=self.device)
-            if tuple(x.shape) != shape:
-                raise ValueError(
-                    f"reset {name} for {self.morphology.name!r} has shape {tuple(x.shape)}; expected {shape}"
-                )
-            return x
-
-        pos = given(root_pos, self._default_root_pos, (n, 3), "root_pos") + self.origins[env_ids]
-        quat = given(root_quat, self._default_root_quat, (n, 4), "root_quat")
-        norm = torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
-        if root_quat is not None and not bool((torch.isfinite(norm) & (norm > 1e-6)).all()):
-            raise ValueError(
-                f"reset root_quat for {self.morphology.name!r} holds a zero or non-finite quaternion; "
-                "expected (x, y, z, w) of non-zero length"
-            )
-        quat = quat / norm
-        q = given(joint_pos, self._default_joint_pos, (n, m, 9), "joint_pos").reshape(n, -1)
-        qd = given(joint_vel, torch.zeros(m, 9, device=self.device), (n, m, 9), "joint_vel").reshape(n, -1)
-        root_qd = given(root_vel, torch.zeros(6, device=self.device), (n, 6), "root_vel")
-
-        v = self._views
-        rows = env_ids[:, None]
-        v.joint_q[rows, self._root_coords] = torch.cat([pos, quat], dim=1)
-        v.joint_q[rows, self._coords] = q
-        v.joint_qd[rows, self._root_dofs] = root_qd
-        v.joint_qd[rows, self._dofs] = qd
-        v.target_q[rows, self._coords] = q
-        v.target_qd[rows, self._dofs] = 0.0
-        v.actuator_force[rows, self._dofs] = 0.0
-
-        self._sync_reset(env_ids, self._group_index)
-        self._contact_force[env_ids] = 0.0
-        self._nonfinite[env_ids] = False
-        self.refresh(torch.zeros_like(self._nonfinite))
+    def write_reset(self, mask: torch.Tensor, state: ResetState) -> None:
+        """Write this group's rows of ``state`` into the scene's state and control for the worlds
+        ``mask`` (``[G, W]``, the scene's reset mask) selects, keeping the others: masked writes,
+        no host sync.  The scene then brings the solver and the body poses in line."""
+        v, w, m = self._views, self.num_worlds, self.num_modules
+        mine = mask[self.index]
+        row = mine[:, None]
+        q = state.joint_pos[self.index, :, :m].reshape(w, -1)
+        root_q = torch.cat([state.root_pos[self.index] + self.origins, state.root_quat[self.index]], dim=1)
+        for dst, cols, value in (
+            (v.joint_q, self._root_coords, root_q),
+            (v.joint_q, self._coords, q),
+            (v.joint_qd, self._root_dofs, state.root_vel[self.index]),
+            (v.joint_qd, self._dofs, state.joint_vel[self.index, :, :m].reshape(w, -1)),
+            (v.target_q, self._coords, q),
+            (v.target_qd, self._dofs, 0.0),
+            (v.actuator_force, self._dofs, 0.0),
+        ):
+            dst[:, cols] = torch.where(row, value, dst[:, cols])
+        self._contact_force.masked_fill_(mine[:, None, None], 0.0)
+        self._nonfinite &= ~mine

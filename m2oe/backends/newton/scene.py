@@ -78,16 +78,16 @@ class NewtonScene(Scene):
                 morphology=m,
                 indices=idx,
                 origins=origins[k],
-                spawn_clearance=spec.terrain.spawn_clearance,
                 views=self._views,
                 contact_force=wp.to_torch(self._sensors[k].total_force).view(e, len(idx.undesired_bodies), 3),
-                sync_reset=self._sync_reset,
-                group_index=k,
+                scene=self,
+                index=k,
             )
             for k, (m, idx) in enumerate(zip(spec.morphologies, world_indices))
         ]
         self.graph = self._capture() if self.wp_device.is_cuda else None
-        self._refresh(torch.zeros(e, dtype=torch.bool, device=self.torch_device))
+        self._no_worlds = torch.zeros(e, dtype=torch.bool, device=self.torch_device)
+        self._refresh(self._no_worlds)
 
     # --- building -------------------------------------------------------------------------
     def _build_model(self) -> tuple[newton.Model, list[RobotIndices], tuple[int, int, int]]:
@@ -260,16 +260,28 @@ class NewtonScene(Scene):
         v.actuator_force.masked_fill_(bad[:, None], 0.0)
         return bad
 
-    def _sync_reset(self, env_ids: torch.Tensor, group_index: int) -> None:
-        """After a group wrote joint state for ``env_ids``: clear MuJoCo's per-world buffers and
-        recompute that group's body poses there."""
-        self._world_mask.zero_()
-        self._world_mask[env_ids] = True
+    def reset(
+        self,
+        mask: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
+    ) -> None:
+        """Every group writes its masked robots' state; then one clear of MuJoCo-Warp's per-world
+        buffers (warm start, applied forces) for the worlds holding a reset robot, and one forward
+        kinematics pass over the reset robots' articulations (index ``world · G + group``)."""
+        state = self.resolve_reset(mask, root_pos, root_quat, joint_pos, joint_vel, root_vel)
+        mask = mask.to(self.torch_device)
+        for group in self.groups:
+            group.write_reset(mask, state)
+        self._world_mask[:-1] = mask.any(0)
         self.solver.reset(self.states[0], world_mask=wp.from_torch(self._world_mask), flags=0)
-        self._articulation_mask.zero_()
-        self._articulation_mask[env_ids * len(self.groups) + group_index] = True
+        self._articulation_mask.copy_(mask.T.reshape(-1))
         s = self.states[0]
         newton.eval_fk(self.model, s.joint_q, s.joint_qd, s, mask=wp.from_torch(self._articulation_mask))
+        self._refresh(self._no_worlds)
 
     def check_overflow(self) -> np.ndarray:
         """Worlds whose MuJoCo-Warp buffers overflowed since the last check, as ``[E]`` bitmasks.

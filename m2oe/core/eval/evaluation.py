@@ -248,12 +248,9 @@ class TrackingStatistics:
     def add_step(self, step: Step) -> None:
         """The errors and outcomes an env step reports (see :meth:`MultiMorphEnv.step`)."""
         errors, finished = step.extras["tracking_error"], step.extras["finished"]
-        failed = torch.zeros_like(step.dones)
-        nonfinite = torch.zeros_like(step.dones)
-        ids = finished["env_ids"]
-        if ids.numel() > 0:
-            failed[ids] = finished["termination/time_out"] < 0.5
-            nonfinite[ids] = finished["termination/nonfinite"] > 0.5
+        ended = finished["mask"]
+        failed = ended & (finished["termination/time_out"] < 0.5)
+        nonfinite = ended & (finished["termination/nonfinite"] > 0.5)
         self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed, errors.get("lin_vel_xy"))
 
     def results(self) -> list[MorphologyResult]:

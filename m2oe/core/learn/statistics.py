@@ -25,7 +25,9 @@ class MorphologyStatistics:
     under the commands being trained on, and how many episodes ended and how many of them failed
     (the fall share).  Episode metrics (``return``, ``length``, ``lin_vel_mae``, ``ang_vel_mae``,
     ``reward/<term>`` — whatever the env reports in ``extras["finished"]``) are kept for the last
-    ``window`` episodes of each morphology, as rsl_rl keeps its reward buffer.
+    ``window`` episodes of each morphology, as rsl_rl keeps its reward buffer; they wait on the
+    device until :meth:`state_dict` reads them, once per iteration, so that a rollout step never
+    waits for the host.
     """
 
     def __init__(self, morph_names: list[str], morph_ids: torch.Tensor, window: int) -> None:
@@ -33,6 +35,7 @@ class MorphologyStatistics:
         self.morph_ids = morph_ids
         self.window = window
         self.episodes: dict[str, dict[str, deque[float]]] = {name: {} for name in morph_names}
+        self._pending: list[dict[str, torch.Tensor]] = []  # finished-episode values of steps not yet read
         rows = len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS)
         self._rollout_sums = torch.zeros(rows, len(morph_names), device=morph_ids.device)
         self._steps = 0
@@ -62,16 +65,28 @@ class MorphologyStatistics:
         self._steps += 1
 
     def add_finished(self, finished: dict[str, torch.Tensor]) -> None:
-        env_ids = finished.get("env_ids")
-        if env_ids is None or env_ids.numel() == 0:
+        """Keep one step's ``extras["finished"]`` (a ``mask`` ``[E]`` and values ``[E]``, valid
+        where it is set) on the device; the episodes join the windows at :meth:`state_dict`."""
+        if "mask" in finished:
+            self._pending.append(dict(finished))
+
+    def _flush(self) -> None:
+        """Move the kept steps' episodes into the windows, in the order they ended (step by step,
+        env by env): two copies to the host for a whole iteration rather than one per step."""
+        if not self._pending:
             return
-        morphs = self.morph_ids[env_ids].tolist()
-        for key, values in finished.items():
-            if key == "env_ids":
-                continue
-            for morph, value in zip(morphs, values.tolist()):
-                buffers = self.episodes[self.morph_names[morph]]
-                buffers.setdefault(key, deque(maxlen=self.window)).append(float(value))
+        keys = [k for k in self._pending[0] if k != "mask"]
+        ended = torch.stack([p["mask"] for p in self._pending]).cpu()  # [T, E]
+        values = torch.stack([torch.stack([p[k] for k in keys], dim=1) for p in self._pending]).cpu()  # [T, E, K]
+        self._pending.clear()
+        steps, envs = ended.nonzero(as_tuple=True)
+        values, morphs = values[steps, envs], self.morph_ids.cpu()[envs]
+        for i, name in enumerate(self.morph_names):
+            rows = values[morphs == i].tolist()
+            if not rows:
+                continue  # a morphology's windows start with its first episode
+            for k, key in enumerate(keys):
+                self.episodes[name].setdefault(key, deque(maxlen=self.window)).extend(row[k] for row in rows)
 
     def rollout_totals(self) -> torch.Tensor:
         """``[len(ROLLOUT_MEANS) + len(ROLLOUT_COUNTS), n_morph]``: per-step means (rows of
@@ -85,9 +100,12 @@ class MorphologyStatistics:
         self._steps = 0
 
     def state_dict(self) -> dict[str, dict[str, list[float]]]:
+        """The windows of finished-episode values, per morphology and metric (read on the host)."""
+        self._flush()
         return {m: {k: list(v) for k, v in d.items()} for m, d in self.episodes.items()}
 
     def load_state_dict(self, state: dict[str, dict[str, list[float]]]) -> None:
+        self._pending.clear()
         self.episodes = {m: {k: deque(v, maxlen=self.window) for k, v in state[m].items()} for m in self.morph_names}
 
 

@@ -28,41 +28,41 @@ class VelocityCommand:
         self.is_standing = torch.zeros(num_robots, dtype=torch.bool, device=device)
         self.time_left = torch.zeros(num_robots, device=device)
 
-    def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
+    def _uniform(self, bounds: tuple[float, float]) -> torch.Tensor:
+        """One draw per robot, uniform in ``bounds``."""
         low, high = bounds
-        return low + (high - low) * torch.rand(n, generator=self.generator, device=self.device)
+        return low + (high - low) * torch.rand(self.command.shape[0], generator=self.generator, device=self.device)
 
-    def resample(self, env_ids: torch.Tensor) -> None:
-        """Draw new commands (and timers) for ``env_ids``."""
-        n = env_ids.numel()
-        if n == 0:
-            return
+    def resample(self, mask: torch.Tensor) -> None:
+        """Draw new commands (and timers) for the robots ``mask`` ``[E]`` selects.  Every robot
+        draws and only the selected keep their draws, so no ids are read back to the host."""
         cfg = self.cfg
-        self.time_left[env_ids] = self._uniform(n, cfg.resampling_time_s)
+        self.time_left = torch.where(mask, self._uniform(cfg.resampling_time_s), self.time_left)
         if cfg.fixed_command is not None:
             vx, vy, heading = cfg.fixed_command
-            self.command[env_ids, 0], self.command[env_ids, 1] = vx, vy
-            self.heading_target[env_ids] = heading
-            self.is_heading[env_ids], self.is_standing[env_ids] = True, False
-            return
-        self.command[env_ids, 0] = self._uniform(n, cfg.lin_vel_x)
-        self.command[env_ids, 1] = self._uniform(n, cfg.lin_vel_y)
-        self.command[env_ids, 2] = self._uniform(n, cfg.ang_vel_z)
-        self.heading_target[env_ids] = self._uniform(n, cfg.heading)
-        self.is_heading[env_ids] = torch.rand(n, generator=self.generator, device=self.device) < cfg.rel_heading_envs
-        self.is_standing[env_ids] = torch.rand(n, generator=self.generator, device=self.device) < cfg.rel_standing_envs
+            new = (torch.full_like(self.time_left, vx), torch.full_like(self.time_left, vy), self.command[:, 2])
+            heading_target, is_heading, is_standing = torch.full_like(self.time_left, heading), True, False
+        else:
+            new = (self._uniform(cfg.lin_vel_x), self._uniform(cfg.lin_vel_y), self._uniform(cfg.ang_vel_z))
+            heading_target = self._uniform(cfg.heading)
+            is_heading = torch.rand(mask.shape, generator=self.generator, device=self.device) < cfg.rel_heading_envs
+            is_standing = torch.rand(mask.shape, generator=self.generator, device=self.device) < cfg.rel_standing_envs
+        self.command = torch.where(mask[:, None], torch.stack(new, dim=1), self.command)
+        self.heading_target = torch.where(mask, heading_target, self.heading_target)
+        self.is_heading = torch.where(mask, is_heading, self.is_heading)
+        self.is_standing = torch.where(mask, is_standing, self.is_standing)
 
     def update(self, dt: float, yaw: torch.Tensor) -> None:
         """Advance timers by ``dt``, resampling those due within half a step (so rounding in the
         sum of steps does not delay a resample by one), then set heading envs' ``ω_z`` from their
         current ``yaw`` ``[E]`` (rad) and zero the standing envs."""
-        self.time_left -= dt
-        self.resample((self.time_left < 0.5 * dt).nonzero(as_tuple=False).squeeze(-1))
+        self.time_left = self.time_left - dt
+        self.resample(self.time_left < 0.5 * dt)
         error = wrap_to_pi(self.heading_target - yaw)
         low, high = self.cfg.ang_vel_z
         turn = (self.cfg.heading_stiffness * error).clamp(low, high)
         self.command[:, 2] = torch.where(self.is_heading, turn, self.command[:, 2])
-        self.command[self.is_standing] = 0.0
+        self.command.masked_fill_(self.is_standing[:, None], 0.0)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {

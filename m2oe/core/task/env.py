@@ -111,6 +111,8 @@ class MultiMorphEnv:
         self.module_order = torch.arange(M, device=self.device).repeat(E, 1)
         self.arm_target = self.morph.default_joint_pos[..., ARM].clone()  # the targets last applied
         self.push_time_left = torch.zeros(E, device=self.device)  # s until the next push
+        noise = [*self.cfg.resets.root_lin_vel_noise, *self.cfg.resets.root_ang_vel_noise]
+        self._reset_vel_noise = torch.tensor(noise, device=self.device)  # half-ranges of the root velocity
         self._all_rows = [torch.arange(g.num_worlds, device=self.device) for g in self.groups]
         self.episode_length = torch.zeros(E, dtype=torch.long, device=self.device)  # drives the time-out
         self._episode: dict[str, torch.Tensor] = {}  # per-episode sums, created on first use
@@ -168,7 +170,7 @@ class MultiMorphEnv:
     def reset(self) -> Observations:
         """Reset every env; with ``random_initial_episode_length`` the episode clocks start at
         random points so that time-outs spread out."""
-        self._reset_envs(torch.arange(self.num_robots, device=self.device))
+        self._reset_envs(torch.ones(self.num_robots, dtype=torch.bool, device=self.device))
         if self.cfg.resets.random_initial_episode_length:
             self.episode_length = torch.randint(
                 self.max_episode_length,
@@ -188,15 +190,16 @@ class MultiMorphEnv:
         broken action cannot reach the simulator or the observations.
 
         Returns the observation (after resets), rewards ``[E]``, dones ``[E]`` and extras:
-        ``time_outs`` ``[E]``; ``finished``, the statistics of episodes that ended at this step
-        (``env_ids``, ``return``, ``length`` in steps, ``lin_vel_mae``, ``ang_vel_mae``,
-        ``reward/<term>`` sums, ``termination/<reason>`` as 0/1); ``nonfinite_resets``, a 0-d tensor: how many
+        ``time_outs`` ``[E]``; ``finished``, the statistics of episodes that ended at this step,
+        ``[E]`` each and valid where its ``mask`` (``done``) is set (``return``, ``length`` in
+        steps, ``lin_vel_mae``, ``ang_vel_mae``, ``reward/<term>`` sums, ``termination/<reason>``
+        as 0/1); ``nonfinite_resets``, a 0-d tensor: how many
         envs were reset because their state went non-finite; ``tracking_error``, this step's
         ``lin_vel`` (``|v_x − v_x*|``, Table III's Lin. as the original computes it), ``lin_vel_xy``
         (``‖v_xy − v_xy*‖``) and ``ang_vel`` (``|ω_z − ω_z*|``) errors ``[E]``; ``nonfinite_actions``,
         ``[E]`` counts of non-finite action entries replaced by zero; ``limited_targets``, ``[E]``
-        counts of drive targets the drive limits changed.  The counts stay on the device; the
-        resets of finished envs still read their ids back to the host.
+        counts of drive targets the drive limits changed.  Everything stays on the device: a step
+        reads nothing back to the host.
         """
         expected = (self.num_robots, self.max_modules, JOINTS_PER_MODULE)
         if tuple(actions.shape) != expected:
@@ -219,11 +222,9 @@ class MultiMorphEnv:
         self.action = action
 
         done = terminations.done
-        done_ids = done.nonzero(as_tuple=False).squeeze(-1)
-        finished = self._finished(done_ids, terminations)
-        if done_ids.numel() > 0:
-            self._reset_envs(done_ids)
-            robot = self._gather()
+        finished = self._finished(done, terminations)
+        self._reset_envs(done)  # by mask, at every step: a no-op for envs not done
+        robot = self._gather()
         self.last_joint_vel = robot.joint_vel
         self.commands.update(self.dt, yaw_from_quat(robot.root_quat_w))
         extras = {
@@ -367,11 +368,13 @@ class MultiMorphEnv:
                 self._episode[key] = torch.zeros_like(value)
             self._episode[key] += value
 
-    def _finished(self, env_ids: torch.Tensor, terminations: Terminations) -> dict[str, torch.Tensor]:
-        ep = {k: v[env_ids] for k, v in self._episode.items()}
+    def _finished(self, done: torch.Tensor, terminations: Terminations) -> dict[str, torch.Tensor]:
+        """The statistics of the episodes ending now, full size ``[E]`` and valid where ``done``
+        (``mask``) is set: picking the rows out would read ``done`` on the host."""
+        ep = self._episode
         healthy_steps = ep["healthy_steps"].clamp_min(1.0)
         out = {
-            "env_ids": env_ids,
+            "mask": done,
             "return": ep["return"],
             "length": ep["steps"],
             "lin_vel_mae": ep["lin_vel_error"] / healthy_steps,
@@ -379,50 +382,46 @@ class MultiMorphEnv:
             "ang_vel_mae": ep["ang_vel_error"] / healthy_steps,
         }
         out.update({k: v for k, v in ep.items() if k.startswith("reward/")})
-        out.update({f"termination/{k}": v[env_ids].to(torch.float32) for k, v in terminations.as_dict().items()})
+        out.update({f"termination/{k}": v.to(torch.float32) for k, v in terminations.as_dict().items()})
         return out
 
-    def _reset_envs(self, env_ids: torch.Tensor) -> None:
+    def _reset_envs(self, mask: torch.Tensor) -> None:
         """Standing pose with arm-joint noise, a random yaw and a small random root velocity for
-        ``env_ids``; their buffers, targets, module order and command start afresh.  Other envs are
-        untouched."""
-        n = env_ids.numel()
+        the envs ``mask`` ``[E]`` selects; their buffers, targets, module order and command start
+        afresh.  Other envs are untouched.  Draws for every env and keeps the draws where ``mask``
+        is set, and resets the scene by mask, so nothing is read back to the host."""
+        E, M = self.num_robots, self.max_modules
         rs, gen = self.cfg.resets, self._generators["resets"]
         low, high = rs.yaw_range
-        yaw = low + (high - low) * torch.rand(n, generator=gen, device=self.device)
-        root_quat = quat_mul(quat_from_yaw(yaw), self._default_root_quat[env_ids])
-        joint_pos = self.morph.default_joint_pos[env_ids].clone()
+        yaw = low + (high - low) * torch.rand(E, generator=gen, device=self.device)
+        root_quat = quat_mul(quat_from_yaw(yaw), self._default_root_quat)
+        joint_pos = self.morph.default_joint_pos.clone()
         noise = torch.rand(joint_pos[..., ARM].shape, generator=gen, device=self.device)
-        joint_pos[..., ARM] += rs.joint_pos_noise * (2.0 * noise - 1.0)
-        joint_pos[..., ARM] = torch.minimum(
-            torch.maximum(joint_pos[..., ARM], self.limits.arm_lower[env_ids]), self.limits.arm_upper[env_ids]
+        arm = joint_pos[..., ARM] + rs.joint_pos_noise * (2.0 * noise - 1.0)
+        joint_pos[..., ARM] = torch.minimum(torch.maximum(arm, self.limits.arm_lower), self.limits.arm_upper)
+        root_vel = self._reset_vel_noise * (2.0 * torch.rand(E, 6, generator=gen, device=self.device) - 1.0)
+        G, W = len(self.groups), self.scene.num_worlds
+        self.scene.reset(
+            mask.view(G, W), None, root_quat.view(G, W, 4), joint_pos.view(G, W, M, -1), None, root_vel.view(G, W, 6)
         )
-        half = torch.tensor([*rs.root_lin_vel_noise, *rs.root_ang_vel_noise], device=self.device)
-        root_vel = half * (2.0 * torch.rand(n, 6, generator=gen, device=self.device) - 1.0)
-        group_of = self.morph_ids[env_ids]
-        for i, (g, rows) in enumerate(zip(self.groups, self._rows)):
-            mine = group_of == i
-            if mine.any():
-                m = g.num_modules
-                g.reset(env_ids[mine] - rows.start, None, root_quat[mine], joint_pos[mine, :m], None, root_vel[mine])
 
-        self.arm_target[env_ids] = joint_pos[..., ARM]
         low, high = self.cfg.pushes.interval_s
-        self.push_time_left[env_ids] = low + (high - low) * torch.rand(n, generator=gen, device=self.device)
+        interval = low + (high - low) * torch.rand(E, generator=gen, device=self.device)
+        row, cell = mask[:, None], mask[:, None, None]
+        self.arm_target = torch.where(cell, joint_pos[..., ARM], self.arm_target)
+        self.push_time_left = torch.where(mask, interval, self.push_time_left)
+        self.module_order = torch.where(row, self._draw_module_order(), self.module_order)
+        self.action = torch.where(cell, 0.0, self.action)
+        self.episode_length = torch.where(mask, 0, self.episode_length)
+        self._episode = {k: torch.where(mask, 0.0, v) for k, v in self._episode.items()}
+        self.commands.resample(mask)
 
-        self.module_order[env_ids] = self._draw_module_order(env_ids)
-        self.action[env_ids] = 0.0
-        self.episode_length[env_ids] = 0
-        for value in self._episode.values():
-            value[env_ids] = 0.0
-        self.commands.resample(env_ids)
-
-    def _draw_module_order(self, env_ids: torch.Tensor) -> torch.Tensor:
+    def _draw_module_order(self) -> torch.Tensor:
         """A random order of each env's real modules, padding after them in index order."""
-        M = self.max_modules
-        identity = torch.arange(M, device=self.device).expand(env_ids.numel(), M)
+        E, M = self.num_robots, self.max_modules
+        identity = torch.arange(M, device=self.device).expand(E, M)
         if not self.cfg.randomize_module_order:
-            return identity.clone()
-        keys = torch.rand(env_ids.numel(), M, generator=self._generators["module_order"], device=self.device)
-        keys = torch.where(self.morph.mask[env_ids], keys, 1.0 + identity.to(keys.dtype))
+            return identity
+        keys = torch.rand(E, M, generator=self._generators["module_order"], device=self.device)
+        keys = torch.where(self.morph.mask, keys, 1.0 + identity.to(keys.dtype))
         return keys.argsort(dim=1)

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from mujoco import rollout
 
-from m2oe.backends.base import RobotGroup, Scene, SceneSpec
+from m2oe.backends.base import ResetState, RobotGroup, Scene, SceneSpec
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
@@ -49,8 +49,14 @@ def _rotate(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
 class MujocoRobotGroup(RobotGroup):
     """All envs of one morphology: one ``MjModel``, a state row, a control row and readings per env."""
 
-    def __init__(self, morphology: Morphology, spec: SceneSpec, pool: rollout.Rollout, nthread: int):
+    def __init__(
+        self, morphology: Morphology, spec: SceneSpec, pool: rollout.Rollout, nthread: int, scene: Scene, index: int
+    ):
+        """``index`` is this group's position in ``scene.groups``; the scene resets every env once
+        the groups are built."""
         self.morphology = morphology
+        self.scene = scene
+        self.index = index
         self.num_worlds = spec.num_worlds
         self.device = torch.device("cpu")
         self.model, self._sensors = build_model(morphology, spec)
@@ -58,7 +64,6 @@ class MujocoRobotGroup(RobotGroup):
         self._decimation = spec.decimation
         self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
         self._origins = env_origins(spec.terrain, spec.num_worlds)
-        self._default_root_pos = morphology.default_root_pos + [0.0, 0.0, spec.terrain.spawn_clearance]
         self.origins = torch.from_numpy(self._origins.astype(np.float32))
         """Each env's origin in this model's world, ``[E, 3]`` (m)."""
 
@@ -83,7 +88,6 @@ class MujocoRobotGroup(RobotGroup):
         self._sensordata = np.zeros((self.num_worlds, m.nsensordata))
         self._torque = np.zeros((self.num_worlds, m.nu))
         self._nonfinite = np.zeros(self.num_worlds, dtype=bool)
-        self.reset(torch.arange(self.num_worlds))
 
     # --- stepping ------------------------------------------------------------------------------
     def advance(self) -> None:
@@ -183,48 +187,25 @@ class MujocoRobotGroup(RobotGroup):
             )
         self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_worlds, -1).numpy()
 
-    def reset(
-        self,
-        env_ids: torch.Tensor,
-        root_pos: torch.Tensor | None = None,
-        root_quat: torch.Tensor | None = None,
-        joint_pos: torch.Tensor | None = None,
-        joint_vel: torch.Tensor | None = None,
-        root_vel: torch.Tensor | None = None,
-    ) -> None:
-        ids = torch.as_tensor(env_ids, dtype=torch.long).cpu().numpy().reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_worlds):
-            raise ValueError(f"env_ids must lie in [0, {self.num_worlds}), got {ids.min()}..{ids.max()}")
-        n, m = len(ids), self.morphology
+    def write_reset(self, ids: np.ndarray, state: ResetState) -> None:
+        """Put envs ``ids`` into this group's rows of ``state`` (see :meth:`MujocoScene.reset`)."""
+        n, m = len(ids), self.num_modules
 
-        def given(value: torch.Tensor | None, default: np.ndarray, name: str) -> np.ndarray:
-            shape = (n, *np.shape(default))
-            if value is None:
-                return np.broadcast_to(default, shape)
-            value = value.detach().to("cpu", torch.float64).numpy()
-            if value.shape != shape:
-                raise ValueError(f"reset {name} of {m.name!r} has shape {value.shape}; expected {shape}")
-            return value
+        def rows(value: torch.Tensor) -> np.ndarray:
+            return value[self.index].numpy()[ids].astype(np.float64)
 
-        pos = given(root_pos, self._default_root_pos, "root_pos") + self._origins[ids]
-        quat = given(root_quat, m.default_root_quat, "root_quat")[:, [3, 0, 1, 2]]
-        norm = np.linalg.norm(quat, axis=1)
-        if not (np.isfinite(norm) & (norm > 1e-6)).all():
-            raise ValueError(
-                f"reset root_quat for {m.name!r} holds a zero or non-finite quaternion; "
-                "expected (x, y, z, w) of non-zero length"
-            )
-        q = given(joint_pos, m.default_joint_pos, "joint_pos").reshape(n, -1)
-        qd = given(joint_vel, np.zeros_like(m.default_joint_pos), "joint_vel").reshape(n, -1)
-        state = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
-        state[:, self._root_q] = np.concatenate([pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)], axis=1)
-        state[:, self._joint_q] = q
-        state[:, self._joint_v] = qd
-        if root_vel is not None:  # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
-            vel = given(root_vel, np.zeros(6), "root_vel")
-            state[:, self._root_v[:3]] = vel[:, :3]
-            state[:, self._root_v[3:]] = _rotate_inverse(state[:, self._root_q[3:]], vel[:, 3:])
-        self._state[ids] = state
+        quat = rows(state.root_quat)[:, [3, 0, 1, 2]]
+        quat /= np.linalg.norm(quat, axis=1, keepdims=True)  # unit again in MuJoCo's float64
+        q = rows(state.joint_pos)[:, :m].reshape(n, -1)
+        vel = rows(state.root_vel)
+        full = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
+        full[:, self._root_q] = np.concatenate([rows(state.root_pos) + self._origins[ids], quat], axis=1)
+        full[:, self._joint_q] = q
+        full[:, self._joint_v] = rows(state.joint_vel)[:, :m].reshape(n, -1)
+        # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
+        full[:, self._root_v[:3]] = vel[:, :3]
+        full[:, self._root_v[3:]] = _rotate_inverse(quat, vel[:, 3:])
+        self._state[ids] = full
         self._ctrl[ids] = np.where(self._arm, q, 0.0)
         self._nonfinite[ids] = False
         self._evaluate(ids)
@@ -251,11 +232,30 @@ class MujocoScene(Scene):
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
         nthread = min(nthread, spec.num_worlds) if nthread > 1 else 0  # 0: run on the calling thread
         self._pool = rollout.Rollout(nthread=nthread)
-        self.groups = [MujocoRobotGroup(m, spec, self._pool, nthread) for m in spec.morphologies]
+        self.groups = [MujocoRobotGroup(m, spec, self._pool, nthread, self, k) for k, m in enumerate(spec.morphologies)]
+        self.reset(torch.ones(len(self.groups), spec.num_worlds, dtype=torch.bool))
 
     def step(self) -> None:
         for group in self.groups:
             group.advance()
+
+    def reset(
+        self,
+        mask: torch.Tensor,
+        root_pos: torch.Tensor | None = None,
+        root_quat: torch.Tensor | None = None,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        root_vel: torch.Tensor | None = None,
+    ) -> None:
+        """The scene runs on the CPU, where reading the mask costs no sync: each group resets the
+        envs its row selects, and a group with none is not touched."""
+        state = self.resolve_reset(mask, root_pos, root_quat, joint_pos, joint_vel, root_vel)
+        rows = mask.numpy()
+        for group in self.groups:
+            ids = np.flatnonzero(rows[group.index])
+            if ids.size:
+                group.write_reset(ids, state)
 
     def close(self) -> None:
         self._pool.close()

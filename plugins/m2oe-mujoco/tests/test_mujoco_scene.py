@@ -137,6 +137,34 @@ def test_reset_touches_only_the_given_envs_and_takes_the_given_state(scene):
         g.reset(torch.tensor([3]))
 
 
+def test_scene_reset_by_mask_resets_exactly_the_masked_robots(scene):
+    """One call resets robots of several groups; rows outside the mask (a zero quaternion there)
+    and padding modules (NaN there) are ignored, and every other robot keeps its state exactly."""
+    for g in scene.groups:
+        g.set_targets(g.joint_pos.clone().index_fill_(2, torch.tensor([7, 8]), 2.0))
+    for _ in range(5):
+        scene.step()
+    mask = torch.tensor([[True, False, True], [False, True, False], [False, False, False]])  # [groups, worlds]
+    default = scene.default_state
+    root_pos = default.root_pos + torch.tensor([0.3, -0.2, 0.05])
+    root_quat = torch.zeros(3, E, 4)
+    root_quat[mask] = torch.tensor([0.0, 0.0, math.sin(0.35), math.cos(0.35)])
+    joint_pos = default.joint_pos + 0.05
+    joint_pos[0, :, 1:] = joint_pos[1, :, 2:] = float("nan")  # Minimal's and Dragon's padding
+    before = [_readings(g) for g in scene.groups]
+    scene.reset(mask, root_pos=root_pos, root_quat=root_quat, joint_pos=joint_pos)
+    for k, g in enumerate(scene.groups):
+        after, kept = _readings(g), ~mask[k]
+        for name, value in after.items():
+            assert torch.equal(value[kept], before[k][name][kept]), (g.morphology.name, name)
+        torch.testing.assert_close(g.root_pos_w[mask[k]], root_pos[k, mask[k]])
+        torch.testing.assert_close(g.root_quat_w[mask[k]], root_quat[k, mask[k]])
+        torch.testing.assert_close(g.joint_pos[mask[k]], joint_pos[k, mask[k], : g.num_modules])
+        assert (g.joint_vel[mask[k]] == 0).all() and (g.root_lin_vel_w[mask[k]] == 0).all()
+    with pytest.raises(ValueError, match=r"reset joint_pos has shape \(3, 3, 9\); expected \(3, 3, 3, 9\)"):
+        scene.reset(mask, joint_pos=torch.zeros(3, E, 9))
+
+
 def test_a_nonfinite_env_reads_zeros_until_reset_and_spares_the_others(scene, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its instability warning to ./MUJOCO_LOG.TXT
     g = scene.group("tricycle")
