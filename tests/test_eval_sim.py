@@ -261,6 +261,19 @@ def test_play_cli_exports_onnx_without_a_scene(runs, tmp_path):
     assert main(["play", str(runs["jointmlp"]), "--record", str(tmp_path / "x.abc"), "--device", "cpu"]) == 2
 
 
+def test_an_exported_policy_loads_alone_and_acts_as_its_checkpoint(runs, tmp_path):
+    out = tmp_path / "alone" / "policy.pt"
+    out.parent.mkdir()
+    assert main(["play", str(runs["m2oe"]), "--export-policy", str(out), "--device", "cpu"]) == 0
+    full, alone = load_trained_policy(runs["m2oe"]), load_trained_policy(out)
+    assert (alone.kind, alone.iteration, alone.train_morphs) == (full.kind, full.iteration, full.train_morphs)
+    assert alone.task == full.task and alone.gravity == full.gravity
+    assert out.stat().st_size < sorted(runs["m2oe"].glob("model_*.pt"))[-1].stat().st_size / 2
+    tokens, general = torch.randn(4, 3, 33), torch.randn(4, 12)
+    mask = torch.tensor([[True, False, False], [True, True, False], [True, True, True], [True, True, True]])
+    torch.testing.assert_close(alone.inference(tokens, general, mask).mean, full.inference(tokens, general, mask).mean)
+
+
 def test_report_refuses_gate_figures_of_a_baseline(runs, tmp_path, capsys):
     code = main(["report", str(runs["jointmlp"]), "--checkpoint", str(runs["jointmlp"]), "--out", str(tmp_path)])
     assert code == 2 and "need an M2oE checkpoint" in capsys.readouterr().err

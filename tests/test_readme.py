@@ -2,8 +2,9 @@
 
 The Python snippet runs line by line, and every result its comments state (``# == morph.TRICYCLE``,
 ``# (111, 27)``) is checked; the ``m2oe compose`` and ``m2oe backends`` commands run as written;
-every other command line must parse with today's options (they train or roll out for minutes, so
-they are not run here; tests/test_eval_sim.py and tests/test_runner.py run them at small sizes).
+every other command runs in the order written, at CPU sizes: the size options it names are made
+small (``--envs 2``, one iteration, a few steps) and placeholders such as ``CKPT`` or
+``runs/m2oe-…`` become what the commands before it wrote.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from m2oe.cli import build_parser, main
+from m2oe.cli import main
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
 USING_IT = README.split("## Using it", 1)[1].split("\n## ", 1)[0]
 PYTHON_BLOCK = re.search(r"```python\n(.*?)```", USING_IT, re.S).group(1)
 COMMANDS = [
@@ -57,10 +59,58 @@ def test_compose_and_backends_commands_run_as_written(command, tmp_path, monkeyp
     assert main(shlex.split(command)[1:]) == 0, capsys.readouterr().err
 
 
-@pytest.mark.parametrize("command", [c for c in COMMANDS if not c.startswith(RUN_AS_WRITTEN)])
-def test_every_other_command_parses_with_todays_options(command):
-    args = build_parser().parse_args([word.replace("…", "x") for word in shlex.split(command)[1:]])
-    assert callable(args.func)
+# Per sub-command: the options set to CPU sizes (replacing the README's values or added).
+CPU_SIZES = {
+    "train": {"--envs": "2", "--iterations": "1", "--device": "cpu"},
+    "eval": {"--envs": "2", "--steps": "3"},
+    "report": {"--envs": "2", "--steps": "3"},
+    "play": {"--steps": "3"},
+    "calibrate": {"--evaluations": "2"},
+}
+
+
+def at_cpu_size(words: list[str], places: dict[str, str]) -> list[str]:
+    """``words`` with their placeholders filled in and their size options set to CPU sizes."""
+    words = [places.get(w, w) for w in words]
+    sizes = dict(CPU_SIZES[words[0]])
+    if "--resume" in words:  # a resumed run keeps its worlds; one more iteration
+        sizes = {"--iterations": "2", "--device": "cpu"}
+    elif words[0] == "train":
+        words += ["--set", "runner.num_steps_per_env=4"]
+    if words[0] == "calibrate" and "--trajectory" not in words:
+        sizes["--horizon"] = "3"
+    for option, value in sizes.items():
+        if option in words:
+            words[words.index(option) + 1] = value
+        else:
+            words += [option, value]
+    return words
+
+
+def run_dir_of(policy: str) -> str:
+    (run,) = [p for p in Path("runs").iterdir() if p.name.startswith(f"{policy}-")]
+    return str(run)
+
+
+def test_every_other_command_runs_at_cpu_size(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    Path("run.toml").write_text("[ppo]\nentropy_coef = 0.002\n")
+    places = {"examples/minimal_trajectory.npz": str(ROOT / "examples" / "minimal_trajectory.npz")}
+    for command in [c for c in COMMANDS if not c.startswith(RUN_AS_WRITTEN)]:
+        words = at_cpu_size(shlex.split(command)[1:], places)
+        assert main(words) == 0, f"{command}\n{capsys.readouterr().err}"
+        if (
+            words[0] == "train" and "CKPT" not in places and "runs/m2oe-…" not in places
+        ):  # the first run: what later commands name
+            m2oe_run = run_dir_of("m2oe")
+            places.update({"runs/m2oe-20261213-230000": m2oe_run, "runs/m2oe-…": m2oe_run})
+            for policy in ("jointmlp", "transformer"):  # the report compares all three
+                assert main(at_cpu_size(["train", "--policy", policy], places)) == 0, capsys.readouterr().err
+                places[f"runs/{policy}-…"] = run_dir_of(policy)
+        if "--resume" in words:
+            checkpoint = sorted(Path(m2oe_run).glob("model_*.pt"))[-1]
+            places.update({"CKPT": str(checkpoint), "runs/m2oe-…/model_010000.pt": str(checkpoint)})
+    assert {"rollout.usd", "policy.onnx", "rollout.gif"} <= {p.name for p in tmp_path.iterdir()}
 
 
 def test_the_block_has_the_commands_it_promises():

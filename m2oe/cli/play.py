@@ -5,6 +5,9 @@
 * ``--video out.gif`` draws the same rollout as an animated GIF, a stick figure per morphology
   (matplotlib, so it works headless on any machine);
 * ``--export-onnx policy.onnx`` writes the actor, normalizer included, as an ONNX model.
+* ``--export-policy policy.pt`` writes the policy alone (weights, normalizer, the training run's
+  task and morphologies; no optimizer or env state): a file that ``eval`` and ``play`` load
+  without its run directory, as the pretrained policy under ``assets/policies`` is.
 
 Without ``--record`` or ``--video`` the rollout still runs and its tracking errors are printed; with only
 ``--export-onnx`` no scene is built.  One env per morphology and 500 steps (10 s) by default, on
@@ -26,6 +29,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--record", type=Path, metavar="OUT.usd", help="write the rollout as time-sampled USD")
     p.add_argument("--video", type=Path, metavar="OUT.gif", help="draw the rollout as an animated GIF")
     p.add_argument("--export-onnx", type=Path, metavar="POLICY.onnx", help="write the actor as an ONNX model")
+    p.add_argument(
+        "--export-policy", type=Path, metavar="POLICY.pt", help="write the policy alone, loadable without its run"
+    )
     p.add_argument("--onnx-modules", type=int, help="module slots of the ONNX model (default: the trained M_max)")
     p.add_argument("--onnx-batch", type=int, default=1, help="robots per ONNX call (default: 1)")
     p.add_argument("--steps", type=int, default=500, help="control steps of the rollout (default: 500, 10 s)")
@@ -67,12 +73,16 @@ def run(args: argparse.Namespace) -> int:
         check_video_path(args.video)
     device = prepare(args)
     trained = load_trained_policy(args.checkpoint, device)
+    if args.export_policy is not None:
+        from m2oe.core.eval.inference import save_policy
+
+        print(f"wrote {save_policy(args.checkpoint, args.export_policy)}")
     if args.export_onnx is not None:
         from m2oe.core.eval.onnx_export import export_onnx
 
         print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
-        if args.record is None and args.video is None:
-            return 0
+    if args.record is None and args.video is None and (args.export_onnx or args.export_policy):
+        return 0
     protocol = EvalProtocol(num_worlds=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)

@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 
-from m2oe.core.learn.checkpoint import latest_checkpoint, load_checkpoint
+from m2oe.core.learn.checkpoint import atomic_torch_save, latest_checkpoint, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
@@ -97,12 +97,29 @@ def _resolve_checkpoint(path: Path | str) -> Path:
     return path
 
 
-def _training_record(checkpoint_path: Path) -> dict[str, Any]:
-    """The ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
+def _training_record(checkpoint_path: Path, checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """The training run's ``train`` record: embedded in a file of :func:`save_policy`, else the
+    ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
+    if "train" in checkpoint:
+        return dict(checkpoint["train"])
     config = checkpoint_path.parent / "config.json"
     if not config.exists():
         return {}
     return json.loads(config.read_text()).get("train", {})
+
+
+def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
+    """Write the policy of ``checkpoint`` (a file or run directory) alone, atomically: weights,
+    normalizer and iteration, with the run's ``train`` record (morphologies, task, gravity) embedded,
+    so that the file loads without its run directory.  The optimizer, RNG and env states of a
+    training checkpoint are left out: a few hundred kB instead of megabytes."""
+    path = _resolve_checkpoint(checkpoint)
+    ckpt = load_checkpoint(path)
+    record = _training_record(path, ckpt)
+    slim = {k: ckpt[k] for k in (*CHECKPOINT_KEYS, "iteration") if k in ckpt}
+    slim["train"] = {k: record[k] for k in ("morphs", "task", "gravity", "policy", "envs", "seed") if k in record}
+    atomic_torch_save(slim, out)
+    return Path(out)
 
 
 def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
@@ -137,7 +154,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
         normalizer.load_state_dict(ckpt["normalizer"])
         normalizer.to(device)
-    record = _training_record(path)
+    record = _training_record(path, ckpt)
     policy = policy.to(device).eval()
     return TrainedPolicy(
         path=path,
