@@ -1,5 +1,5 @@
 """A rollout step never waits for the host (issue 14): ``MultiMorphEnv.step`` with its resets, the
-policy's ``act`` and the runner's per-step statistics, for 24 steps on the Newton backend.
+policy's ``act``, the observation normalizer's update and the runner's per-step statistics, for 24 steps on the Newton backend.
 
 On CUDA, torch's sync debug mode turns every synchronising call into an error.  That mode needs
 CUDA, so on the CPU :class:`HostReads` stands in for it: a torch function mode that records every
@@ -19,6 +19,7 @@ from torch.overrides import TorchFunctionMode
 
 from m2oe.backends import SceneSpec, load
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig
+from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import build_actor_critic
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.core.task.config import CommandsConfig, PushConfig, TaskConfig, TerminationsConfig
@@ -92,11 +93,13 @@ def test_a_rollout_with_resets_reads_nothing_back_to_the_host(scene, kind: str) 
     obs = env.reset()
     dims = dict(max_modules=env.max_modules, critic_obs_dim=obs.critic.shape[-1])
     policy = build_actor_critic(PolicyConfig(kind=kind), **dims).to(env.device)
+    normalizer = ObservationNormalizer(env.module_obs_dim, env.general_obs_dim, obs.critic.shape[-1]).to(env.device)
     stats = MorphologyStatistics(env.morph_names, env.morph_ids, window=100)
     dones = []
     with torch.no_grad(), no_host_sync() as host_reads:
         for _ in range(STEPS):
-            actions, *_ = policy.act(obs)
+            normalizer.update(obs)  # as the runner's rollout does, every step
+            actions, *_ = policy.act(normalizer(obs))
             obs, rewards, done, extras = env.step(actions)
             stats.add_step(rewards, None, extras, done)
             stats.add_finished(extras["finished"])
@@ -108,6 +111,10 @@ def test_a_rollout_with_resets_reads_nothing_back_to_the_host(scene, kind: str) 
     windows = stats.state_dict()  # the one host read, as the runner makes it once per iteration
     assert sum(len(windows[m]["return"]) for m in env.morph_names) == int(ended.sum())
     assert all(0 < v <= env.max_episode_length for m in env.morph_names for v in windows[m]["length"])
+    assert (
+        int(normalizer.tokens.count) == int(env.morph.mask.sum()) * STEPS
+        and torch.isfinite(normalizer.tokens.var).all()
+    )
 
 
 def test_the_cpu_stand_in_sees_what_would_synchronise() -> None:

@@ -30,23 +30,28 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor, reduce_sum: Reduce | None = None) -> None:
-        """Merge the rows of ``x`` ``[N, dim]``; ``reduce_sum`` sums a tensor over ranks."""
+    def update(self, x: torch.Tensor, reduce_sum: Reduce | None = None, rows: torch.Tensor | None = None) -> None:
+        """Merge the rows of ``x`` ``[N, dim]`` (only those where the bool ``rows`` ``[N]`` is set,
+        if given); ``reduce_sum`` sums a tensor over ranks.  Branch-free, so that a rollout step
+        never waits for the device: a batch without rows leaves the statistics as they are."""
         x = x.to(torch.float64)
-        stats = torch.cat([x.new_tensor([x.shape[0]]), x.sum(0), (x * x).sum(0)])
+        if rows is not None:
+            x = torch.where(rows[:, None], x, 0.0)
+            weight = rows.to(torch.float64)
+        else:
+            weight = x.new_ones(x.shape[0])
+        stats = torch.cat([weight.sum().reshape(1), x.sum(0), (x * x).sum(0)])
         if reduce_sum is not None:
             stats = reduce_sum(stats)
         n, total, total_sq = stats[0], stats[1 : 1 + x.shape[1]], stats[1 + x.shape[1] :]
-        if n == 0:
-            return
-        batch_mean = total / n
-        batch_var = (total_sq / n - batch_mean**2).clamp_min(0.0)
+        batch_mean = total / n.clamp_min(1.0)
+        batch_var = (total_sq / n.clamp_min(1.0) - batch_mean**2).clamp_min(0.0)
         new_count = self.count + n
         delta = batch_mean - self.mean
         # Chan et al.: combine two (count, mean, M2) summaries.
-        m2 = self.var * self.count + batch_var * n + delta**2 * self.count * n / new_count
-        self.mean += delta * n / new_count
-        self.var.copy_(m2 / new_count)
+        m2 = self.var * self.count + batch_var * n + delta**2 * self.count * n / new_count.clamp_min(1.0)
+        self.mean += delta * n / new_count.clamp_min(1.0)
+        self.var.copy_(torch.where(n > 0, m2 / new_count.clamp_min(1.0), self.var))
         self.count.copy_(new_count)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -67,7 +72,7 @@ class ObservationNormalizer(nn.Module):
     @torch.no_grad()
     def update(self, obs: Any, reduce_sum: Reduce | None = None) -> None:
         """Add a batch of observations (any dataclass with ``tokens``/``general``/``mask``/``critic``)."""
-        self.tokens.update(obs.tokens[obs.mask], reduce_sum)
+        self.tokens.update(obs.tokens.flatten(0, 1), reduce_sum, rows=obs.mask.flatten())
         self.general.update(obs.general, reduce_sum)
         if self.critic is not None:
             self.critic.update(obs.critic, reduce_sum)
