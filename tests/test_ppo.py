@@ -104,7 +104,7 @@ def test_adaptive_learning_rate_follows_rsl_rl_schedule() -> None:
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
     ppo.adapt_learning_rate(0.001)
     assert ppo.learning_rate == pytest.approx(1e-3)
-    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
+    assert float(ppo.optimizer.param_groups[0]["lr"]) == pytest.approx(1e-3)
     for _ in range(50):
         ppo.adapt_learning_rate(1.0)
     assert ppo.learning_rate == pytest.approx(1e-5)  # floor

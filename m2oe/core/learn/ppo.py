@@ -4,6 +4,10 @@
 clipped surrogate, a clipped value loss, gradient-norm clipping and rsl_rl's adaptive learning
 rate: divided by 1.5 when the KL between the rollout policy and the current one exceeds twice the
 target, multiplied by 1.5 when it falls below half of it.
+
+The update never waits for the device between minibatches: the learning rate is a tensor that
+the schedule changes in place and the fused Adam reads, and the loss terms are summed on the
+device and read once at the end.
 """
 
 from __future__ import annotations
@@ -31,8 +35,14 @@ class PPO:
         self.policy = policy
         self.cfg = cfg
         self.dist = dist or Distributed()
-        self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.learning_rate)
+        device = next(policy.parameters()).device
+        self.lr = torch.tensor(cfg.learning_rate, dtype=torch.float32, device=device)
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.lr, fused=True)
+
+    @property
+    def learning_rate(self) -> float:
+        """The current learning rate (reads it from the device)."""
+        return float(self.lr)
 
     def losses(self, batch: Batch, ev: PolicyEvaluation) -> dict[str, torch.Tensor]:
         """The terms of Eq. 8–9 for one minibatch (``load_balance`` only when the policy has gates)."""
@@ -58,28 +68,28 @@ class PPO:
             loss = loss + c.load_balance_coef * terms["load_balance"]
         return loss
 
-    def adapt_learning_rate(self, kl: float) -> None:
-        """rsl_rl's schedule: step the learning rate down or up when ``kl`` leaves the target band."""
+    def adapt_learning_rate(self, kl: torch.Tensor | float) -> None:
+        """rsl_rl's schedule: step the learning rate down or up when ``kl`` leaves the target band
+        (in place, on the device)."""
         c = self.cfg
-        if kl > 2.0 * c.desired_kl:
-            self.learning_rate = max(c.min_learning_rate, self.learning_rate / 1.5)
-        elif 0.0 < kl < 0.5 * c.desired_kl:
-            self.learning_rate = min(c.max_learning_rate, self.learning_rate * 1.5)
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+        kl = torch.as_tensor(kl, dtype=self.lr.dtype, device=self.lr.device)
+        down = (self.lr / 1.5).clamp_min(c.min_learning_rate)
+        up = (self.lr * 1.5).clamp_max(c.max_learning_rate)
+        lr = torch.where(kl > 2.0 * c.desired_kl, down, torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
+        self.lr.copy_(lr)
 
     def update(self, storage: RolloutStorage) -> dict[str, float]:
         """Epochs of minibatch updates on a filled rollout; returns the mean of every loss term."""
         c = self.cfg
         old_std = self.policy.std.detach().clone()  # the std the rollout was sampled with
-        sums: dict[str, float] = {}
+        sums: dict[str, torch.Tensor] = {}
         count = 0
         for batch in storage.mini_batches(c.num_mini_batches, c.num_learning_epochs):
             ev = self.policy.evaluate(batch, batch.actions)
             if c.schedule == "adaptive":
                 with torch.no_grad():
                     kl_batch = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()
-                    kl = float(self.dist.all_reduce_mean(kl_batch))  # so every rank steps the same lr
+                    kl = self.dist.all_reduce_mean(kl_batch)  # so every rank steps the same lr
                 self.adapt_learning_rate(kl)
                 sums["kl"] = sums.get("kl", 0.0) + kl
             terms = self.losses(batch, ev)
@@ -89,9 +99,11 @@ class PPO:
             torch.nn.utils.clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
             self.optimizer.step()
             for name, term in terms.items():
-                sums[name] = sums.get(name, 0.0) + float(term.detach())
+                sums[name] = sums.get(name, 0.0) + term.detach()
             count += 1
-        stats = {name: total / count for name, total in sums.items()}
+        names = list(sums)
+        means = (torch.stack([sums[n] for n in names]) / count).tolist() if names else []  # the one read
+        stats = dict(zip(names, means))
         stats["learning_rate"] = self.learning_rate
         stats["action_std"] = float(self.policy.std.detach().mean())
         return stats
@@ -101,6 +113,6 @@ class PPO:
 
     def load_state_dict(self, state: dict) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
-        self.learning_rate = float(state["learning_rate"])
+        self.lr.fill_(float(state["learning_rate"]))
         for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+            group["lr"] = self.lr  # the schedule's tensor, not the saved copy
