@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -51,15 +52,17 @@ SPEED_TOLERANCE = 0.02  # m/s
 def drive_targets(group: Any, step: int, dt: float) -> torch.Tensor:
     """Open-loop targets ``[W, m, 9]``: the standing pose for ``STAND_STEPS`` steps, then arm joints
     swinging ±0.2 rad at 0.5 Hz around it and the wheels at +5 / −5 rad/s in turns of 2 s."""
+    from m2oe.backends.base import ARM, WHEELS
+
     W, m = group.num_worlds, group.morphology.num_modules
     q0 = torch.as_tensor(group.morphology.default_joint_pos, dtype=torch.float32, device=group.device)
-    targets = q0.expand(W, m, 9).clone()
-    targets[..., 7:] = 0.0
+    targets = q0.expand(W, m, q0.shape[-1]).clone()
+    targets[..., WHEELS] = 0.0
     if step >= STAND_STEPS:
         t = (step - STAND_STEPS) * dt
-        phase = torch.arange(7, device=group.device, dtype=torch.float32)
-        targets[..., :7] += 0.2 * torch.sin(2 * math.pi * 0.5 * t + phase)
-        targets[..., 7:] = 5.0 if int(t / 2.0) % 2 == 0 else -5.0
+        phase = torch.arange(ARM.stop, device=group.device, dtype=torch.float32)
+        targets[..., ARM] += 0.2 * torch.sin(2 * math.pi * 0.5 * t + phase)
+        targets[..., WHEELS] = 5.0 if int(t / 2.0) % 2 == 0 else -5.0
     return targets
 
 
@@ -156,8 +159,6 @@ def main() -> int:
     table = "\n".join(lines) + "\n"
     print("\n" + table)
     if args.out:
-        from pathlib import Path
-
         Path(args.out).write_text(table)
     return 0
 
