@@ -25,20 +25,9 @@ seconds=${1:?$usage}
 policies=${2:?$usage}
 shift 2
 out=${OUT:?OUT must name the folder the results go to}
-site=${M2OE_SITE:-/root/site}
-export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/root/warp-cache OMP_NUM_THREADS=4
+source scripts/gpu_env.sh
 start=$SECONDS
 log=$out/campaign.log
-
-# m2oe from this tree, not installed: give it the entry point the backend registry looks for.
-info=$site/m2oe-0.1.0.dist-info
-if [ ! -f "$info/entry_points.txt" ]; then
-  mkdir -p "$info"
-  printf 'Metadata-Version: 2.1\nName: m2oe\nVersion: 0.1.0\n' > "$info/METADATA"
-  printf '[m2oe.backends]\nnewton = m2oe.backends.newton:NewtonBackend\n' > "$info/entry_points.txt"
-fi
-mkdir -p "$WARP_CACHE_PATH"
-[ -f campaign/warp-cache.tar ] && tar xf campaign/warp-cache.tar -C "$WARP_CACHE_PATH"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$log"
 git log -1 --format='commit %H' 2>/dev/null | tee -a "$log"
 

@@ -13,7 +13,7 @@ seconds=${1:?$usage}
 policies=${2:?$usage}
 shift 2
 out=${OUT:?OUT must name the folder the results go to}
-export PYTHONPATH=${M2OE_SITE:-/root/site}:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/root/warp-cache OMP_NUM_THREADS=4
+source scripts/gpu_env.sh
 deadline=$((SECONDS + seconds))
 tables=/root/eval
 mkdir -p "$tables"
