@@ -47,11 +47,12 @@ class RunningMeanStd(nn.Module):
         batch_mean = total / n.clamp_min(1.0)
         batch_var = (total_sq / n.clamp_min(1.0) - batch_mean**2).clamp_min(0.0)
         new_count = self.count + n
+        divisor = new_count.clamp_min(1.0)  # zero only when nothing was ever seen
         delta = batch_mean - self.mean
         # Chan et al.: combine two (count, mean, M2) summaries.
-        m2 = self.var * self.count + batch_var * n + delta**2 * self.count * n / new_count.clamp_min(1.0)
-        self.mean += delta * n / new_count.clamp_min(1.0)
-        self.var.copy_(torch.where(n > 0, m2 / new_count.clamp_min(1.0), self.var))
+        m2 = self.var * self.count + batch_var * n + delta**2 * self.count * n / divisor
+        self.mean += delta * n / divisor
+        self.var.copy_(torch.where(n > 0, m2 / divisor, self.var))
         self.count.copy_(new_count)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
