@@ -32,17 +32,12 @@ from pxr import Gf, Usd, UsdGeom, UsdPhysics, UsdShade
 
 from m2oe.morph import Morphology
 from m2oe.morph.kinematics import matrix_to_quat, transform
+from m2oe.morph.shapes import CollisionShape, collision_shape, world_matrix
 
 ROBOT_CONTYPE = 1
 """Collision bit of robot geoms; terrain geoms have it in their conaffinity, robot geoms do not."""
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
-# MuJoCo cylinders and capsules lie along their local z; these turn z onto a USD shape's axis.
-_Z_ONTO = {
-    "Z": (1.0, 0.0, 0.0, 0.0),
-    "Y": (math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0),
-    "X": (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0),
-}
 
 
 def _frame(pos: Gf.Vec3f, rot: Gf.Quatf) -> np.ndarray:
@@ -54,20 +49,6 @@ def _pos_quat(t: np.ndarray) -> tuple[list[float], list[float]]:
     return t[:3, 3].tolist(), list(matrix_to_quat(t[:3, :3]))
 
 
-def _body_of(prim: Usd.Prim) -> Usd.Prim:
-    """The rigid body a collision shape belongs to: its nearest ancestor with RigidBodyAPI."""
-    body = prim
-    while body and not body.HasAPI(UsdPhysics.RigidBodyAPI):
-        body = body.GetParent()
-    if not body:
-        raise ValueError(f"collision shape {prim.GetPath()} is under no rigid body")
-    return body
-
-
-def _world(prim: Usd.Prim) -> Gf.Matrix4d:
-    return UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
-
-
 def _friction(prim: Usd.Prim) -> float | None:
     material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial("physics")
     if not material:
@@ -75,42 +56,27 @@ def _friction(prim: Usd.Prim) -> float | None:
     return float(UsdPhysics.MaterialAPI(material.GetPrim()).GetDynamicFrictionAttr().Get())
 
 
-def _add_geom(body: mujoco.MjsBody, prim: Usd.Prim, body_prim: Usd.Prim) -> None:
-    """One collision shape, posed in its body's frame (Gf matrices act on row vectors)."""
-    local = Gf.Transform(_world(prim) * _world(body_prim).GetInverse())
-    scale = np.array(local.GetScale())
-    rot = local.GetRotation().GetQuat()
-    pose = transform(tuple(local.GetTranslation()), (rot.GetReal(), *rot.GetImaginary()))
-    if prim.IsA(UsdGeom.Cube):
-        kind, size, axis = mujoco.mjtGeom.mjGEOM_BOX, scale * UsdGeom.Cube(prim).GetSizeAttr().Get() / 2, "Z"
-    else:
-        if not np.allclose(scale, 1.0):
-            raise ValueError(
-                f"collision shape {prim.GetPath()} is scaled by {scale.tolist()}; only cubes may be scaled"
-            )
-        if prim.IsA(UsdGeom.Sphere):
-            kind, size, axis = mujoco.mjtGeom.mjGEOM_SPHERE, [UsdGeom.Sphere(prim).GetRadiusAttr().Get()], "Z"
-        elif prim.IsA(UsdGeom.Capsule) or prim.IsA(UsdGeom.Cylinder):
-            shape = UsdGeom.Capsule(prim) if prim.IsA(UsdGeom.Capsule) else UsdGeom.Cylinder(prim)
-            kind = mujoco.mjtGeom.mjGEOM_CAPSULE if prim.IsA(UsdGeom.Capsule) else mujoco.mjtGeom.mjGEOM_CYLINDER
-            size = [shape.GetRadiusAttr().Get(), shape.GetHeightAttr().Get() / 2]
-            axis = shape.GetAxisAttr().Get()
-        else:
-            raise ValueError(
-                f"collision shape {prim.GetPath()} is a {prim.GetTypeName()}; "
-                "expected a Cube, Sphere, Capsule or Cylinder"
-            )
-    pos, quat = _pos_quat(pose @ transform(quat_wxyz=_Z_ONTO[axis]))
+_GEOM_TYPES = {
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+}
+
+
+def _add_geom(body: mujoco.MjsBody, shape: CollisionShape) -> None:
+    """One collision shape, posed in its body's frame."""
+    pos, quat = _pos_quat(shape.pose)
     geom = body.add_geom(
-        name=str(prim.GetPath()),
-        type=kind,
-        size=list(size) + [0.0] * (3 - len(size)),
+        name=str(shape.prim.GetPath()),
+        type=_GEOM_TYPES[shape.kind],
+        size=list(shape.size) + [0.0] * (3 - len(shape.size)),
         pos=pos,
         quat=quat,
         contype=ROBOT_CONTYPE,
         conaffinity=0,
     )
-    friction = _friction(prim)
+    friction = _friction(shape.prim)
     if friction is not None:
         geom.friction = [friction, *geom.friction[1:]]
 
@@ -171,7 +137,7 @@ class _Tree:
 
     bodies: dict[str, Usd.Prim]
     children: dict[str, list[Usd.Prim]]  # body0 path -> joints whose body0 it is
-    shapes: dict[str, list[Usd.Prim]]  # body path -> its collision shapes
+    shapes: dict[str, list[CollisionShape]]  # body path -> its collision shapes
 
 
 def _read_tree(morphology: Morphology) -> _Tree:
@@ -188,7 +154,8 @@ def _read_tree(morphology: Morphology) -> _Tree:
         if prim.HasAPI(UsdPhysics.RigidBodyAPI):
             bodies[str(prim.GetPath())] = prim
         if prim.HasAPI(UsdPhysics.CollisionAPI):
-            shapes.setdefault(str(_body_of(prim).GetPath()), []).append(prim)
+            shape = collision_shape(prim)
+            shapes.setdefault(shape.body, []).append(shape)
         if prim.IsA(UsdPhysics.Joint):
             if not (prim.IsA(UsdPhysics.RevoluteJoint) or prim.IsA(UsdPhysics.FixedJoint)):
                 raise ValueError(f"joint {prim.GetPath()} is a {prim.GetTypeName()}; expected revolute or fixed joints")
@@ -207,7 +174,7 @@ def add_robot(spec: mujoco.MjSpec, morphology: Morphology) -> None:
     root = tree.bodies.get(morphology.root_body)
     if root is None:
         raise ValueError(f"root body {morphology.root_body!r} of {morphology.name!r} is not a rigid body of its stage")
-    root_pose = np.array(_world(root)).T  # Gf row-vector matrix -> column convention
+    root_pose = np.array(world_matrix(root)).T  # Gf row-vector matrix -> column convention
     pos, quat = _pos_quat(root_pose)
     root_body = spec.worldbody.add_body(name=morphology.root_body, pos=pos, quat=quat)
     root_body.add_freejoint(name=f"{morphology.root_body}/root")
@@ -217,7 +184,7 @@ def add_robot(spec: mujoco.MjSpec, morphology: Morphology) -> None:
         path, body = stack.pop()
         _set_inertia(body, tree.bodies[path])
         for shape in tree.shapes.get(path, []):
-            _add_geom(body, shape, tree.bodies[path])
+            _add_geom(body, shape)
         for joint_prim in tree.children.get(path, []):
             joint = UsdPhysics.Joint(joint_prim)
             child = str(joint.GetBody1Rel().GetTargets()[0])
