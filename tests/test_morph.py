@@ -110,7 +110,7 @@ def test_save_writes_a_stage_that_reopens(tmp_path):
     stage = Usd.Stage.Open(str(path))
     bodies = {str(p.GetPath()) for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)}
     assert bodies == set(TRICYCLE.body_paths)
-    assert "references" in path.read_text()  # modules stay references to the asset, not copies
+    assert "@./tricycle_assets/arm.usda@" in path.read_text()  # modules stay references, to the asset's copy
 
 
 def test_asset_file_is_what_the_generator_writes():

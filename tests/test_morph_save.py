@@ -1,16 +1,18 @@
 """Morphology as a value (content equality, a one-line repr) and Morphology.save as a user meets it:
-files that open elsewhere, normal file modes, and one clear error for every bad target."""
+files that open identically after their folder moves, normal file modes, and one clear error for every bad target."""
 
 import os
 import shutil
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from pxr import Sdf, Usd, UsdPhysics
 
-from m2oe.morph import DRAGON, MINIMAL, TRICYCLE, compose
+from m2oe.morph import DRAGON, MINIMAL, MODULE_TYPES, TRICYCLE, compose
+from m2oe.morph.usd_file import write_stage
 
 
 def test_a_composed_morphology_equals_its_preset():
@@ -46,20 +48,44 @@ def _bodies(path):
     return {str(p.GetPath()) for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)}
 
 
-def test_saved_stage_references_its_asset_relatively_and_moves_with_it(tmp_path):
-    saved = TRICYCLE.save(tmp_path / "tricycle.usda")
-    refs = _references(saved)
-    assert len(refs) == 3 and all(not os.path.isabs(r) and r.endswith("arm.usda") for r in refs)
-    # the file and its asset, copied together to another place (the original asset out of reach), still compose
-    moved = tmp_path / "elsewhere" / "deep"
-    moved.mkdir(parents=True)
-    shutil.copy(saved, moved / "tricycle.usda")
-    asset_copy = (moved / refs[0]).resolve()
-    asset_copy.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copy((tmp_path / refs[0]).resolve(), asset_copy)
-    assert _bodies(moved / "tricycle.usda") == set(TRICYCLE.body_paths)
-    stage = Usd.Stage.Open(str(moved / "tricycle.usda"))
-    assert stage.GetPrimAtPath("/Tricycle/module_0").GetPrimStack()[-1].layer.realPath == str(asset_copy)
+@pytest.mark.parametrize("name", ["tricycle.usda", "tricycle.usdc"])
+def test_a_saved_stage_opens_identically_after_its_folder_moves(tmp_path, tmp_path_factory, name):
+    (tmp_path / "robot").mkdir()
+    saved = TRICYCLE.save(tmp_path / "robot" / name)
+    assert _references(saved) == ["./tricycle_assets/arm.usda"] * 3
+    here = Usd.Stage.Open(str(saved))
+    prims, bodies = len(list(here.Traverse())), _bodies(saved)
+    assert (prims, bodies) == (112, set(TRICYCLE.body_paths)) and len(bodies) == 31
+    moved = tmp_path_factory.mktemp("elsewhere") / "deep"
+    shutil.move(tmp_path / "robot", moved)
+    stage = Usd.Stage.Open(str(moved / name))
+    assert len(list(stage.Traverse())) == prims and _bodies(moved / name) == bodies
+    # nothing it opened lies outside the moved folder: not the checkout, not an installed m2oe
+    assert all(Path(layer.realPath).is_relative_to(moved) for layer in stage.GetUsedLayers() if layer.realPath)
+
+
+def test_saving_again_replaces_the_asset_copies_and_the_folder_must_be_free(tmp_path):
+    copy = tmp_path / "m_assets" / "arm.usda"
+    MINIMAL.save(tmp_path / "m.usda")
+    copy.write_text("#usda 1.0\n")  # a stale copy
+    MINIMAL.save(tmp_path / "m.usda")
+    assert copy.read_bytes() == Path(MODULE_TYPES["arm"].asset_path).read_bytes()
+    (tmp_path / "n_assets").write_text("in the way")
+    with pytest.raises(ValueError, match="n_assets' is a file, but .*n.usda' needs it as the folder"):
+        MINIMAL.save(tmp_path / "n.usda")
+    assert not (tmp_path / "n.usda").exists() and (tmp_path / "n_assets").read_text() == "in the way"
+
+
+def test_a_module_asset_that_needs_other_files_is_refused(tmp_path):
+    (tmp_path / "part.usda").write_text("#usda 1.0\n")
+    module = Sdf.Layer.CreateNew(str(tmp_path / "module.usda"))
+    module.subLayerPaths.append("./part.usda")
+    module.Save()
+    stage = Usd.Stage.CreateInMemory()
+    stage.DefinePrim("/robot").GetReferences().AddReference(str(tmp_path / "module.usda"))
+    with pytest.raises(ValueError, match="module.usda' references other files; save with flatten=True"):
+        write_stage(stage, tmp_path / "robot.usda")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["module.usda", "part.usda"]
 
 
 def test_flattened_stage_is_self_contained(tmp_path):

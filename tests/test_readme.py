@@ -50,7 +50,7 @@ def test_python_snippet_runs_and_its_comments_hold(tmp_path, monkeypatch):
             assert eval(expression, scope) == ast.literal_eval(claim[: claim.index(")") + 1]), line
             checked += 1
     assert checked >= 2
-    assert {p.name for p in tmp_path.iterdir()} >= {"tricycle.usda"}
+    assert {p.name for p in tmp_path.iterdir()} >= {"tricycle.usda", "tricycle_assets"}
 
 
 @pytest.mark.parametrize("command", [c for c in COMMANDS if c.startswith(RUN_AS_WRITTEN)])

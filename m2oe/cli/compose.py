@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from m2oe.core.task.observations import obs_dim
 from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, preset
 from m2oe.morph.modules import MODULE_TYPES
-from m2oe.morph.usd_file import check_usd_output
+from m2oe.morph.usd_file import assets_folder, check_usd_output
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -35,6 +36,7 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
         f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}"
+        + ("" if args.flatten else f" (module assets in {assets_folder(out)}{os.sep})")
     )
     return 0
 
@@ -48,7 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--flatten",
         action="store_true",
-        help="write one self-contained stage (default: module assets stay references, by relative path)",
+        help="write one self-contained stage (default: references to copies of the module assets in <output>_assets/)",
     )
     p.add_argument("--list", action="store_true", help="list module types, presets and topologies")
     p.set_defaults(func=_run)

@@ -147,11 +147,14 @@ class Morphology:
     def save(self, path: str | os.PathLike, flatten: bool = False) -> Path:
         """Write the stage to ``path`` (``.usda`` text, ``.usdc`` binary, ``.usd`` either) atomically.
 
-        Module references point to their assets by paths relative to ``path``, so the file and the
-        assets can move together; ``flatten=True`` writes one self-contained stage instead (no
-        references, variants resolved), which opens on any machine.  The file gets the process's
-        normal umask mode.  Refused with a ``ValueError`` before anything is written: another
-        extension, a missing or unwritable directory, a directory or a read-only file as target.
+        The module assets are copied into a folder beside ``path`` named after it
+        (``tricycle.usda`` -> ``tricycle_assets/arm.usda``) and referenced there by relative path,
+        so the file and its folder open identically wherever they are moved, without m2oe
+        installed; saving again replaces the copies.  ``flatten=True`` writes one self-contained
+        stage instead (no references, variants resolved).  Files get the process's normal umask
+        mode.  Refused with a ``ValueError`` before anything is written: another extension, a
+        missing or unwritable directory, a directory or a read-only file as target, a file where
+        the asset folder goes, a module asset that needs other files.
         """
         return write_stage(self.stage, path, flatten)
 

@@ -1,12 +1,14 @@
-"""Writing a morphology's stage to a USD file: the path checked before any work is done, module
-references made relative to the file (or the stage flattened), the file written atomically with a
-normal file's mode."""
+"""Writing a morphology's stage to a USD file: the path checked before any work is done, the module
+assets copied beside the file and referenced there relatively (or the stage flattened), every file
+written atomically with a normal file's mode."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 from pxr import Sdf, Usd, UsdUtils
 
@@ -34,34 +36,68 @@ def check_usd_output(path: str | os.PathLike) -> Path:
     return path
 
 
-def _relative_asset_path(asset: str, directory: Path) -> str:
-    """An absolute asset path rewritten relative to ``directory`` (``./`` or ``../`` anchored, as
-    USD reads relative references); other paths unchanged."""
-    if not os.path.isabs(asset):
-        return asset
-    relative = os.path.relpath(asset, directory.resolve())
-    return relative if relative.startswith("..") else f"./{relative}"
+def assets_folder(path: Path) -> Path:
+    """Where :func:`write_stage` copies the module assets a referencing ``path`` needs: beside it,
+    named after it (``tricycle.usda`` -> ``tricycle_assets/``), so the two move together."""
+    return path.with_name(f"{path.stem}_assets")
 
 
-def write_stage(stage: Usd.Stage, path: str | os.PathLike, flatten: bool = False) -> Path:
-    """:meth:`m2oe.morph.Morphology.save`'s work: see its docstring."""
-    path = check_usd_output(path)
-    if flatten:
-        layer = stage.Flatten()
-    else:
-        layer = Sdf.Layer.CreateAnonymous(".usda")
-        layer.TransferContent(stage.GetRootLayer())
-        UsdUtils.ModifyAssetPaths(layer, lambda asset: _relative_asset_path(asset, path.parent))
+def _check_assets_folder(path: Path) -> Path:
+    folder = assets_folder(path)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{str(folder)!r} is a file, but {str(path)!r} needs it as the folder of its module assets")
+    if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"module asset folder {str(folder)!r} of {str(path)!r} is not writable")
+    return folder
+
+
+def _single_file(asset: str) -> Path:
+    """``asset`` as an absolute path, refused if it needs other files (a copy alone would not open)."""
+    source = Path(os.path.abspath(asset))
+    layers, others, unresolved = UsdUtils.ComputeAllDependencies(str(source))
+    if len(layers) != 1 or others or unresolved:
+        raise ValueError(f"module asset {str(source)!r} references other files; save with flatten=True instead")
+    return source
+
+
+def _write_atomically(path: Path, write: Callable[[str], object]) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, then renamed over it: a reader sees the
+    old file or the new one, never a part; the file gets a normal file's mode."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
     umask = os.umask(0)
     os.umask(umask)
     os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
     os.close(fd)
     try:
-        if not layer.Export(tmp):
+        if write(tmp) is False:
             raise OSError(f"USD could not write {path}")
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_stage(stage: Usd.Stage, path: str | os.PathLike, flatten: bool = False) -> Path:
+    """:meth:`m2oe.morph.Morphology.save`'s work: see its docstring."""
+    path = check_usd_output(path)
+    if flatten:
+        _write_atomically(path, stage.Flatten().Export)
+        return path
+    folder = _check_assets_folder(path)
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.TransferContent(stage.GetRootLayer())
+    copies: dict[str, Path] = {}  # file name in the folder -> the module asset copied there
+
+    def localize(asset: str) -> str:
+        source = _single_file(asset)
+        if copies.setdefault(source.name, source) != source:
+            raise ValueError(f"module assets {str(copies[source.name])!r} and {str(source)!r} share a file name")
+        return f"./{folder.name}/{source.name}"
+
+    UsdUtils.ModifyAssetPaths(layer, localize)  # every check done before any file is written
+    if copies:
+        folder.mkdir(exist_ok=True)
+    for name, source in copies.items():
+        _write_atomically(folder / name, lambda tmp, source=source: shutil.copyfile(source, tmp))
+    _write_atomically(path, layer.Export)
     return path
