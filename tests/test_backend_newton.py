@@ -281,6 +281,12 @@ def test_randomization_draws_wheel_friction_and_base_mass_per_world(presets):
         wheel = labels.index(morphology.modules[0].wheel_bodies[0])
         mu = model.shape_material_mu.numpy()[np.isin(shape_body, [wheel + w * per_world for w in range(3)])]
         assert np.all((mu >= 0.5) & (mu <= 0.7)) and len(set(np.round(mu, 4))) == 3
+        # the draws every backend makes for this seed (the MuJoCo plugin's tests check its own)
+        friction, scale = r.draw(1, 3, presets[:1])[0]
+        np.testing.assert_allclose(masses, scale * authored, rtol=1e-6)
+        for w in range(3):
+            on_wheel = shape_body == wheel + w * per_world
+            np.testing.assert_allclose(model.shape_material_mu.numpy()[on_wheel], friction[w, 0], rtol=1e-6)
         mjw_mass = scene.solver.mjw_model.body_mass.numpy()  # [worlds, bodies]: the solver simulates them
         assert mjw_mass.shape[0] == 3 and not np.allclose(mjw_mass[0], mjw_mass[1])
     finally:

@@ -131,6 +131,20 @@ class PhysicsRandomization:
                 )
             setattr(self, name, (float(value[0]), float(value[1])))
 
+    def draw(
+        self, seed: int, num_worlds: int, morphologies: Sequence[Morphology]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per morphology, ``(wheel friction [E, W], root mass scale [E])``, wheels in
+        ``body_paths`` order.  Every backend draws through here, so one seed gives the same
+        physics on each."""
+        rng = np.random.default_rng(seed)
+        draws = []
+        for morphology in morphologies:
+            wheels = sum(len(module.wheel_bodies) for module in morphology.modules)
+            friction = rng.uniform(*self.wheel_friction, (num_worlds, wheels))
+            draws.append((friction, rng.uniform(*self.base_mass_scale, num_worlds)))
+        return draws
+
 
 @dataclass
 class SceneSpec:

@@ -117,23 +117,22 @@ class NewtonScene(Scene):
     def _randomize(self, r: PhysicsRandomization, indices: list[RobotIndices], bodies_per_world: int) -> None:
         """Draw every wheel's friction and scale every root body's mass and inertia, per world and
         robot, in the model arrays the solver is then built from (MuJoCo-Warp keeps them per world)."""
-        rng = np.random.default_rng(self.spec.seed)
         e, m = self.spec.num_worlds, self.model
         world_offset = np.arange(e)[:, None] * bodies_per_world
         shape_body = m.shape_body.numpy()
         mu = m.shape_material_mu.numpy()
         mass, inv_mass = m.body_mass.numpy(), m.body_inv_mass.numpy()
         inertia, inv_inertia = m.body_inertia.numpy(), m.body_inv_inertia.numpy()
-        for morphology, idx in zip(self.spec.morphologies, indices):
+        draws = r.draw(self.spec.seed, e, self.spec.morphologies)
+        for morphology, idx, (wheel_friction, scale) in zip(self.spec.morphologies, indices, draws):
             wheel_paths = {w for module in morphology.modules for w in module.wheel_bodies}
             wheels = [b for b, path in zip(idx.bodies, morphology.body_paths) if path in wheel_paths]
             wheel_bodies = (world_offset + np.asarray(wheels)[None, :]).ravel()
             friction = np.zeros(len(mass))  # by body
-            friction[wheel_bodies] = rng.uniform(*r.wheel_friction, wheel_bodies.size)
+            friction[wheel_bodies] = wheel_friction.ravel()
             on_wheel = np.isin(shape_body, wheel_bodies)
             mu[on_wheel] = friction[shape_body[on_wheel]]
             roots = world_offset[:, 0] + idx.root_body
-            scale = rng.uniform(*r.base_mass_scale, e)
             mass[roots] *= scale
             inv_mass[roots] /= scale
             inertia[roots] *= scale[:, None, None]

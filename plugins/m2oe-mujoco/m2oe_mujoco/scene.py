@@ -7,6 +7,8 @@ plugin's README), it was the fastest way, 5–15 % less CPU per env step than a 
 (``mjSTATE_FULLPHYSICS``), so reading, resetting and health checks are array operations; the
 pool's ``MjData`` are scratch.  Envs never meet: each is
 simulated alone on its own copy of the terrain.  Results do not depend on the thread count.
+With physics randomization every env has its own copy of the model (:mod:`m2oe_mujoco.randomize`),
+which the rollout and every look at that env use; without, all envs share the compiled one.
 
 Readings come from that state (root pose and velocities, joints: exact at the returned state) and
 from sensors (torques, module positions, body poses, contact forces), which MuJoCo evaluates at the start of
@@ -27,6 +29,7 @@ from m2oe.backends.base import ResetState, RobotGroup, Scene, SceneSpec
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
+from m2oe_mujoco.randomize import randomized_models
 from m2oe_mujoco.terrain import env_origins
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -47,7 +50,8 @@ def _rotate(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 class MujocoRobotGroup(RobotGroup):
-    """All envs of one morphology: one ``MjModel``, a state row, a control row and readings per env."""
+    """All envs of one morphology: one ``MjModel`` (one per env when randomized), a state row, a
+    control row and readings per env."""
 
     def __init__(
         self, morphology: Morphology, spec: SceneSpec, pool: rollout.Rollout, nthread: int, scene: Scene, index: int
@@ -60,6 +64,13 @@ class MujocoRobotGroup(RobotGroup):
         self.num_worlds = spec.num_worlds
         self.device = torch.device("cpu")
         self.model, self._sensors = build_model(morphology, spec)
+        """The compiled model, with the authored physics."""
+        self.models = [self.model] * spec.num_worlds
+        """Each env's model: ``model`` itself, or with physics randomization the env's own copy."""
+        self._stepped = self.model  # what the rollout gets: the one model, or one per env
+        if spec.randomization is not None:
+            draw = spec.randomization.draw(spec.seed, spec.num_worlds, spec.morphologies)[index]
+            self.models = self._stepped = randomized_models(self.model, morphology, *draw)
         self._pool = pool
         self._decimation = spec.decimation
         self._data = [mujoco.MjData(self.model) for _ in range(max(nthread, 1))]
@@ -93,7 +104,7 @@ class MujocoRobotGroup(RobotGroup):
     def advance(self) -> None:
         """Step every env ``decimation`` physics steps with the held targets."""
         ctrl = np.repeat(self._ctrl[:, None, :], self._decimation, axis=1)
-        states, sensordata = self._pool.rollout(self.model, self._data, self._state, ctrl, nstep=self._decimation)
+        states, sensordata = self._pool.rollout(self._stepped, self._data, self._state, ctrl, nstep=self._decimation)
         self._state[:] = states[:, -1]
         self._sensordata[:] = sensordata[:, -1]
         self._torque[:] = sensordata[:, :, self._sensors.torque].mean(axis=1)
@@ -107,14 +118,15 @@ class MujocoRobotGroup(RobotGroup):
     def mjdata(self, env: int) -> mujoco.MjData:
         """A fresh ``MjData`` holding env ``env``'s state and controls, forward-evaluated: for looking
         at one env with MuJoCo's own tools (``mj_contactForce``, ``mujoco.viewer``)."""
-        data = mujoco.MjData(self.model)
+        data = mujoco.MjData(self.models[env])
         self._load(data, env)
         return data
 
     def _load(self, data: mujoco.MjData, env: int) -> None:
-        mujoco.mj_setState(self.model, data, self._state[env], _STATE)
+        model = self.models[env]
+        mujoco.mj_setState(model, data, self._state[env], _STATE)
         data.ctrl[:] = self._ctrl[env]
-        mujoco.mj_forward(self.model, data)
+        mujoco.mj_forward(model, data)
 
     def _evaluate(self, env_ids: np.ndarray) -> None:
         """Sensor readings of ``env_ids`` at their current state (after a reset)."""
@@ -222,11 +234,6 @@ class MujocoScene(Scene):
     def __init__(self, spec: SceneSpec, nthread: int | None = None):
         if torch.device(spec.device).type != "cpu":
             raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
-        if spec.randomization is not None:
-            raise ValueError(
-                "the mujoco backend builds one model per morphology for all envs, so it cannot draw "
-                f"physics per env; got randomization={spec.randomization!r}, expected None"
-            )
         self.spec = spec
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
