@@ -8,7 +8,9 @@ control step (``decimation`` physics steps) at a time as the scene does:
 * ``rollout(nthread=0)``: the same on the calling thread;
 * ``python loop``: ``mj_step(model, data, nstep)`` over one ``MjData`` per env;
 * ``python threads``: that loop split over a thread pool (the bindings release the GIL in ``mj_step``);
-* ``scene.step()``: the whole :class:`~m2oe_mujoco.scene.MujocoScene` step, readings included.
+* ``scene.step()``: the whole :class:`~m2oe_mujoco.scene.MujocoScene` step, readings included;
+* ``..., randomized``: the rollout and the scene step with physics randomization, one model per env
+  (the training default, :class:`~m2oe.backends.base.PhysicsRandomization`).
 
 Run: ``python plugins/m2oe-mujoco/bench/stepping.py [--envs 64] [--steps 20] [--threads N] [--rounds 5]``.
 Numbers are env control steps per second (×decimation for physics steps).
@@ -17,6 +19,7 @@ Numbers are env control steps per second (×decimation for physics steps).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -25,7 +28,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from m2oe.backends.base import SceneSpec
+from m2oe.backends.base import PhysicsRandomization, SceneSpec
 from m2oe.morph import PRESETS
 from m2oe_mujoco import MujocoBackend
 
@@ -47,7 +50,9 @@ def bench(
     shared machine only ever slows a round down, so the best round is the closest to the machine's
     own speed.  The CPU rate is the cost, which other work barely changes; the wall-clock rate shows
     what threads gain, where cores are free."""
-    scene = MujocoBackend().build(SceneSpec([PRESETS[name]], num_worlds=envs, decimation=decimation))
+    spec = SceneSpec([PRESETS[name]], num_worlds=envs, decimation=decimation)
+    scene = MujocoBackend().build(spec)
+    randomized = MujocoBackend().build(dataclasses.replace(spec, randomization=PhysicsRandomization()))
     group = scene.groups[0]
     model, state = group.model, group._state.copy()
     ctrl = np.repeat(group._ctrl[:, None, :], decimation, axis=1)
@@ -67,15 +72,20 @@ def bench(
         for n in (0, threads)
     }
 
-    def roll(pool: rollout.Rollout, scratch: list, rows: np.ndarray) -> None:
+    def roll(pool: rollout.Rollout, scratch: list, rows: np.ndarray, models=model) -> None:
         """One control step, carried forward like every other way (a settled robot is cheaper)."""
-        rows[:] = pool.rollout(model, scratch, rows, ctrl, nstep=decimation)[0][:, -1]
+        rows[:] = pool.rollout(models, scratch, rows, ctrl, nstep=decimation)[0][:, -1]
 
+    randomized_rows = state.copy()
     ways = {
         "python loop": loop,
         "python threads": lambda: list(threads_pool.map(loop, chunks)),
         **{f"rollout(nthread={n})": (lambda p=p, d=d, r=r: roll(p, d, r)) for n, (p, d, r) in pools.items()},
         "scene.step()": scene.step,
+        f"rollout(nthread={threads}), randomized": lambda: roll(
+            *pools[threads][:2], randomized_rows, randomized.groups[0].models
+        ),
+        "scene.step(), randomized": randomized.step,
     }
     results = dict.fromkeys(ways, (0.0, 0.0))
     for _ in range(rounds):
@@ -85,6 +95,7 @@ def bench(
     for p, _, _ in pools.values():
         p.close()
     scene.close()
+    randomized.close()
     return results
 
 
@@ -99,10 +110,10 @@ def main() -> None:
         f"mujoco {mujoco.__version__}, {args.envs} envs, {args.threads} threads, best of {args.rounds} rounds; "
         f"env control steps (x4 physics steps) per second, load average {os.getloadavg()[0]:.1f}"
     )
-    print(f"{'':9s} {'':22s} {'wall':>9s} {'CPU':>9s}")
+    print(f"{'':9s} {'':34s} {'wall':>9s} {'CPU':>9s}")
     for name in PRESETS:
         for way, (wall, cpu) in bench(name, args.envs, args.steps, args.threads, args.rounds).items():
-            print(f"{name:9s} {way:22s} {wall:9.0f} {cpu:9.0f}")
+            print(f"{name:9s} {way:34s} {wall:9.0f} {cpu:9.0f}")
 
 
 if __name__ == "__main__":
