@@ -191,7 +191,8 @@ def task_observations():
     zero actions (holding the standing pose), same seed, so the same reset noise and commands."""
     out = {}
     for backend in ("newton", "mujoco"):
-        # No physics randomization: the plugin keeps one model for all envs.  Arm offsets of 0.05 rad
+        # The authored physics, no randomization (whose draws, alike on both, the plugin's
+        # test_mujoco_randomization.py checks).  Arm offsets of 0.05 rad
         # instead of the training's 0.3: larger ones drop the robots onto their wheels in the first
         # 0.5 s, a phase of hard contacts where any two solvers part ways.
         task = TaskConfig(seed=0, randomization=None, resets=ResetsConfig(joint_pos_noise=0.05))
