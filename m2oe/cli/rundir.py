@@ -130,19 +130,34 @@ def resume_checkpoint(run_dir: Path, from_intact: bool, set_aside_damaged: bool 
 
 
 class RunLock:
-    """An exclusive advisory lock on a run directory for as long as the run trains."""
+    """An exclusive advisory lock on a run directory for as long as the run trains.
+
+    The lock file is opened without following a symbolic link (a ``.lock`` that points elsewhere
+    is refused, so nothing outside the run is written), and a directory the lock created that
+    still holds nothing else when the lock is released (the run failed before writing anything)
+    is removed again."""
 
     def __init__(self, run_dir: Path) -> None:
         self.path = run_dir / LOCK_NAME
         self._file: IO[str] | None = None
+        self._created_dir = False
 
     def __enter__(self) -> "RunLock":
+        self._created_dir = not self.path.parent.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        f = open(self.path, "a+")
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+        except OSError as exc:
+            if self.path.is_symlink():
+                raise ValueError(
+                    f"{str(self.path)!r} is a symbolic link; a run's lock must be a file of its own "
+                    "directory (remove the link)"
+                ) from exc
+            raise
+        f = os.fdopen(fd, "r+")
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            f.seek(0)
             holder = f.read().strip() or "another process"
             f.close()
             raise ValueError(
@@ -158,5 +173,9 @@ class RunLock:
 
     def __exit__(self, *exc: Any) -> None:
         assert self._file is not None
+        run_dir = self.path.parent
+        if self._created_dir and [p.name for p in run_dir.iterdir()] == [LOCK_NAME]:
+            self.path.unlink()  # still locked: no other run can have claimed the directory meanwhile
+            run_dir.rmdir()
         self._file.close()  # closing releases the flock
         self._file = None

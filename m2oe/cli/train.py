@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 from contextlib import ExitStack
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -32,6 +33,7 @@ from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_ru
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
+from m2oe.core.validation import from_fields
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -188,7 +190,12 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
         runner_fields["keep_checkpoints"] = args.keep_checkpoints
     runner_cfg = from_dict(RunnerConfig, runner_fields)
     saved_task = saved.get("train", {}).get("task")
-    task_cfg = replace(TaskConfig(**saved_task) if saved_task else TaskConfig(), seed=opts["seed"])
+    try:
+        task_cfg = replace(
+            from_fields(TaskConfig, saved_task) if saved_task is not None else TaskConfig(), seed=opts["seed"]
+        )
+    except ValueError as exc:
+        raise ValueError(f"--resume {str(args.resume)!r}: config.json's train.task is invalid: {exc}") from exc
 
     layers = [overrides.read_config_file(args.config)] if args.config is not None else []
     layers += overrides.parse_dotlist(args.set or [])
@@ -234,13 +241,19 @@ def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphs: list[st
 
 
 def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: ExitStack) -> None:
-    """On the main rank: move an old run aside (``--force``), lock the directory for this run, and
-    delete the temporary files of writes a killed run left behind."""
+    """On the main rank: lock the directory for this run, moving an old run aside first
+    (``--force``) only while holding that run's lock, so that a run still training there is
+    refused rather than moved; then delete the temporary files of writes a killed run left."""
     if not dist.is_main:
         return
-    if args.force and (moved := move_aside(run_dir)) is not None:
-        print(f"moved the existing {run_dir} aside to {moved}")
+    if args.force and run_dir.is_dir():
+        with RunLock(run_dir):
+            moved = move_aside(run_dir)
+        if moved is not None:
+            print(f"moved the existing {run_dir} aside to {moved}")
     claims.enter_context(RunLock(run_dir))
+    if args.resume is None:  # checked again under the lock: another run may have started there meanwhile
+        check_new_run_dir(run_dir, force=False)
     for tmp in remove_interrupted_writes(run_dir):
         print(f"removed {tmp.name}, left by an interrupted write")
 
@@ -307,4 +320,15 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     finally:
         env.close()
         dist.shutdown()
+    return stop_status(runner.stop_reason)
+
+
+def stop_status(stop_reason: str | None) -> int:
+    """The exit status of a run that ended for ``stop_reason``: 0 when it finished or reached
+    ``--max-minutes``, 128 + the signal's number when SIGINT (130) or SIGTERM (143) stopped it, as
+    a shell reports a process that signal ended, so that a script can tell a stopped run from a
+    finished one (the checkpoint and report are written either way)."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        if stop_reason is not None and stop_reason.startswith(signum.name):
+            return 128 + int(signum)
     return 0

@@ -11,11 +11,18 @@ from typing import Any
 
 import torch
 
-from m2oe.core.learn.checkpoint import atomic_torch_save, latest_checkpoint, load_checkpoint
+from m2oe.core.learn.checkpoint import (
+    UnsafeCheckpointError,
+    atomic_torch_save,
+    contents_problem,
+    latest_checkpoint,
+    load_checkpoint,
+)
 from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.validation import finite, from_fields
 
 CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
 
@@ -101,11 +108,37 @@ def _training_record(checkpoint_path: Path, checkpoint: dict[str, Any]) -> dict[
     """The training run's ``train`` record: embedded in a file of :func:`save_policy`, else the
     ``train`` section of the run's ``config.json``, or ``{}`` when there is none."""
     if "train" in checkpoint:
+        if not isinstance(checkpoint["train"], dict):
+            raise ValueError(
+                f"{str(checkpoint_path)!r}: its 'train' record is {checkpoint['train']!r}; expected a dict"
+            )
         return dict(checkpoint["train"])
     config = checkpoint_path.parent / "config.json"
     if not config.exists():
         return {}
-    return json.loads(config.read_text()).get("train", {})
+    try:
+        saved = json.loads(config.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"{str(config)!r}, beside checkpoint {checkpoint_path.name}, is not valid JSON ({exc})"
+        ) from exc
+    train = saved.get("train", {}) if isinstance(saved, dict) else None
+    if not isinstance(train, dict):
+        raise ValueError(f"{str(config)!r}: its 'train' section is {train!r}; expected the object `m2oe train` writes")
+    return train
+
+
+def _checked_record(path: Path, record: dict[str, Any]) -> dict[str, Any]:
+    """``record``, refused with one line where its morphologies or gravity are not what
+    ``m2oe train`` records (a list of morphology strings; m/s² > 0 or none)."""
+    morphs, gravity = record.get("morphs", []), record.get("gravity")
+    if not (isinstance(morphs, list) and all(isinstance(m, str) for m in morphs)):
+        raise ValueError(
+            f"the morphologies recorded for checkpoint {str(path)!r} are {morphs!r}; expected a list of strings"
+        )
+    if gravity is not None and not (finite(gravity) and gravity > 0):
+        raise ValueError(f"the gravity recorded for checkpoint {str(path)!r} is {gravity!r}; expected m/s² > 0")
+    return record
 
 
 def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
@@ -115,11 +148,24 @@ def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
     training checkpoint are left out: a few hundred kB instead of megabytes."""
     path = _resolve_checkpoint(checkpoint)
     ckpt = load_checkpoint(path)
-    record = _training_record(path, ckpt)
+    problem = contents_problem(ckpt, CHECKPOINT_KEYS)
+    if problem is not None:
+        raise ValueError(f"checkpoint {str(path)!r} cannot be exported: {problem}")
+    record = _checked_record(path, _training_record(path, ckpt))
     slim = {k: ckpt[k] for k in (*CHECKPOINT_KEYS, "iteration") if k in ckpt}
     slim["train"] = {k: record[k] for k in ("morphs", "task", "gravity", "policy", "envs", "seed") if k in record}
     atomic_torch_save(slim, out)
     return Path(out)
+
+
+def _task(path: Path, record: dict[str, Any]) -> TaskConfig | None:
+    """The training run's task configuration from its ``train`` record, or None if not recorded."""
+    if "task" not in record:
+        return None
+    try:
+        return from_fields(TaskConfig, record["task"])
+    except ValueError as exc:
+        raise ValueError(f"the task recorded for checkpoint {str(path)!r} is invalid: {exc}") from exc
 
 
 def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
@@ -131,30 +177,38 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
     path = _resolve_checkpoint(path)
     try:
         ckpt = load_checkpoint(path)
+    except UnsafeCheckpointError:
+        raise
     except Exception as exc:  # any unpickling failure means the same thing to the user
         raise ValueError(f"checkpoint {str(path)!r} could not be read ({type(exc).__name__}: {exc})") from exc
-    missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
-    if missing:
-        raise ValueError(f"{str(path)!r} is not a checkpoint of `m2oe train`: it lacks {missing}")
+    problem = contents_problem(ckpt, CHECKPOINT_KEYS)
+    if problem is not None:
+        raise ValueError(f"checkpoint {str(path)!r} cannot be used: {problem}")
     dims = dict(ckpt["dims"])
-    cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
+    try:
+        cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
+    except ValueError as exc:
+        raise ValueError(f"checkpoint {str(path)!r}: its policy_config is invalid: {exc}") from exc
     if cfg.kind != ckpt["policy_kind"]:
         raise ValueError(
             f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}"
         )
     policy = build_actor_critic(cfg, **dims)
-    try:
-        policy.load_state_dict(ckpt["model"])
-    except RuntimeError as exc:
-        raise ValueError(
-            f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: {exc}"
-        ) from exc
     normalizer = None
     if ckpt["normalizer"] is not None:
         normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
-        normalizer.load_state_dict(ckpt["normalizer"])
+    try:
+        policy.load_state_dict(ckpt["model"])
+        if normalizer is not None:
+            normalizer.load_state_dict(ckpt["normalizer"])
+    except RuntimeError as exc:
+        raise ValueError(
+            f"checkpoint {str(path)!r}: its weights do not fit a {cfg.kind!r} policy of its config: "
+            + " ".join(str(exc).split())
+        ) from exc
+    if normalizer is not None:
         normalizer.to(device)
-    record = _training_record(path, ckpt)
+    record = _checked_record(path, _training_record(path, ckpt))
     policy = policy.to(device).eval()
     return TrainedPolicy(
         path=path,
@@ -163,7 +217,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         dims=dims,
         morph_names=list(ckpt["morph_names"]),
         train_morphs=list(record.get("morphs", ckpt["morph_names"])),
-        task=TaskConfig(**record["task"]) if "task" in record else None,
+        task=_task(path, record),
         iteration=int(ckpt.get("iteration", 0)),
         gravity=record.get("gravity"),
     )

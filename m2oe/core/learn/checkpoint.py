@@ -14,9 +14,11 @@ found by :func:`checkpoint_problem`, which says why it cannot be resumed from.
 from __future__ import annotations
 
 import os
+import pickle
 import random
 import re
 import tempfile
+import warnings
 from pathlib import Path
 from typing import IO, Any, Callable
 
@@ -26,7 +28,9 @@ import torch
 from m2oe.core.learn.config import PolicyConfig, from_dict
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
-TEMP_PATTERN = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")  # what atomic_write's mkstemp names its files
+# The temporary files atomic_write's mkstemp names for the files `m2oe train` writes into its run
+# directory: only these are a killed run's leftovers (a user's ``.notes.20241217.tmp`` is not).
+TEMP_PATTERN = re.compile(r"\.(?:model_\d+\.pt|config\.json|progress\.csv|report\.md)\.[a-z0-9_]{8}\.tmp")
 DAMAGED_SUFFIX = ".damaged"  # a damaged checkpoint set aside keeps its name plus this, so it is never resumed
 RESUME_KEYS = (
     "iteration",
@@ -109,6 +113,63 @@ def remove_interrupted_writes(run_dir: Path | str) -> list[Path]:
     return removed
 
 
+def _tensor_dict(value: Any) -> bool:
+    return isinstance(value, dict) and all(isinstance(t, torch.Tensor) for t in value.values())
+
+
+def _count(value: Any, positive: bool = False) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= (1 if positive else 0)
+
+
+DIM_KEYS = ("max_modules", "module_obs_dim", "general_obs_dim", "action_dim", "critic_obs_dim")
+# What each entry of a checkpoint must be, so that a file edited or written by something else is
+# refused with one line instead of failing deep inside loading.
+FIELD_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "iteration": (_count, "an integer >= 0"),
+    "policy_kind": (lambda v: isinstance(v, str), "a policy kind's name"),
+    "policy_config": (lambda v: isinstance(v, dict), "a dict of PolicyConfig fields"),
+    "morph_names": (
+        lambda v: isinstance(v, list) and bool(v) and all(isinstance(m, str) for m in v),
+        "a non-empty list of morphology names",
+    ),
+    "dims": (
+        lambda v: isinstance(v, dict) and all(_count(v.get(k)) for k in DIM_KEYS),
+        f"a dict of the integers {list(DIM_KEYS)}",
+    ),
+    "model": (_tensor_dict, "a dict of tensors (a state_dict)"),
+    "normalizer": (lambda v: v is None or _tensor_dict(v), "None or a dict of tensors"),
+    "ppo": (lambda v: isinstance(v, dict) and isinstance(v.get("optimizer"), dict), "a dict with the optimizer state"),
+    "world_size": (lambda v: _count(v, positive=True), "an integer >= 1"),
+    "local_states": (
+        lambda v: (
+            isinstance(v, list) and all(isinstance(s, dict) and {"rng", "env", "obs", "episodes"} <= set(s) for s in v)
+        ),
+        "a list of per-process states",
+    ),
+}
+
+
+def contents_problem(ckpt: Any, keys: tuple[str, ...]) -> str | None:
+    """Why the loaded ``ckpt`` is not what ``m2oe train`` writes (for the entries ``keys``), or None;
+    non-finite weights (NaN, inf: a diverged run) count as damage too."""
+    if not isinstance(ckpt, dict):
+        return f"it is not a checkpoint of `m2oe train` (it holds a {type(ckpt).__name__}, not a dict)"
+    missing = [k for k in keys if k not in ckpt]
+    if missing:
+        return f"it is not a checkpoint of `m2oe train` (it lacks {missing})"
+    for key in keys:
+        ok, expected = FIELD_CHECKS[key]
+        if not ok(ckpt[key]):
+            shown = repr(ckpt[key])
+            return f"its {key!r} is {shown if len(shown) < 60 else shown[:57] + '...'}; expected {expected}"
+    for key in ("model", "normalizer"):
+        tensors = [t for t in (ckpt.get(key) or {}).values() if t.is_floating_point()] if key in keys else []
+        bad = sum(int((~torch.isfinite(t)).sum()) for t in tensors)
+        if bad:
+            return f"its {key} holds {bad:,} non-finite values (NaN or inf: the run diverged)"
+    return None
+
+
 def checkpoint_problem(path: Path | str) -> str | None:
     """Why the checkpoint at ``path`` cannot be resumed from, or None if it reads whole."""
     path = Path(path)
@@ -117,13 +178,12 @@ def checkpoint_problem(path: Path | str) -> str | None:
         if size == 0:
             return "it is empty (0 bytes)"
         ckpt = load_checkpoint(path)
+    except UnsafeCheckpointError as exc:
+        return exc.reason
     except Exception as exc:  # truncated zip, garbage, unpickling: all mean "cannot be read"
         first_line = (str(exc).strip().splitlines() or [""])[0]
         return f"it cannot be read ({type(exc).__name__}: {first_line})"
-    missing = [k for k in RESUME_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
-    if missing:
-        return f"it is not a checkpoint of `m2oe train` (it lacks {missing})"
-    return None
+    return contents_problem(ckpt, RESUME_KEYS)
 
 
 def newest_intact_checkpoint(run_dir: Path | str) -> tuple[Path | None, list[tuple[Path, str]]]:
@@ -153,10 +213,14 @@ def prune_checkpoints(run_dir: Path | str, keep: int) -> None:
 
 
 def capture_rng_state() -> dict[str, Any]:
-    """Python, NumPy, torch CPU and (if used) the current CUDA device's generator states."""
+    """Python, NumPy, torch CPU and (if used) the current CUDA device's generator states, as plain
+    data and tensors only (NumPy's key becomes a list of ints), so that a checkpoint loads with
+    ``torch.load(weights_only=True)``."""
+    numpy_state = np.random.get_state(legacy=False)
+    numpy_state["state"] = {**numpy_state["state"], "key": numpy_state["state"]["key"].tolist()}
     state: dict[str, Any] = {
         "python": random.getstate(),
-        "numpy": np.random.get_state(),
+        "numpy": numpy_state,
         "torch": torch.get_rng_state(),
     }
     if torch.cuda.is_available() and torch.cuda.is_initialized():
@@ -165,8 +229,13 @@ def capture_rng_state() -> dict[str, Any]:
 
 
 def restore_rng_state(state: dict[str, Any]) -> None:
+    """Undo :func:`capture_rng_state`; NumPy's state may also be the legacy tuple of older checkpoints."""
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    numpy_state = state["numpy"]
+    if isinstance(numpy_state, dict):
+        key = np.asarray(numpy_state["state"]["key"], dtype=np.uint32)
+        numpy_state = {**numpy_state, "state": {**numpy_state["state"], "key": key}}
+    np.random.set_state(numpy_state)
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state(state["cuda"])
@@ -195,6 +264,39 @@ def check_compatible(checkpoint: dict[str, Any], policy_cfg: PolicyConfig, morph
         raise ValueError(f"checkpoint {path} has another policy configuration ({detail})")
 
 
-def load_checkpoint(path: Path | str) -> dict[str, Any]:
-    """Read a checkpoint written by the runner (our own files: full unpickling is allowed)."""
-    return torch.load(path, map_location="cpu", weights_only=False)
+class UnsafeCheckpointError(ValueError):
+    """A file holds pickled objects beyond plain data and tensors (a class, a function: code)."""
+
+    def __init__(self, path: Path | str, what: str) -> None:
+        self.reason = (
+            f"it holds {what}, which is code, not data; m2oe reads checkpoints with "
+            "torch.load(weights_only=True) and runs nothing from a file (a checkpoint of `m2oe train` "
+            "holds only tensors and plain data)"
+        )
+        super().__init__(f"{str(path)!r} is no checkpoint m2oe loads: {self.reason}")
+
+
+# What checkpoints of earlier m2oe versions hold beyond plain data: NumPy's RNG key as an array.
+# Rebuilding an array calls no code of the file's choosing (its type must itself be allowed).
+LEGACY_SAFE_GLOBALS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype]
+
+
+def load_checkpoint(path: Path | str) -> Any:
+    """Read a checkpoint or exported policy with ``torch.load(weights_only=True)``: plain data and
+    tensors only, so a file that holds code (a pickle whose ``__reduce__`` calls ``os.system``) is
+    refused, before anything in it runs, with :class:`UnsafeCheckpointError`."""
+    try:
+        with torch.serialization.safe_globals(LEGACY_SAFE_GLOBALS), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Detected pickle protocol")  # a plain pickle: refused below
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        text = str(exc)
+        if "weights_only" not in text:
+            raise
+        code = re.search(r"GLOBAL ([\w.]+)", text)
+        if code is not None:
+            raise UnsafeCheckpointError(path, code.group(1)) from None
+        why = re.search(r"Unsupported [^\n]+", text)  # garbage, or a pickle feature plain data never needs
+        raise pickle.UnpicklingError(
+            f"not a file of tensors and plain data ({why.group(0) if why else 'unreadable pickle'})"
+        ) from None

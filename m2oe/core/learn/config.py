@@ -16,7 +16,17 @@ from dataclasses import dataclass
 from typing import Any
 
 from m2oe.core.learn.policies import POLICIES
-from m2oe.core.validation import check, integer, non_negative, positive, positive_int, unit_interval
+from m2oe.core.validation import (
+    check,
+    finite,
+    from_fields,
+    integer,
+    non_negative,
+    positive,
+    positive_int,
+    unit_interval,
+    valid_seed,
+)
 
 POLICY_KINDS: tuple[str, ...] = tuple(POLICIES)
 
@@ -171,8 +181,8 @@ class PPOConfig:
             o,
             "max_learning_rate",
             self.max_learning_rate,
-            isinstance(self.max_learning_rate, (int, float)) and self.max_learning_rate >= self.min_learning_rate,
-            f"a number >= min_learning_rate = {self.min_learning_rate}",
+            finite(self.max_learning_rate) and self.max_learning_rate >= self.min_learning_rate,
+            f"a finite number >= min_learning_rate = {self.min_learning_rate}",
         )
 
 
@@ -199,7 +209,7 @@ class RunnerConfig:
         positive_int(o, "num_steps_per_env", self.num_steps_per_env)
         positive_int(o, "max_iterations", self.max_iterations)
         positive_int(o, "save_interval", self.save_interval)
-        integer(o, "seed", self.seed)
+        valid_seed(o, "seed", self.seed)
         check(
             o,
             "empirical_normalization",
@@ -219,8 +229,4 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
 def from_dict(cls: type, data: dict[str, Any]) -> Any:
     """Rebuild a config dataclass from :func:`to_dict`'s output, refusing unknown fields."""
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"{cls.__name__} has no field(s) {unknown}; known fields are {sorted(known)}")
-    return cls(**data)
+    return from_fields(cls, data)

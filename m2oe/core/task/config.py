@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from m2oe.backends.base import ARM, PhysicsRandomization
-from m2oe.core.validation import check, integer, non_negative, positive, unit_interval
+from m2oe.core.validation import check, from_fields, non_negative, positive, unit_interval, valid_seed
 from m2oe.morph import JOINTS_PER_MODULE
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
@@ -73,7 +73,7 @@ def _bool(owner: str, name: str, value: Any) -> None:
 def _sub(cls: type, value: Any) -> Any:
     """A sub-config from itself or from a dict of its fields."""
     if isinstance(value, dict):
-        return cls(**value)
+        return from_fields(cls, value)
     if not isinstance(value, cls):
         raise ValueError(f"expected a {cls.__name__} or a dict of its fields, got {value!r}")
     return value
@@ -380,4 +380,4 @@ class TaskConfig:
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
-        integer("TaskConfig", "seed", self.seed)
+        valid_seed("TaskConfig", "seed", self.seed)
