@@ -60,9 +60,12 @@ def pytest_benchmark_update_machine_info(config, machine_info: dict) -> None:
 
 
 def synchronize() -> None:
-    """Wait for queued work of both Warp (the physics) and torch (everything else)."""
+    """Wait for queued work of both Warp (the physics) and torch (everything else).  Warp is
+    initialised first (a no-op once done): a torch-only benchmark may run before any scene, and
+    Warp's calls fail before ``wp.init()``.  On the CPU Warp's is a no-op, and torch has no queue."""
+    wp.init()
+    wp.synchronize_device(DEVICE)
     if DEVICE.startswith("cuda"):
-        wp.synchronize_device(DEVICE)
         torch.cuda.synchronize(DEVICE)
 
 
