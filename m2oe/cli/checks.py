@@ -7,8 +7,8 @@ value and what is allowed; :func:`m2oe.cli.main` prints it and exits with status
 
 :func:`validate` applies the checks by argument name (``dest``), so that an option means the same
 in every sub-command: ``device``, ``backend``, ``out`` (a directory), ``record`` (a USD file),
-``export_onnx`` (an ONNX file), ``morphs``, ``envs`` and the other sizes.  ``m2oe compose -o``
-checks its own path, whose default depends on the morphology.
+``export_onnx`` (an ONNX file), ``export_jit`` (a TorchScript file), ``morphs``, ``envs`` and the
+other sizes.  ``m2oe compose -o`` checks its own path, whose default depends on the morphology.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any, Sequence
 DEVICE_PATTERN = re.compile(r"cpu|cuda(?::(\d+))?")
 RECORDING_SUFFIXES = (".usd", ".usda")  # what m2oe.core.eval.recording writes
 ONNX_SUFFIXES = (".onnx",)
+TORCHSCRIPT_SUFFIXES = (".pt",)
 POSITIVE_SIZES = ("envs", "iterations", "steps", "save_every", "onnx_batch", "onnx_modules", "span")
 NON_NEGATIVE_SIZES = ("keep_checkpoints",)
 
@@ -205,7 +206,8 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
         check_backend(flag(parser, "backend"), values["backend"])
     if values.get("out") is not None:
         check_output_dir(flag(parser, "out"), values["out"])
-    for dest, suffixes in (("record", RECORDING_SUFFIXES), ("export_onnx", ONNX_SUFFIXES)):
+    outputs = (("record", RECORDING_SUFFIXES), ("export_onnx", ONNX_SUFFIXES), ("export_jit", TORCHSCRIPT_SUFFIXES))
+    for dest, suffixes in outputs:
         if values.get(dest) is not None:
             check_output_file(flag(parser, dest), values[dest], suffixes)
     morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None

@@ -2,21 +2,27 @@
 
 * ``--record out.usd`` rolls the policy out on one env of every morphology under the evaluation
   command and writes the bodies' poses as a time-sampled USD stage (open it with usdview);
-* ``--video out.gif`` draws the same rollout as an animated GIF, a stick figure per morphology
-  (matplotlib, so it works headless on any machine);
-* ``--export-onnx policy.onnx`` writes the actor, normalizer included, as an ONNX model.
-* ``--export-policy policy.pt`` writes the policy alone (weights, normalizer, the training run's
-  task and morphologies; no optimizer or env state): a file that ``eval`` and ``play`` load
-  without its run directory, as the pretrained policy under ``assets/policies`` is.
+* ``--video out.mp4`` (or ``.gif``) renders the same rollout as shaded 3D frames, a panel per
+  morphology, with MuJoCo's renderer on a CPU (EGL, no GPU or display needed); without OpenGL it
+  says why and draws stick figures instead (:mod:`m2oe.core.eval.video`);
+* ``--export-jit policy.pt`` and ``--export-onnx policy.onnx`` write the actor, normalizer
+  included, for deployment: a TorchScript module that ``torch.jit.load`` runs without m2oe, and an
+  ONNX model; both carry the action scales, default joint positions, observation layout and
+  morphologies (:mod:`m2oe.core.eval.deployment`).
+* ``--export-policy policy.pt`` writes the policy alone for m2oe itself (weights, normalizer, the
+  training run's task and morphologies; no optimizer or env state): a file that ``eval`` and
+  ``play`` load without its run directory.  Policies shipped with m2oe go under
+  ``assets/policies`` in this form.
 
-Without ``--record`` or ``--video`` the rollout still runs and its tracking errors are printed; with only
-``--export-onnx`` no scene is built.  One env per morphology and 500 steps (10 s) by default, on
+Without ``--record`` or ``--video`` the rollout still runs and its tracking errors are printed; with
+only exports asked for no scene is built.  One env per morphology and 500 steps (10 s) by default, on
 a CPU as on a GPU (33 s on a shared 2-core CPU with the kernels compiled).
 """
 
 from __future__ import annotations
 
 import argparse
+from contextlib import ExitStack, closing
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +30,23 @@ from m2oe.cli.eval import add_protocol_arguments, building_status, prepare, stat
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("play", help="roll a checkpoint out (USD recording) or export it to ONNX")
+    p = subparsers.add_parser(
+        "play", help="roll a checkpoint out (USD recording, GIF) or export it (TorchScript, ONNX)"
+    )
     p.add_argument("checkpoint", type=Path, help="a model_<iteration>.pt file, or a run directory (its latest)")
     p.add_argument("--record", type=Path, metavar="OUT.usd", help="write the rollout as time-sampled USD")
-    p.add_argument("--video", type=Path, metavar="OUT.gif", help="draw the rollout as an animated GIF")
+    p.add_argument(
+        "--video", type=Path, metavar="OUT.mp4", help="render the rollout as a video (.mp4 or .gif, 25 frames/s)"
+    )
     p.add_argument("--export-onnx", type=Path, metavar="POLICY.onnx", help="write the actor as an ONNX model")
     p.add_argument(
-        "--export-policy", type=Path, metavar="POLICY.pt", help="write the policy alone, loadable without its run"
+        "--export-jit", type=Path, metavar="POLICY.pt", help="write the actor as TorchScript, loadable without m2oe"
+    )
+    p.add_argument(
+        "--export-policy",
+        type=Path,
+        metavar="POLICY.pt",
+        help="write the policy alone, which m2oe eval and play load without its run (for deployment: --export-jit)",
     )
     p.add_argument("--onnx-modules", type=int, help="module slots of the ONNX model (default: the trained M_max)")
     p.add_argument("--onnx-batch", type=int, default=1, help="robots per ONNX call (default: 1)")
@@ -65,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.recording import UsdRecording, check_recording_path
-    from m2oe.core.eval.video import GifRecording, check_video_path
+    from m2oe.core.eval.video import VideoRecording, check_video_path
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it
@@ -77,31 +93,38 @@ def run(args: argparse.Namespace) -> int:
         from m2oe.core.eval.inference import save_policy
 
         print(f"wrote {save_policy(args.checkpoint, args.export_policy)}")
+    if args.export_jit is not None:
+        from m2oe.core.eval.torchscript_export import export_torchscript
+
+        print(f"wrote {export_torchscript(trained, args.export_jit)}")
     if args.export_onnx is not None:
         from m2oe.core.eval.onnx_export import export_onnx
 
         print(f"wrote {export_onnx(trained, args.export_onnx, args.onnx_modules, args.onnx_batch)}")
-    if args.record is None and args.video is None and (args.export_onnx or args.export_policy):
+    if args.record is None and args.video is None and (args.export_onnx or args.export_jit or args.export_policy):
         return 0
     protocol = EvalProtocol(num_worlds=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
-    try:
+    with ExitStack() as open_resources:  # the scene, and the video's OpenGL contexts
+        open_resources.callback(env.close)
         morphologies = [g.morphology for g in env.groups]
-        outputs = {}
+        outputs: dict[Path, Any] = {}
         if args.record is not None:
             outputs[args.record] = UsdRecording(morphologies, 1.0 / env.dt, args.spacing)
+        video = None
         if args.video is not None:
-            outputs[args.video] = GifRecording(morphologies, 1.0 / env.dt)
+            video = outputs[args.video] = open_resources.enter_context(
+                closing(VideoRecording(morphologies, 1.0 / env.dt))
+            )
         status(f"rolling out {protocol.num_steps} steps" + "".join(f", recording to {p}" for p in outputs))
         results = play(env, trained, protocol.num_steps, list(outputs.values()), progress=True)
-    finally:
-        env.close()
-    for r in results:
-        print(
-            f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
-            f"{r.falls} fall(s) in {r.episodes} episode(s)"
-        )
-    for path, recording in outputs.items():
-        print(f"wrote {recording.save(path)} ({recording.frames} frames)")
+        for r in results:
+            print(
+                f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
+                f"{r.falls} fall(s) in {r.episodes} episode(s)"
+            )
+        for path, recording in outputs.items():
+            saved = recording.save(path, progress=True) if recording is video else recording.save(path)
+            print(f"wrote {saved} ({recording.frames} frames)")
     return 0

@@ -8,7 +8,9 @@ layer-norm widths of the stacked experts as constants, which it cannot keep once
 module axis is dynamic (and the torch.export-based exporter needs ``onnxscript``, which m2oe does
 not depend on).  A morphology with fewer modules than ``M`` is driven by padding its tokens and
 setting ``mask`` False there; the token models give exactly the unpadded result.  The model's
-metadata names the policy kind, ``M`` and the training morphologies.
+metadata properties are :mod:`m2oe.core.eval.deployment`'s (action scales, default joint
+positions, observation layout, morphologies), lists and numbers as JSON, and ``batch`` and
+``num_modules``.
 """
 
 from __future__ import annotations
@@ -20,47 +22,27 @@ from pathlib import Path
 import onnx
 import torch
 
-from m2oe.core.eval.inference import InferenceActor, TrainedPolicy
+from m2oe.core.eval.deployment import (
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    ActionGraph,
+    check_exportable,
+    deployment_metadata,
+    example_inputs,
+    metadata_strings,
+)
+from m2oe.core.eval.inference import TrainedPolicy
 from m2oe.core.learn.checkpoint import atomic_write
 
-INPUT_NAMES = ("tokens", "general", "mask")
-OUTPUT_NAMES = ("actions",)
 OPSET = 17
-
-
-class ActionGraph(torch.nn.Module):
-    """The inference actor with only its action as output (ONNX graphs return tensors)."""
-
-    def __init__(self, inference: InferenceActor) -> None:
-        super().__init__()
-        self.inference = inference
-
-    def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        return self.inference(tokens, general, mask).mean
-
-
-def example_inputs(trained: TrainedPolicy, num_modules: int, batch: int) -> tuple[torch.Tensor, ...]:
-    """Zero observations of the export's shapes on the policy's device, every module real."""
-    d, device = trained.dims, next(trained.policy.parameters()).device
-    return (
-        torch.zeros(batch, num_modules, d["module_obs_dim"], device=device),
-        torch.zeros(batch, d["general_obs_dim"], device=device),
-        torch.ones(batch, num_modules, dtype=torch.bool, device=device),
-    )
 
 
 def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | None = None, batch: int = 1) -> Path:
     """Write the actor of ``trained`` for ``batch`` robots of up to ``num_modules`` modules
     (default: the module count it was trained for) to ``path``, atomically."""
     num_modules = trained.max_modules if num_modules is None else num_modules
-    if num_modules < 1 or batch < 1:
-        raise ValueError(f"ONNX export needs num_modules >= 1 and batch >= 1, got {num_modules} and {batch}")
-    if not trained.spec.exportable:
-        raise ValueError(f"a {trained.kind} policy does not export to ONNX")
-    if trained.spec.fixed_module_count and num_modules > trained.max_modules:
-        raise ValueError(
-            f"the {trained.kind} policy was trained for at most {trained.max_modules} modules, not {num_modules}"
-        )
+    check_exportable(trained, num_modules, batch)
+    metadata = {**deployment_metadata(trained, batch, num_modules), "num_modules": num_modules, "batch": batch}
     graph = ActionGraph(trained.inference).eval()
     buffer = io.BytesIO()
     # Not under no_grad: without autograd, torch's Transformer layers in eval mode take a fused
@@ -78,14 +60,7 @@ def export_onnx(trained: TrainedPolicy, path: Path | str, num_modules: int | Non
             opset_version=OPSET,
         )
     model = onnx.load_from_string(buffer.getvalue())
-    metadata = {
-        "policy_kind": trained.kind,
-        "num_modules": str(num_modules),
-        "batch": str(batch),
-        "morph_names": ",".join(trained.morph_names),
-        "checkpoint_iteration": str(trained.iteration),
-    }
-    for key, value in metadata.items():
+    for key, value in metadata_strings(metadata).items():
         model.metadata_props.add(key=key, value=value)
     onnx.checker.check_model(model)
     path = Path(path)
