@@ -50,7 +50,9 @@ def test_broken_plugin_is_named_and_others_still_load(with_broken_plugin):
 def test_cli_lists_backends(with_broken_plugin, capsys):
     from m2oe.cli import main
 
-    assert main(["backends"]) == 1  # one backend failed
+    assert main(["backends"]) == 0  # listed from the metadata: nothing is loaded
+    assert "m2oe_no_such_module:Backend" in capsys.readouterr().out
+    assert main(["backends", "--check"]) == 1  # one backend failed to load
     out = capsys.readouterr().out
     assert "broken  FAILED" in out
     newton_line = next(line for line in out.splitlines() if line.startswith("newton"))

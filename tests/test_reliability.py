@@ -278,7 +278,7 @@ def test_backends_listing_survives_hanging_exiting_and_crashing_plugins(plugins,
     plugins("t_exit", "m2oe_test_exit", "import os\nos._exit(7)\n")
     plugins("t_crash", "m2oe_test_crash", "import os, signal\nos.kill(os.getpid(), signal.SIGSEGV)\n")
     started = time.monotonic()
-    assert main(["backends", "--timeout", "10"]) == 1
+    assert main(["backends", "--check", "--timeout", "10"]) == 1
     assert time.monotonic() - started < 30
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
     assert "9.9" in lines["t_fake"] and "cpu" in lines["t_fake"]

@@ -1,5 +1,6 @@
-"""``python -m m2oe.backends.probe NAME MODULE:ATTR``: load one backend and print its version and
-devices as one JSON line after :data:`~m2oe.backends.registry.PROBE_MARKER`.
+"""``python -m m2oe.backends.probe NAME MODULE:ATTR ANSWER.json``: load one backend and write its
+version and devices as JSON to ``ANSWER.json`` (a file of its own, so that nothing the plugin prints
+can corrupt or hide the answer).
 
 Run by :func:`m2oe.backends.registry.describe` in a subprocess per backend, so that a plugin whose
 import hangs, calls ``os._exit`` or crashes the interpreter costs only its own line of
@@ -13,7 +14,7 @@ import json
 import sys
 from importlib import metadata
 
-from m2oe.backends.registry import ENTRY_POINT_GROUP, PROBE_MARKER, instantiate, load_entry_point
+from m2oe.backends.registry import ENTRY_POINT_GROUP, instantiate, load_entry_point
 
 
 def probe(name: str, value: str) -> dict[str, object]:
@@ -29,4 +30,5 @@ def probe(name: str, value: str) -> dict[str, object]:
 
 if __name__ == "__main__":
     answer = probe(sys.argv[1], sys.argv[2])
-    print(PROBE_MARKER + json.dumps(answer), flush=True)
+    with open(sys.argv[3], "w") as f:
+        json.dump(answer, f)

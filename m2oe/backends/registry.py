@@ -16,9 +16,13 @@ One misbehaving plugin must not take the others down:
   naming the plugin (only ``KeyboardInterrupt`` goes through: that is the user's, not the plugin's);
 * :func:`available` and :func:`backend_class` are lazy: listing imports nothing, and ``--backend
   NAME`` imports only ``NAME``;
-* :func:`describe` (``m2oe backends``), which must import every plugin to ask for its version and
-  devices, imports each in its own subprocess (:mod:`m2oe.backends.probe`) with a timeout, so a
-  plugin that hangs, exits or crashes the interpreter on import is reported and the others listed.
+* :func:`installed` (``m2oe backends``) reads names, distributions and versions from the installed
+  metadata alone: no backend, and not torch, is imported (importing Newton and Warp takes 5–12 s);
+* :func:`describe` (``m2oe backends --check``), which must import every plugin to ask for its
+  version and devices, imports each in its own subprocess (:mod:`m2oe.backends.probe`), as many at
+  once as there are CPU cores, each with its own timeout, and reads each answer from a file of its
+  own, so a plugin that hangs, exits, crashes the interpreter or prints anything at all on import
+  costs only its own line.
 """
 
 from __future__ import annotations
@@ -32,13 +36,15 @@ import tempfile
 import time
 from dataclasses import dataclass
 from importlib import metadata
-from typing import IO, Any
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
 
-from m2oe.backends.base import Backend
+if TYPE_CHECKING:  # imported where a backend is loaded: it imports torch, which listing does not need
+    from m2oe.backends.base import Backend
 
 ENTRY_POINT_GROUP = "m2oe.backends"
 PROBE_TIMEOUT_S = 60.0  # a cold import of Newton + Warp takes a few seconds; a minute means it hangs
-PROBE_MARKER = "M2OE_PROBE "  # prefixes the probe's answer line, whatever else the plugin prints
+MESSAGE_CHARS = 300  # the most of a failed probe's last stderr line that is shown
 
 
 class BackendNotFoundError(LookupError):
@@ -95,8 +101,35 @@ def available() -> list[str]:
     return sorted({*regs.entry_points, *regs.refused})
 
 
+@dataclass(frozen=True)
+class InstalledBackend:
+    """A registered backend as its installed metadata describes it, nothing imported: its entry
+    point, the distribution that provides it and that distribution's version; ``refused`` says why
+    the name cannot be used (registered twice)."""
+
+    name: str
+    entry_point: str
+    distribution: str = "?"
+    version: str = "?"
+    refused: str | None = None
+
+
+def installed() -> list[InstalledBackend]:
+    """Every registered backend name from the installed metadata alone, sorted: fast (no backend,
+    and not torch, is imported), so ``m2oe backends`` answers at once."""
+    regs = registrations()
+    found = []
+    for name, ep in regs.entry_points.items():
+        dist = ep.dist
+        found.append(InstalledBackend(name, ep.value, dist.name if dist else "?", dist.version if dist else "?"))
+    found += [InstalledBackend(name, "", refused=why) for name, why in regs.refused.items()]
+    return sorted(found, key=lambda b: b.name)
+
+
 def load_entry_point(ep: metadata.EntryPoint) -> type[Backend]:
     """Import ``ep`` and return its Backend class; any failure of the plugin is a BackendLoadError."""
+    from m2oe.backends.base import Backend
+
     try:
         cls = ep.load()
     except KeyboardInterrupt:
@@ -150,28 +183,54 @@ class BackendInfo:
 
 @dataclass
 class _Probe:
-    """One backend loading in its own subprocess; its output goes to files, not pipes, so a chatty
-    plugin cannot block on a full pipe while the others are waited for."""
+    """One backend loading in its own subprocess.  Its answer comes in a file of its own; the
+    plugin's stdout and stderr go to files too, not pipes, so a chatty plugin can neither block on
+    a full pipe nor corrupt or hide the answer."""
 
     name: str
     proc: subprocess.Popen
-    out: IO[str]
-    err: IO[str]
+    started: float
+    answer: Path
+    err: IO[bytes]
 
 
-def _start_probe(name: str, ep: metadata.EntryPoint) -> _Probe:
+def _start_probe(name: str, ep: metadata.EntryPoint, answer: Path) -> _Probe:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}  # the same importable plugins
-    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    err = tempfile.TemporaryFile()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "m2oe.backends.probe", ep.name, ep.value],
+        [sys.executable, "-m", "m2oe.backends.probe", ep.name, ep.value, str(answer)],
         stdin=subprocess.DEVNULL,
-        stdout=out,
+        stdout=subprocess.DEVNULL,
         stderr=err,
-        text=True,
         env=env,
         start_new_session=True,  # a hung probe is killed with whatever it started
     )
-    return _Probe(name, proc, out, err)
+    return _Probe(name, proc, time.monotonic(), answer, err)
+
+
+def _last_line(f: IO[bytes]) -> str:
+    """The last non-empty line of what ``f`` holds, from its last 4 kB only, shortened for one line."""
+    f.seek(0, os.SEEK_END)
+    f.seek(max(0, f.tell() - 4096))
+    lines = f.read().decode(errors="replace").strip().splitlines()
+    last = " ".join(lines[-1].split()) if lines else ""
+    return last if len(last) <= MESSAGE_CHARS else last[: MESSAGE_CHARS - 3] + "..."
+
+
+def _answer(probe: _Probe) -> BackendInfo | None:
+    """The probe's answer as a BackendInfo, or None if it wrote none that is well formed."""
+    try:
+        answer = json.loads(probe.answer.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(answer, dict):
+        return None
+    if isinstance(answer.get("error"), str):
+        return BackendInfo(probe.name, error=answer["error"][:MESSAGE_CHARS])
+    version, devices = answer.get("version"), answer.get("devices")
+    if isinstance(version, str) and isinstance(devices, list) and all(isinstance(d, str) for d in devices):
+        return BackendInfo(probe.name, version[:MESSAGE_CHARS], tuple(devices))
+    return None
 
 
 def _result(probe: _Probe, timeout: float) -> BackendInfo:
@@ -180,32 +239,36 @@ def _result(probe: _Probe, timeout: float) -> BackendInfo:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
         return BackendInfo(name, error=f"did not finish loading within {timeout:g} s (its import hangs?); skipped")
-    probe.out.seek(0)
-    probe.err.seek(0)
-    answers = [line[len(PROBE_MARKER) :] for line in probe.out.read().splitlines() if line.startswith(PROBE_MARKER)]
-    if answers:
-        answer = json.loads(answers[-1])
-        if answer.get("error") is not None:
-            return BackendInfo(name, error=answer["error"])
-        return BackendInfo(name, str(answer["version"]), tuple(answer["devices"]))
+    answer = _answer(probe)
+    if answer is not None:
+        return answer
     if proc.returncode < 0:
         why = f"crashed ({signal.Signals(-proc.returncode).name}) while loading"
+    elif proc.returncode == 0:
+        why = "ended the process before it answered (or its answer was malformed)"
     else:
         why = f"ended the process with status {proc.returncode} while loading"
-    last = (probe.err.read().strip().splitlines() or [""])[-1]
+    last = _last_line(probe.err)
     return BackendInfo(name, error=why + (f": {last}" if last else ""))
 
 
-def describe(timeout: float = PROBE_TIMEOUT_S) -> list[BackendInfo]:
-    """Load every installed backend, each in its own subprocess and all at once, giving up on any
-    that takes longer than ``timeout`` seconds; one that fails is reported, the others still load."""
+def describe(timeout: float = PROBE_TIMEOUT_S, parallel: int | None = None) -> list[BackendInfo]:
+    """Load every installed backend, each in its own subprocess, at most ``parallel`` at once (the
+    CPU cores: more only slows each down, until all time out), giving up on any that takes longer
+    than ``timeout`` seconds from its own start; one that fails is reported, the others still load."""
     regs = registrations()
-    probes = [_start_probe(name, ep) for name, ep in regs.entry_points.items()]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and any(p.proc.poll() is None for p in probes):
-        time.sleep(0.05)
+    waiting = list(enumerate(regs.entry_points.items()))
+    parallel = max(1, parallel or os.cpu_count() or 1)
     infos = {name: BackendInfo(name, error=why) for name, why in regs.refused.items()}
-    for probe in probes:
-        with probe.out, probe.err:
-            infos[probe.name] = _result(probe, timeout)
+    running: list[_Probe] = []
+    with tempfile.TemporaryDirectory(prefix="m2oe-probe-") as folder:
+        while waiting or running:
+            while waiting and len(running) < parallel:
+                i, (name, ep) = waiting.pop(0)
+                running.append(_start_probe(name, ep, Path(folder) / f"{i}.json"))
+            time.sleep(0.02)
+            for probe in [p for p in running if p.proc.poll() is not None or time.monotonic() - p.started > timeout]:
+                running.remove(probe)
+                with probe.err:
+                    infos[probe.name] = _result(probe, timeout)
     return [infos[name] for name in sorted(infos)]

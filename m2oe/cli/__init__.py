@@ -44,11 +44,14 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
-def build_parser() -> OneLineParser:
+def build_parser(only: str | None = None) -> OneLineParser:
+    """The parser of every sub-command, or of ``only`` (a sub-command's name): a command then
+    imports its own module alone, not the others' (torch, USD), so ``m2oe backends`` starts at once."""
     parser = OneLineParser(prog="m2oe", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True)  # sub-parsers inherit the class
     for module_name in SUBCOMMAND_MODULES:
-        importlib.import_module(module_name).add_parser(subparsers)
+        if only is None or module_name.rpartition(".")[2] == only:
+            importlib.import_module(module_name).add_parser(subparsers)
     parser.subcommands = subparsers.choices
     return parser
 
@@ -60,7 +63,9 @@ def _one_line(exc: BaseException) -> str:
 
 def parse(argv: list[str] | None = None) -> tuple[OneLineParser, argparse.Namespace]:
     """The parser and the parsed ``argv``; a bad command line exits with one line and status 2."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    named = argv[0] if argv and argv[0] in {m.rpartition(".")[2] for m in SUBCOMMAND_MODULES} else None
+    parser = build_parser(only=named)
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # reported by the sub-command's parser, so that the line names the sub-command
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
