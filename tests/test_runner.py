@@ -20,6 +20,7 @@ from m2oe.cli import main
 from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
+from m2oe.core.learn.log import training_report
 from m2oe.core.learn.runner import Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.morph import morphology_from_string
@@ -276,7 +277,9 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     args = ["train", "--policy", "jointmlp", "--morphs", "minimal", "arm,arm", "--envs", "2", "--seed", "3"]
     assert main([*args, *common, "--out", str(run), "--gravity", "earth"]) == 0
     assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3, 9.81)
-    assert "actor parameters (M_max=3): m2oe " in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "actor parameters (M_max=3): m2oe " in out and "# Training report: jointmlp" in out
+    assert out.rstrip().endswith(f"report: {run / 'report.md'}")  # where the report went, last
     config = json.loads((run / "config.json").read_text())
     assert config["policy"]["kind"] == "jointmlp" and config["runner"]["seed"] == 3
     assert config["train"]["morphs"] == ["minimal", "arm,arm"] and config["train"]["task"]["seed"] == 3
@@ -291,6 +294,35 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     assert "holds a 'jointmlp' policy, but this run trains a 'm2oe' policy" in capsys.readouterr().err
     assert main(["train", "--resume", str(tmp_path), "--device", "cpu"]) == 2
     assert "is not a run directory" in capsys.readouterr().err
+
+
+def test_a_library_runner_keeps_stdout_free_of_the_report_and_refuses_another_runs_dir(tmp_path: Path, capsys) -> None:
+    make_runner(tmp_path).learn(2)
+    assert (tmp_path / "report.md").read_text().startswith("# Training report: m2oe")
+    assert "Training report" not in capsys.readouterr().out
+    progress = (tmp_path / "progress.csv").read_text()
+    with pytest.raises(ValueError, match=f"run directory '{tmp_path}' already holds a run; give a new or empty"):
+        make_runner(tmp_path).learn(2)
+    assert (tmp_path / "progress.csv").read_text() == progress  # the old run is untouched
+
+
+def test_the_report_says_where_no_episode_ended_instead_of_nan() -> None:
+    def row(iteration: int, episodes: int, falls: int) -> dict:
+        metrics = {"reward": 0.1 * iteration, "lin_vel_error": 0.5, "ang_vel_error": 0.2}
+        row = {f"rollout/{k}/a": v for k, v in metrics.items()}
+        return {"iteration": iteration, **row, "rollout/episodes/a": episodes, "rollout/falls/a": falls}
+
+    report = training_report([row(1, 4, 3), row(2, 0, 0), row(3, 0, 0)], ["a"], "T", window=1)
+    assert "nan" not in report.lower()
+    assert "| a | fall share | 0.75 | – | – |" in report and "(–: no episode ended in that window)" in report
+    assert "fall share did not rise (0.75 → –)" in report
+
+
+def test_save_every_help_names_the_real_default(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert f"checkpoint every N iterations (default: {RunnerConfig().save_interval})" in help_text
 
 
 def test_bad_runner_config_names_the_field() -> None:

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from m2oe.core.learn.checkpoint import TEMP_PATTERN, checkpoints, newest_intact_checkpoint, set_aside
+from m2oe.core.learn.checkpoint import TEMP_PATTERN, holds_run, newest_intact_checkpoint, set_aside
 
 LOCK_NAME = ".lock"
 CONFIG_SECTIONS = ("policy", "ppo", "runner")
@@ -49,10 +49,6 @@ def default_run_dir(policy: str) -> Path:
 def _contents(path: Path) -> list[Path]:
     """What a directory holds apart from a run lock and interrupted writes (neither is a run)."""
     return [p for p in path.iterdir() if p.name != LOCK_NAME and not TEMP_PATTERN.fullmatch(p.name)]
-
-
-def holds_run(path: Path) -> bool:
-    return (path / "config.json").exists() or (path / "progress.csv").exists() or bool(checkpoints(path))
 
 
 def check_new_run_dir(path: Path, force: bool) -> None:

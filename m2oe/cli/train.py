@@ -104,7 +104,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="with --out: move an existing run directory aside (to DIR.old-<time>, nothing is deleted) "
         "and start a new run there",
     )
-    p.add_argument("--save-every", type=int, metavar="N", help="checkpoint every N iterations (default: 50)")
+    p.add_argument(
+        "--save-every",
+        type=int,
+        metavar="N",
+        help=f"checkpoint every N iterations (default: {RunnerConfig.save_interval})",
+    )
     p.add_argument(
         "--keep-checkpoints",
         type=int,
@@ -316,7 +321,10 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
             print(f"run directory: {run_dir}")
         runner.learn(max_minutes=args.max_minutes)
         if dist.is_main:
+            report = run_dir / "report.md"
+            print(report.read_text(), end="")
             print(f"checkpoint: {checkpoint_path(run_dir, runner.iteration)}")
+            print(f"report: {report}")
     finally:
         env.close()
         dist.shutdown()

@@ -95,6 +95,13 @@ def checkpoints(run_dir: Path | str) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
+def holds_run(path: Path | str) -> bool:
+    """Whether ``path`` holds a training run's record (a config, a progress log or a checkpoint),
+    which a new run must not write over."""
+    path = Path(path)
+    return (path / "config.json").exists() or (path / "progress.csv").exists() or bool(checkpoints(path))
+
+
 def latest_checkpoint(run_dir: Path | str) -> Path:
     """The checkpoint of the highest iteration in ``run_dir``."""
     found = checkpoints(run_dir)

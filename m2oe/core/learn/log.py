@@ -75,6 +75,14 @@ def _span(rows: list[dict[str, Any]]) -> str:
     return f"{int(rows[0]['iteration'])}–{int(rows[-1]['iteration'])}"
 
 
+NO_EPISODE_ENDED = "–"  # a window in which no episode ended has no fall share
+
+
+def _shown(value: float, spec: str) -> str:
+    """``value`` formatted by ``spec``, or :data:`NO_EPISODE_ENDED` where it is undefined (NaN)."""
+    return format(value, spec) if math.isfinite(value) else NO_EPISODE_ENDED
+
+
 def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: str, window: int | None = None) -> str:
     """Markdown: per morphology, the first and the last ``window`` iterations compared (default a
     third of the run, at most 10): per-step rollout reward, tracking errors at the commands being
@@ -88,7 +96,8 @@ def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: s
         f"# {title}",
         "",
         f"First iterations {_span(first)} vs last iterations {_span(last)} ({w} each); rollout means per "
-        "control step under the training commands; fall share = episodes ended by a failure / episodes ended.",
+        "control step under the training commands; fall share = episodes ended by a failure / episodes ended "
+        f"({NO_EPISODE_ENDED}: no episode ended in that window).",
         "",
         "| morphology | metric | first | last | change |",
         "|---|---|---|---|---|",
@@ -102,13 +111,16 @@ def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: s
             ("ang_vel_error", "|ω_z − ω_z*| (rad/s)"),
             ("fall_share", "fall share"),
         ):
-            lines.append(f"| {morph} | {label} | {a[key]:.4g} | {b[key]:.4g} | {b[key] - a[key]:+.4g} |")
+            lines.append(
+                f"| {morph} | {label} | {_shown(a[key], '.4g')} | {_shown(b[key], '.4g')} "
+                f"| {_shown(b[key] - a[key], '+.4g')} |"
+            )
         lines.append(f"| {morph} | episodes ended | {a['episodes']:.0f} | {b['episodes']:.0f} | |")
         rose = b["reward"] > a["reward"]
         falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
         verdicts.append(
             f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
             f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
-            f"{'did not rise' if falls_ok else 'rose'} ({a['fall_share']:.3g} → {b['fall_share']:.3g})"
+            f"{'did not rise' if falls_ok else 'rose'} ({_shown(a['fall_share'], '.3g')} → {_shown(b['fall_share'], '.3g')})"
         )
     return "\n".join(lines + ["", *verdicts]) + "\n"

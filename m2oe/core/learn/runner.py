@@ -32,6 +32,7 @@ from m2oe.core.learn.checkpoint import (
     capture_rng_state,
     check_compatible,
     checkpoint_path,
+    holds_run,
     load_checkpoint,
     prune_checkpoints,
     restore_rng_state,
@@ -198,9 +199,12 @@ class Runner:
         time have passed, or after the iteration during which SIGINT (Ctrl-C) or SIGTERM arrived:
         it then writes a checkpoint and the report as at the end, so ``--resume`` continues it.
         A second Ctrl-C interrupts at once.  Returns the metrics of every iteration this call ran.
+        A run directory that already holds a run is refused unless this runner continues it
+        (after :meth:`load`), as ``m2oe train`` refuses it.
         """
         target = max_iterations if max_iterations is not None else self.cfg.max_iterations
         main = self.dist.is_main and self.run_dir is not None
+        self._refuse_another_runs_dir()
         if main:
             self._open_logs()
             print(self.parameter_summary())
@@ -232,6 +236,15 @@ class Runner:
             self.writer.close()
             self.write_report()
         return rows
+
+    def _refuse_another_runs_dir(self) -> None:
+        """A new run (iteration 0) writing into a directory that holds a run would truncate its
+        progress log and mix its checkpoints with the old run's: refused before anything is written."""
+        if self.run_dir is not None and self.iteration == 0 and holds_run(self.run_dir):
+            raise ValueError(
+                f"run directory {str(self.run_dir)!r} already holds a run; give a new or empty directory, "
+                "or load() one of its checkpoints to continue it"
+            )
 
     def _stop_reason(self, signals: "StopSignals", deadline: float | None, max_minutes: float | None) -> str | None:
         """Why to stop after this iteration (agreed by every rank), or None to go on."""
@@ -292,11 +305,11 @@ class Runner:
         self.csv.append({k: (int(v) if k == "iteration" else v) for k, v in metrics.items()})
 
     def write_report(self) -> str:
-        """``report.md``: per-morphology return and tracking errors, first vs last iteration."""
+        """``report.md``: per-morphology return and tracking errors, first vs last iteration.
+        Written, not printed (``m2oe train`` prints it): a library caller's stdout stays its own."""
         assert self.run_dir is not None and self.csv is not None
         report = training_report(self.csv.rows, self.morph_names, f"Training report: {self.policy_cfg.kind}")
         atomic_write_text(self.run_dir / "report.md", report)
-        print(report)
         return report
 
     # --- checkpoints --------------------------------------------------------------------------
