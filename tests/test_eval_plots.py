@@ -125,5 +125,5 @@ def test_the_video_skeleton_joins_every_body_of_every_preset_into_one_figure() -
             joined |= {b for a, b in pairs if a in joined} | {a for a, b in pairs if b in joined}
         assert joined == set(range(len(morphology.body_paths))), morphology.name
         assert len(pairs) == len(morphology.body_paths) - 1  # a tree: one segment per joint
-    with pytest.raises(ValueError, match="must end in .gif"):
-        check_video_path("rollout.mp4")
+    with pytest.raises(ValueError, match=r"must end in .mp4 or .gif"):
+        check_video_path("rollout.avi")

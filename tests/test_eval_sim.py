@@ -70,7 +70,7 @@ def test_evaluation_measures_every_env_step_of_every_morphology(m2oe_result, tmp
         assert m.env_steps == PROTOCOL.num_worlds * PROTOCOL.num_steps
         assert np.isfinite([m.lin_vel_mae, m.ang_vel_mae, m.fall_rate]).all() and m.lin_vel_mae > 0
         assert m.episodes >= PROTOCOL.num_worlds
-    md, csv_path = write_tables([result], tmp_path)
+    md, csv_path = write_tables([result], tmp_path, 1.62, "newton")
     assert "| Model | Minimal Lin. | Minimal Ang. | Dragon Lin." in md.read_text()
     rows = list(csv.DictReader(csv_path.open()))
     assert [r["morphology"] for r in rows] == ["minimal", "dragon", "tricycle", "average"]
@@ -152,15 +152,18 @@ def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs,
 
     from m2oe.cli.play import play
     from m2oe.core.eval.recording import UsdRecording
-    from m2oe.core.eval.video import GifRecording
+    from m2oe.core.eval.video import VideoRecording
 
     trained = load_trained_policy(runs["m2oe"])
     env = eval_env(flat_scene, trained, EvalProtocol(num_worlds=2, num_steps=5))
     recording = UsdRecording([g.morphology for g in env.groups], 1.0 / env.dt)
-    video = GifRecording([g.morphology for g in env.groups], 1.0 / env.dt, stride=2)
-    play(env, trained, 5, [recording, video])
-    gif = Image.open(video.save(tmp_path / "rollout.gif"))
-    assert gif.format == "GIF" and gif.n_frames == 3  # frames 0, 2 and 4 of the rollout
+    video = VideoRecording([g.morphology for g in env.groups], 1.0 / env.dt, stride=2)
+    try:
+        play(env, trained, 5, [recording, video])
+        gif = Image.open(video.save(tmp_path / "rollout.gif"))
+    finally:
+        video.close()
+    assert gif.format == "GIF" and gif.n_frames == video.frames == 3  # frames 0, 2 and 4 of the rollout
     assert gif.size[0] > 2 * gif.size[1]  # one panel per morphology, side by side
     stage = Usd.Stage.Open(str(recording.save(tmp_path / "rollout.usd")))
     for g in env.groups:

@@ -3,7 +3,9 @@
 Each rule is checked on every ``import`` and ``from … import`` statement of the package, at any
 depth (imports inside functions count too: a lazy import still couples the rooms).  One
 exception is written down here rather than hidden: :mod:`m2oe.core.eval.recording` writes
-rollouts as USD and so imports ``pxr`` (the file format, not a simulator).
+rollouts as USD and so imports ``pxr`` (the file format, not a simulator), and
+:mod:`m2oe.core.eval.render` draws video frames with MuJoCo's renderer (which simulates nothing
+there: it draws the poses any backend reports).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "m2oe"
 SIMULATORS = ("newton", "warp", "mujoco", "mujoco_warp", "pxr")
 PXR_ALLOWED_IN_CORE = {"m2oe/core/eval/recording.py"}  # USD is recording's output format
+MUJOCO_ALLOWED_IN_CORE = {"m2oe/core/eval/render.py"}  # MuJoCo's OpenGL renderer draws the videos
 PLUGINS = ("m2oe_mujoco",)
 
 
@@ -54,7 +57,7 @@ def _violations(
 
 
 def test_core_imports_no_simulator():
-    assert _violations("core", SIMULATORS, exempt={"pxr": PXR_ALLOWED_IN_CORE}) == []
+    assert _violations("core", SIMULATORS, exempt={"pxr": PXR_ALLOWED_IN_CORE, "mujoco": MUJOCO_ALLOWED_IN_CORE}) == []
 
 
 def test_morph_imports_nothing_of_m2oe_outside_itself():

@@ -110,7 +110,7 @@ def test_every_other_command_runs_at_cpu_size(tmp_path, monkeypatch, capsys):
         if "--resume" in words:
             checkpoint = sorted(Path(m2oe_run).glob("model_*.pt"))[-1]
             places.update({"CKPT": str(checkpoint), "runs/m2oe-…/model_010000.pt": str(checkpoint)})
-    written = {"rollout.usd", "policy.onnx", "rollout.gif", "policy_jit.pt", "policy.pt"}
+    written = {"rollout.usd", "policy.onnx", "rollout.mp4", "policy_jit.pt", "policy.pt"}
     assert written <= {p.name for p in tmp_path.iterdir()}
 
 

@@ -2,8 +2,9 @@
 
 * ``--record out.usd`` rolls the policy out on one env of every morphology under the evaluation
   command and writes the bodies' poses as a time-sampled USD stage (open it with usdview);
-* ``--video out.gif`` draws the same rollout as an animated GIF, a stick figure per morphology
-  (matplotlib, so it works headless on any machine);
+* ``--video out.mp4`` (or ``.gif``) renders the same rollout as shaded 3D frames, a panel per
+  morphology, with MuJoCo's renderer on a CPU (EGL, no GPU or display needed); without OpenGL it
+  says why and draws stick figures instead (:mod:`m2oe.core.eval.video`);
 * ``--export-jit policy.pt`` and ``--export-onnx policy.onnx`` write the actor, normalizer
   included, for deployment: a TorchScript module that ``torch.jit.load`` runs without m2oe, and an
   ONNX model; both carry the action scales, default joint positions, observation layout and
@@ -21,6 +22,7 @@ a CPU as on a GPU (33 s on a shared 2-core CPU with the kernels compiled).
 from __future__ import annotations
 
 import argparse
+from contextlib import ExitStack, closing
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("checkpoint", type=Path, help="a model_<iteration>.pt file, or a run directory (its latest)")
     p.add_argument("--record", type=Path, metavar="OUT.usd", help="write the rollout as time-sampled USD")
-    p.add_argument("--video", type=Path, metavar="OUT.gif", help="draw the rollout as an animated GIF")
+    p.add_argument(
+        "--video", type=Path, metavar="OUT.mp4", help="render the rollout as a video (.mp4 or .gif, 25 frames/s)"
+    )
     p.add_argument("--export-onnx", type=Path, metavar="POLICY.onnx", help="write the actor as an ONNX model")
     p.add_argument(
         "--export-jit", type=Path, metavar="POLICY.pt", help="write the actor as TorchScript, loadable without m2oe"
@@ -77,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.recording import UsdRecording, check_recording_path
-    from m2oe.core.eval.video import GifRecording, check_video_path
+    from m2oe.core.eval.video import VideoRecording, check_video_path
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it
@@ -102,22 +106,25 @@ def run(args: argparse.Namespace) -> int:
     protocol = EvalProtocol(num_worlds=1, num_steps=args.steps, terrain=args.terrain, seed=args.seed)
     building_status(args.morphs, protocol, device)
     env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
-    try:
+    with ExitStack() as open_resources:  # the scene, and the video's OpenGL contexts
+        open_resources.callback(env.close)
         morphologies = [g.morphology for g in env.groups]
-        outputs = {}
+        outputs: dict[Path, Any] = {}
         if args.record is not None:
             outputs[args.record] = UsdRecording(morphologies, 1.0 / env.dt, args.spacing)
+        video = None
         if args.video is not None:
-            outputs[args.video] = GifRecording(morphologies, 1.0 / env.dt)
+            video = outputs[args.video] = open_resources.enter_context(
+                closing(VideoRecording(morphologies, 1.0 / env.dt))
+            )
         status(f"rolling out {protocol.num_steps} steps" + "".join(f", recording to {p}" for p in outputs))
         results = play(env, trained, protocol.num_steps, list(outputs.values()), progress=True)
-    finally:
-        env.close()
-    for r in results:
-        print(
-            f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
-            f"{r.falls} fall(s) in {r.episodes} episode(s)"
-        )
-    for path, recording in outputs.items():
-        print(f"wrote {recording.save(path)} ({recording.frames} frames)")
+        for r in results:
+            print(
+                f"{r.name}: lin. vel. error {r.lin_vel_mae:.4f} m/s, ang. vel. error {r.ang_vel_mae:.4f} rad/s, "
+                f"{r.falls} fall(s) in {r.episodes} episode(s)"
+            )
+        for path, recording in outputs.items():
+            saved = recording.save(path, progress=True) if recording is video else recording.save(path)
+            print(f"wrote {saved} ({recording.frames} frames)")
     return 0
