@@ -19,8 +19,15 @@ from m2oe.core.eval.evaluation import EvalProtocol
 from m2oe.core.eval.tables import output_stem, write_tables
 
 
-def stem(checkpoints=("runs/a/model_000010.pt",), morphs=("minimal", "dragon"), **protocol):
-    return output_stem("eval", list(checkpoints), list(morphs), EvalProtocol(**protocol))
+def stem(
+    checkpoints=("runs/a/model_000010.pt",),
+    morphs=("minimal", "dragon"),
+    kinds=("m2oe",),
+    gravity=1.62,
+    backend="newton",
+    **protocol,
+):
+    return output_stem("eval", list(checkpoints), list(morphs), EvalProtocol(**protocol), list(kinds), gravity, backend)
 
 
 def test_evaluations_that_differ_in_anything_get_their_own_names():
@@ -30,12 +37,18 @@ def test_evaluations_that_differ_in_anything_get_their_own_names():
         stem(morphs=("star4_arm",)),
         stem(checkpoints=("runs/a/model_000020.pt",)),
         stem(checkpoints=("runs/a/model_000010.pt", "runs/b/model_000010.pt")),
+        stem(checkpoints=("runs/b/model_000010.pt",)),  # another run's checkpoint of the same name
+        stem(kinds=("jointmlp",)),
+        stem(gravity=9.81),
+        stem(backend="mujoco"),
         stem(num_worlds=8),
         stem(num_steps=100),
         stem(seed=1),
     ]
     assert len({base, *variants}) == 1 + len(variants)
-    assert stem() == base == "eval_flat_minimal+dragon_model_000010_64x3000"  # the same evaluation again: same files
+    assert (
+        stem() == base == "eval_flat_minimal+dragon_m2oe_a.model_000010_64x3000_g1.62_newton"
+    )  # the same evaluation again: same files
     many = stem(
         morphs=[f"star{n}_arm" for n in range(2, 9)] * 3,
         checkpoints=[f"runs/seed{i}/model_010000.pt" for i in range(20)],
@@ -49,7 +62,7 @@ def test_two_evaluations_in_one_directory_keep_both_tables(tmp_path):
     zero_shot = dataclasses.replace(
         make_result([(0.3, 0.4, 0.0)]), protocol=EvalProtocol(num_worlds=4, num_steps=25, terrain="wave")
     )
-    written = [*write_tables([table3], tmp_path), *write_tables([zero_shot], tmp_path)]
+    written = [*write_tables([table3], tmp_path, 1.62, "newton"), *write_tables([zero_shot], tmp_path, 1.62, "newton")]
     assert len({p.name for p in written}) == 4 and all(p.exists() for p in written)
     assert "0.1000" in written[0].read_text() and "0.3000" in written[2].read_text()
 

@@ -107,7 +107,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="without --trajectory: also write the simulated recording to FILE (.npz) in the "
         "--trajectory format (default: not written)",
     )
-    parser.add_argument("--out", type=Path, default=None, help="JSON file for the result (default: printed only)")
+    parser.add_argument(
+        "--out", dest="out_json", type=Path, default=None, help="JSON file for the result (default: printed only)"
+    )
+    parser.add_argument("--force", action="store_true", help="replace output files that exist (default: refuse to)")
     parser.set_defaults(func=run)
 
 
@@ -148,13 +151,16 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
 
 def run(args: argparse.Namespace) -> int:
     from m2oe.backends.newton.calibration import Physical, body_index, fit
+    from m2oe.cli.eval import COMPILE_NOTE, status
 
+    status(f"building the differentiable scene; {COMPILE_NOTE}")
     sim, recording, body = _recording(args)
     stage_mass = float(sim.default_parameters()["body_mass"][body_index(sim, body)])
     if args.init_mass is not None:
         init_mass = args.init_mass
     else:
         init_mass = stage_mass if args.trajectory is not None else 1.3 * recording.truth.body_mass
+    status(f"fitting wheel friction and the mass of {body}: about {args.evaluations} rollouts with their gradients")
     result = fit(sim, recording, Physical(args.init_friction, init_mass), body, evaluations=args.evaluations)
     for i, (loss, est) in enumerate(zip(result.losses, result.estimates)):
         print(
@@ -167,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"truth mu {result.truth.wheel_friction:.4f}, mass {result.truth.body_mass:.3f} kg; relative error: {errors}"
         )
-    if args.out is not None:
-        atomic_write_text(args.out, json.dumps(result.to_json(), indent=2) + "\n")
-        print(f"result: {args.out}")
+    if args.out_json is not None:
+        atomic_write_text(args.out_json, json.dumps(result.to_json(), indent=2) + "\n")
+        print(f"result: {args.out_json}")
     return 0

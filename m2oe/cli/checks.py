@@ -14,18 +14,35 @@ other sizes.  ``m2oe compose -o`` checks its own path, whose default depends on 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import stat
 from pathlib import Path
 from typing import Any, Sequence
 
+from m2oe.core.validation import SEED_RANGE
+
 DEVICE_PATTERN = re.compile(r"cpu|cuda(?::(\d+))?")
 RECORDING_SUFFIXES = (".usd", ".usda")  # what m2oe.core.eval.recording writes
 ONNX_SUFFIXES = (".onnx",)
 TORCHSCRIPT_SUFFIXES = (".pt",)
-POSITIVE_SIZES = ("envs", "iterations", "steps", "save_every", "onnx_batch", "onnx_modules", "span")
+POLICY_SUFFIXES = (".pt",)  # m2oe play --export-policy
+TRAJECTORY_SUFFIXES = (".npz",)  # m2oe calibrate --write-trajectory
+JSON_SUFFIXES = (".json",)  # m2oe calibrate --out
+POSITIVE_SIZES = (
+    "envs",
+    "iterations",
+    "steps",
+    "save_every",
+    "onnx_batch",
+    "onnx_modules",
+    "span",
+    "horizon",
+    "evaluations",
+)
 NON_NEGATIVE_SIZES = ("keep_checkpoints",)
+POSITIVE_NUMBERS = ("spacing", "true_friction", "true_mass", "init_friction", "init_mass", "max_minutes", "timeout")
 
 # Rough memory per world, a lower bound rather than a measurement: it counts what every backend
 # must hold (per-body kinematics and dynamics, dense per-robot mass matrices and their factors)
@@ -112,9 +129,21 @@ def check_output_dir(option: str, value: Path | str) -> Path:
     return path
 
 
-def check_output_file(option: str, value: Path | str, suffixes: Sequence[str]) -> Path:
+def check_new_file(option: str, value: Path | str, force: bool) -> Path:
+    """``value`` unless it is a symbolic link (writing would change the file it points to, which
+    may lie anywhere) or, without ``force``, a file that exists: no command replaces a file it did
+    not create unless told to."""
+    path = Path(value)
+    if path.is_symlink():
+        raise ValueError(f"{option} {str(value)!r} is a symbolic link; m2oe writes no file through a link")
+    if path.exists() and not force:
+        raise ValueError(f"{option} {str(value)!r} exists; choose another name, or pass --force to replace it")
+    return path
+
+
+def check_output_file(option: str, value: Path | str, suffixes: Sequence[str], force: bool = True) -> Path:
     """``value`` if it names a file with one of ``suffixes`` in an existing writable directory,
-    and is not a directory or a read-only file."""
+    and is not a directory, a read-only file, a symbolic link or (unless ``force``) an existing file."""
     allowed = ", ".join(suffixes)
     if str(value) == "":
         raise ValueError(f"{option} '': expected a file name ending in {allowed}")
@@ -126,6 +155,7 @@ def check_output_file(option: str, value: Path | str, suffixes: Sequence[str]) -
     if not path.parent.exists():
         raise ValueError(f"{option} {str(value)!r}: directory {str(path.parent)!r} does not exist")
     _writable_directory(option, value, path.parent)
+    check_new_file(option, path, force)
     if path.exists() and _read_only(path):
         raise ValueError(f"{option} {str(value)!r} is read-only; make it writable or choose another name")
     return path
@@ -200,24 +230,38 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     for dest in NON_NEGATIVE_SIZES:
         if values.get(dest) is not None and values[dest] < 0:
             raise ValueError(f"{flag(parser, dest)} {values[dest]}: expected an integer >= 0")
+    for dest in POSITIVE_NUMBERS:
+        if values.get(dest) is not None and not (math.isfinite(values[dest]) and values[dest] > 0):
+            raise ValueError(f"{flag(parser, dest)} {values[dest]!r}: expected a finite number > 0")
+    low, high = SEED_RANGE
+    if values.get("seed") is not None and not low <= values["seed"] <= high:
+        raise ValueError(f"{flag(parser, 'seed')} {values['seed']}: expected an integer in [{low}, {high}]")
     if values.get("device") is not None:
         check_device(flag(parser, "device"), values["device"])
     if values.get("backend") is not None:
         check_backend(flag(parser, "backend"), values["backend"])
     if values.get("out") is not None:
         check_output_dir(flag(parser, "out"), values["out"])
-    outputs = (("record", RECORDING_SUFFIXES), ("export_onnx", ONNX_SUFFIXES), ("export_jit", TORCHSCRIPT_SUFFIXES))
+    outputs = (
+        ("record", RECORDING_SUFFIXES),
+        ("export_onnx", ONNX_SUFFIXES),
+        ("export_jit", TORCHSCRIPT_SUFFIXES),
+        ("export_policy", POLICY_SUFFIXES),
+        ("write_trajectory", TRAJECTORY_SUFFIXES),
+        ("out_json", JSON_SUFFIXES),
+    )
     for dest, suffixes in outputs:
         if values.get(dest) is not None:
-            check_output_file(flag(parser, dest), values[dest], suffixes)
+            check_output_file(flag(parser, dest), values[dest], suffixes, force=bool(values.get("force")))
+    if values.get("video") is not None:  # its formats are the video writer's to check
+        video = check_new_file(flag(parser, "video"), values["video"], force=bool(values.get("force")))
+        _writable_directory(flag(parser, "video"), video, video.parent)
     morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
-    if values.get("envs") is not None:
-        from m2oe.core.learn.config import RunnerConfig
+    if values.get("envs") is not None and args.command != "train":  # train checks with its configured sizes
         from m2oe.morph import PRESETS
 
         device = values.get("device") or _default_device()
-        steps = RunnerConfig().num_steps_per_env if args.command == "train" else 0
-        check_memory(flag(parser, "envs"), values["envs"], morphs or list(PRESETS.values()), device, steps)
+        check_memory(flag(parser, "envs"), values["envs"], morphs or list(PRESETS.values()), device, 0)
 
 
 def _default_device() -> str:

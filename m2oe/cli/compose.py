@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from m2oe.cli.checks import check_new_file
 from m2oe.core.task.observations import obs_dim
 from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, preset
 from m2oe.morph.modules import MODULE_TYPES
@@ -31,8 +32,12 @@ def _run(args: argparse.Namespace) -> int:
         )
     if args.output is not None:
         check_usd_output(args.output)  # a bad -o is refused before anything is composed
+        check_new_file("-o", args.output, args.force)
     morphology = compose(args.modules, args.topology, args.name)
-    out = morphology.save(f"{morphology.name}.usda" if args.output is None else args.output, flatten=args.flatten)
+    output = args.output
+    if output is None:
+        output = str(check_new_file("the default output (-o)", f"{morphology.name}.usda", args.force))
+    out = morphology.save(output, flatten=args.flatten)
     print(
         f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
         f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}"
@@ -52,5 +57,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="write one self-contained stage (default: references to copies of the module assets in <output>_assets/)",
     )
+    p.add_argument("--force", action="store_true", help="replace output files that exist (default: refuse to)")
     p.add_argument("--list", action="store_true", help="list module types, presets and topologies")
     p.set_defaults(func=_run)

@@ -127,7 +127,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import evaluate, evaluation_env, evaluation_scene
+    from m2oe.core.eval.evaluation import evaluate, evaluation_env, evaluation_gravity, evaluation_scene
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.tables import table_markdown, write_tables
 
@@ -143,6 +143,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         scene.close()
     print(table_markdown(results))
-    for path in write_tables(results, out_dir):
+    for path in write_tables(results, out_dir, evaluation_gravity(trained, args.gravity), args.backend):
         print(f"wrote {path}")
     return 0

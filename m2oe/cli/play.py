@@ -52,6 +52,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--onnx-batch", type=int, default=1, help="robots per ONNX call (default: 1)")
     p.add_argument("--steps", type=int, default=500, help="control steps of the rollout (default: 500, 10 s)")
     p.add_argument("--spacing", type=float, default=3.0, help="metres between morphologies in the recording")
+    p.add_argument("--force", action="store_true", help="replace output files that exist (default: refuse to)")
     add_protocol_arguments(p)
     p.set_defaults(func=run)
 

@@ -35,7 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.core.eval.evaluation import build_evaluation_env, evaluate
+    from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, evaluation_gravity
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.plots import (
         expert_heatmap_figure,
@@ -52,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     runs = [load_run(r) for r in args.runs]
     out = args.out or runs[0].run_dir
     names = [r.run_dir.name for r in runs]
-    curves = "learning_curves" if len(runs) == 1 else f"learning_curves_{name_part(names, 'runs')}"
+    own = len(runs) == 1 and Path(out).resolve() == runs[0].run_dir.resolve()  # a run's own figure, in its directory
+    curves = "learning_curves" if own else f"learning_curves_{name_part(names, 'runs')}"
     written = [save_figure(learning_curves_figure(runs, args.span), out / f"{curves}.png")]
     checkpoint = args.checkpoint
     if checkpoint is None:
@@ -68,15 +69,17 @@ def run(args: argparse.Namespace) -> int:
                 f"--checkpoint {str(trained.path)!r} holds a {trained.kind!r} policy; the expert "
                 "figures need an M2oE checkpoint (a policy with gates)"
             )
+        gravity = evaluation_gravity([trained], args.gravity)
         building_status(args.morphs, protocol, device)
-        env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, args.gravity)
+        env = build_evaluation_env(trained, protocol, args.morphs, args.backend, device, gravity)
         try:
             record = evaluate(env, trained, protocol, gates=True, progress=True).gates
         finally:
             env.close()
         assert record is not None  # evaluate(gates=True) returns one or raises
         paths = {
-            prefix: out / f"{output_stem(prefix, [str(trained.path)], record.morph_names, protocol)}.png"
+            prefix: out
+            / f"{output_stem(prefix, [str(trained.path)], record.morph_names, protocol, [trained.kind], gravity, args.backend)}.png"
             for prefix in ("expert_utilization", "gate_queries_tsne")
         }
         written.append(save_figure(expert_heatmap_figure(record), paths["expert_utilization"]))

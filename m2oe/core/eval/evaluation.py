@@ -105,7 +105,7 @@ def evaluation_scene(
     ``gravity`` (m/s²; default: the policies' training gravity, which must then agree).
     Refused before it is built if one of the policies cannot drive one of the morphologies."""
     # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
-    from m2oe.backends import LUNAR_GRAVITY, SceneSpec, TerrainSpec, load
+    from m2oe.backends import SceneSpec, TerrainSpec, load
     from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
     from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
 
@@ -120,23 +120,31 @@ def evaluation_scene(
     morphologies = [morphology_from_string(m) for m in morphs]
     for t in trained:
         check_drivable(t, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
-    if gravity is None:
-        trained_under = {t.gravity for t in trained if t.gravity is not None}
-        if len(trained_under) > 1:
-            raise ValueError(
-                f"the checkpoints were trained under different gravities {sorted(trained_under)} m/s²; "
-                "choose one with --gravity"
-            )
-        gravity = trained_under.pop() if trained_under else LUNAR_GRAVITY
     spec = SceneSpec(
         morphologies,
         num_worlds=protocol.num_worlds,
         terrain=TerrainSpec(kind=protocol.terrain),
         device=device,
         seed=protocol.seed,
-        gravity=gravity,
+        gravity=evaluation_gravity(trained, gravity),
     )
     return load(backend).build(spec)
+
+
+def evaluation_gravity(trained: list[TrainedPolicy], gravity: float | None = None) -> float:
+    """The gravity (m/s²) to evaluate ``trained`` under: ``gravity``, else the one the policies
+    were trained under (which must then agree; the moon's when none is recorded)."""
+    from m2oe.backends.base import LUNAR_GRAVITY
+
+    if gravity is not None:
+        return gravity
+    trained_under = {t.gravity for t in trained if t.gravity is not None}
+    if len(trained_under) > 1:
+        raise ValueError(
+            f"the checkpoints were trained under different gravities {sorted(trained_under)} m/s²; "
+            "choose one with --gravity"
+        )
+    return trained_under.pop() if trained_under else LUNAR_GRAVITY
 
 
 def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -> Any:

@@ -109,26 +109,40 @@ def name_part(items: list[str], noun: str, limit: int = 60) -> str:
     return f"{len(items)}{noun}-{hashlib.sha1(joined.encode()).hexdigest()[:10]}"
 
 
-def output_stem(prefix: str, checkpoints: list[str], morph_names: list[str], protocol: EvalProtocol) -> str:
-    """``<prefix>_<terrain>_<morphologies>_<checkpoints>_<envs>x<steps>[_seed<N>]``: one file name per
-    distinct evaluation, so that evaluations of another terrain, morphology set, checkpoint or size
-    written into one directory never overwrite each other (the same evaluation again replaces its
-    own files).  A single checkpoint is named by its file (``model_000060``), several by their run
-    directories and files."""
-    paths = [Path(c) for c in checkpoints]
-    names = [paths[0].stem] if len(paths) == 1 else [f"{p.parent.name}.{p.stem}" for p in paths]
+def output_stem(
+    prefix: str,
+    checkpoints: list[str],
+    morph_names: list[str],
+    protocol: EvalProtocol,
+    kinds: list[str],
+    gravity: float,
+    backend: str,
+) -> str:
+    """``<prefix>_<terrain>_<morphologies>_<policy kinds>_<checkpoints>_<envs>x<steps>_g<gravity>_<backend>[_seed<N>]``:
+    one file name per distinct evaluation, so that evaluations of another terrain, morphology set,
+    policy, checkpoint, size, gravity or backend written into one directory never overwrite each
+    other (the same evaluation again replaces its own files).  Checkpoints are named by their run
+    directory and file (``m2oe-20261213.model_000060``): two runs' checkpoints share file names."""
+    names = [f"{p.parent.name}.{p.stem}" if p.parent.name else p.stem for p in map(Path, checkpoints)]
     stem = (
-        f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(names, 'checkpoints')}"
-        f"_{protocol.num_worlds}x{protocol.num_steps}"
+        f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(sorted(set(kinds)), 'kinds')}"
+        f"_{name_part(names, 'checkpoints')}_{protocol.num_worlds}x{protocol.num_steps}_g{gravity:g}"
+        f"_{name_part([backend], 'backends')}"
     )
     return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"
 
 
-def write_tables(results: list[EvalResult], out_dir: Path | str) -> tuple[Path, Path]:
+def write_tables(results: list[EvalResult], out_dir: Path | str, gravity: float, backend: str) -> tuple[Path, Path]:
     """The Markdown and CSV tables in ``out_dir``, named by :func:`output_stem`, each written atomically."""
     _check_comparable(results)
     stem = output_stem(
-        "eval", [r.checkpoint for r in results], [m.name for m in results[0].morphologies], results[0].protocol
+        "eval",
+        [r.checkpoint for r in results],
+        [m.name for m in results[0].morphologies],
+        results[0].protocol,
+        [r.policy_kind for r in results],
+        gravity,
+        backend,
     )
     md, csv_path = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.csv"
     atomic_write_text(md, table_markdown(results))
