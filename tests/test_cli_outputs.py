@@ -1,5 +1,6 @@
 """What `eval`, `report` and `play` leave behind and say: output names that never collide, the
-report in its run's directory, sizes that fit a CPU, and no simulator chatter unless --verbose."""
+report in its run's directory, sizes that fit a CPU, and no simulator chatter unless --verbose;
+and what `m2oe --version` says."""
 
 from __future__ import annotations
 
@@ -137,3 +138,12 @@ def test_newton_says_nothing_a_user_cannot_act_on_unless_verbose():
     assert "initialized" in said and " took " in said and "Heightfield-vs-heightfield" in said
     if not torch.cuda.is_available():
         assert "Could not find or load the NVIDIA CUDA driver" in said
+
+
+def test_version_is_the_installed_packages(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"m2oe {version('m2oe')}"

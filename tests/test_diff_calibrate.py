@@ -52,4 +52,8 @@ def test_cli_writes_the_result(tmp_path, capsys) -> None:
     result = json.loads(out.read_text())
     # L-BFGS's strong-Wolfe line search may overrun its evaluation budget by its last search
     assert result["body"] == BODY and 2 <= len(result["losses"]) <= 4
-    assert "relative error" in capsys.readouterr().out
+    said = capsys.readouterr()
+    assert "relative error" in said.out
+    # the silent phases say what they do, on stderr, as eval and play do
+    assert "m2oe: building the differentiable scene; compiling simulator kernels" in said.err
+    assert f"m2oe: fitting wheel friction and the mass of {BODY}: about 2 rollouts" in said.err

@@ -18,6 +18,7 @@ import os
 import sys
 from typing import NoReturn
 
+from m2oe import __version__
 from m2oe.cli import checks
 
 # (module, ...) in the order ``m2oe --help`` lists them.
@@ -48,6 +49,7 @@ def build_parser(only: str | None = None) -> OneLineParser:
     """The parser of every sub-command, or of ``only`` (a sub-command's name): a command then
     imports its own module alone, not the others' (torch, USD), so ``m2oe backends`` starts at once."""
     parser = OneLineParser(prog="m2oe", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"m2oe {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True)  # sub-parsers inherit the class
     for module_name in SUBCOMMAND_MODULES:
         if only is None or module_name.rpartition(".")[2] == only:
