@@ -73,6 +73,25 @@ def test_learning_curves_are_written_and_follow_the_data(tmp_path):
     assert first != second
 
 
+def test_a_panel_without_a_curve_says_no_episode_ended(tmp_path):
+    """A short JointMLP run in which no Dragon episode ended: its Dragon panels say why they are empty."""
+    run = write_run(tmp_path / "mlp", "jointmlp", 0, iterations=10)
+    with (run / "progress.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        row.update({key: "" for key in row if key.endswith("/dragon")})
+    with (run / "progress.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    m2oe = write_run(tmp_path / "m2oe", "m2oe", 1, iterations=10)
+    axes = learning_curves_figure([load_run(m2oe), load_run(run)]).axes  # row-major: 3 metrics x 3 morphologies
+    notes = [[t.get_text() for t in ax.texts] for ax in axes]
+    dragon = MORPHS.index("dragon")
+    for i, found in enumerate(notes):
+        assert found == (["jointmlp: no dragon episode ended"] if i % len(MORPHS) == dragon else []), i
+
+
 def test_learning_curve_band_is_the_spread_across_seeds(tmp_path):
     """Two seeds of one policy: the plotted mean and band are those of the smoothed curves."""
     runs = [load_run(write_run(tmp_path / f"s{s}", "m2oe", s, iterations=10)) for s in range(2)]

@@ -101,7 +101,8 @@ def _policy_band(
 
 def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN) -> Figure:
     """Fig. 5: one column per morphology, rows for return and the two tracking errors; one colour
-    per policy kind, mean ± 1 std across its runs (seeds)."""
+    per policy kind, mean ± 1 std across its runs (seeds).  A panel where a kind has no curve (no
+    episode of that morphology ended in its runs, as in a short run) says so."""
     if not runs:
         raise ValueError("learning curves need at least one run directory")
     kinds = list(dict.fromkeys(r.policy_kind for r in runs))
@@ -113,14 +114,20 @@ def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN) -> Figur
         axes[0, col].set_title(morph.replace("_", " ").title())
         for row, (metric, label) in enumerate(CURVE_METRICS.items()):
             ax = axes[row, col]
+            none_ended = []  # kinds with no curve here: no episode of this morphology ended in their runs
             for kind in kinds:
                 group = [r for r in runs if r.policy_kind == kind and morph in r.morph_names]
                 if not group:
                     continue
                 x, mean, std = _policy_band(group, metric, morph, span)
+                if not np.isfinite(mean).any():
+                    none_ended.append(kind)
                 ax.plot(x, mean, color=colors[kind], label=f"{kind} ({len(group)} run{'s' if len(group) > 1 else ''})")
                 if len(group) > 1:
                     ax.fill_between(x, mean - std, mean + std, color=colors[kind], alpha=0.25, linewidth=0)
+            if none_ended:
+                note = "\n".join(f"{kind}: no {morph} episode ended" for kind in none_ended)
+                ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.35")
             ax.grid(alpha=0.3)
             if col == 0:
                 ax.set_ylabel(label)
