@@ -95,19 +95,59 @@ def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
     assert new_log_prob.grad[0] == 0 and new_log_prob.grad[1] < 0
 
 
-def test_adaptive_learning_rate_follows_rsl_rl_schedule() -> None:
+def test_adaptive_learning_rate_brakes_per_minibatch_and_rises_once_per_update() -> None:
     policy = build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-3, desired_kl=0.01))
-    ppo.adapt_learning_rate(0.05)
+    ppo.brake_learning_rate(torch.tensor(0.05))
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
-    ppo.adapt_learning_rate(0.01)  # inside [desired/2, 2·desired]: unchanged
+    ppo.brake_learning_rate(torch.tensor(0.001))  # the brake never raises
+    ppo.raise_learning_rate(torch.tensor(0.01))  # inside [desired/2, 2·desired]: unchanged
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
-    ppo.adapt_learning_rate(0.001)
+    ppo.raise_learning_rate(torch.tensor(0.001))
     assert ppo.learning_rate == pytest.approx(1e-3)
     assert float(ppo.optimizer.param_groups[0]["lr"]) == pytest.approx(1e-3)
     for _ in range(50):
-        ppo.adapt_learning_rate(1.0)
+        ppo.brake_learning_rate(torch.tensor(1.0))
     assert ppo.learning_rate == pytest.approx(1e-5)  # floor
+
+
+def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> None:
+    """From the floor, an update whose steps barely move the policy (KL far below the target)
+    raises the rate by 1.5, and repeated updates keep raising it: the rate follows the KL up, not
+    only down."""
+    torch.manual_seed(0)
+    policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
+    ppo = PPO(policy, PPOConfig(learning_rate=1e-5, desired_kl=0.01))
+    rates = []
+    for _ in range(3):
+        stats = ppo.update(filled_storage(policy, steps=8, envs=16))
+        assert 0 < stats["kl"] < 0.005  # the update moved the policy little
+        rates.append(stats["learning_rate"])
+    assert rates == pytest.approx([1.5e-5, 2.25e-5, 3.375e-5])
+
+
+def test_update_brakes_within_an_update_when_the_policy_moves_too_far() -> None:
+    torch.manual_seed(0)
+    policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
+    ppo = PPO(policy, PPOConfig(learning_rate=1e-2, max_learning_rate=1e-2, desired_kl=0.01))
+    stats = ppo.update(filled_storage(policy, steps=8, envs=16))
+    assert stats["learning_rate"] < 1e-2 / 1.5**3  # several minibatches braked
+
+
+def test_a_nonfinite_loss_skips_its_step_and_is_counted() -> None:
+    torch.manual_seed(0)
+    policy = build_actor_critic(PolicyConfig(kind="m2oe"), max_modules=3)
+    storage = filled_storage(policy)
+    storage.advantages[0, 0] = float("nan")  # poisons every minibatch that holds this sample
+    ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=2))
+    stats = ppo.update(storage)
+    assert stats["nonfinite_steps"] == 2  # one minibatch of each epoch holds it
+    assert all(torch.isfinite(p).all() for p in policy.parameters())
+    assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+    storage.advantages[0, 0] = 0.0
+    before = [p.detach().clone() for p in policy.parameters()]
+    assert ppo.update(storage)["nonfinite_steps"] == 0
+    assert any(not torch.equal(a, b) for a, b in zip(before, policy.parameters()))
 
 
 def test_normalizer_counts_real_modules_only_and_merges_batches_exactly() -> None:

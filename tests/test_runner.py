@@ -21,7 +21,7 @@ from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report
-from m2oe.core.learn.runner import Runner
+from m2oe.core.learn.runner import NONFINITE_STOP, Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.morph import morphology_from_string
 
@@ -398,3 +398,25 @@ def test_a_signal_stops_training_after_the_current_iteration(tmp_path: Path, sig
     assert len(rows) == 2 and runner.stop_reason == f"{signal.Signals(signum).name} received"
     assert checkpoint_path(tmp_path, 2).exists() and (tmp_path / "report.md").exists()
     assert signal.getsignal(signum) is before  # the previous handler is back
+
+
+class NanRewardEnv(ReachTargetsEnv):
+    """Rewards turn non-finite from the third step on, as a broken reward term would make them."""
+
+    def __init__(self) -> None:
+        super().__init__(worlds=4)
+        self.steps = 0
+
+    def step(self, actions: torch.Tensor):
+        obs, reward, dones, extras = super().step(actions)
+        self.steps += 1
+        return obs, reward + (float("nan") if self.steps > 2 else 0.0), dones, extras
+
+
+def test_nonfinite_updates_stop_the_run_with_finite_weights(tmp_path: Path) -> None:
+    runner = make_runner(tmp_path, env=NanRewardEnv())
+    rows = runner.learn(max_iterations=50)
+    assert [r["policy/nonfinite_steps"] for r in rows] == [4.0, 4.0, 4.0]  # every step refused, 3 in a row
+    assert runner.stop_reason.startswith(NONFINITE_STOP)
+    saved = torch.load(checkpoint_path(tmp_path, 3), weights_only=True)
+    assert all(torch.isfinite(v).all() for v in saved["model"].values())

@@ -28,6 +28,7 @@ from __future__ import annotations
 import abc
 import functools
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -372,6 +373,12 @@ class Backend(abc.ABC):
     """A simulator that can build scenes.  Registered under the entry-point group ``m2oe.backends``."""
 
     name: str = "?"
+    throughput: ClassVar[dict[str, float]] = {}
+    """What the backend declares about its speed, by device type (``"cpu"``, ``"cuda"``): worlds
+    per second of the paper's three presets (one world holds Minimal, Dragon and Tricycle) that
+    its authors measured.  ``m2oe train`` without ``--backend`` trains with the installed backend
+    that declares the most for the run's device type; a type missing here is one the backend does
+    not offer itself for (it can still be chosen by name)."""
 
     @abc.abstractmethod
     def build(self, spec: SceneSpec) -> Scene:

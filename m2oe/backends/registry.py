@@ -171,6 +171,31 @@ def load(name: str, **options: Any) -> Backend:
     return instantiate(name, backend_class(name), **options)
 
 
+def fastest(device: str) -> tuple[str, dict[str, float], list[str]]:
+    """The installed backend that declares the highest ``throughput`` on ``device``'s type (ties
+    broken by name): ``(name, {name: declared worlds/s}, notes)``.  Every backend is imported to
+    read its declaration; one that fails to import is left out and named in ``notes``.  Raises
+    BackendNotFoundError when no backend declares the device type."""
+    kind = device.split(":")[0]
+    rates: dict[str, float] = {}
+    notes: list[str] = []
+    regs = registrations()
+    for name, ep in sorted(regs.entry_points.items()):
+        try:
+            rate = load_entry_point(ep).throughput.get(kind)
+        except BackendLoadError as exc:
+            notes.append(f"left out {name!r}: {exc}")
+            continue
+        if rate is not None:
+            rates[name] = float(rate)
+    if not rates:
+        raise BackendNotFoundError(
+            f"no installed backend declares a throughput on {kind!r}; installed: {sorted(regs.entry_points)}; "
+            "name one with --backend"
+        )
+    return max(sorted(rates), key=lambda n: rates[n]), rates, notes
+
+
 @dataclass(frozen=True)
 class BackendInfo:
     """What ``m2oe backends`` prints for one backend: its version and devices, or why it failed."""

@@ -42,7 +42,7 @@ RESUMABLE = {
     "policy": "m2oe",
     "morphs": PAPER_MORPHS,
     "envs": PAPER_NUM_ENVS,
-    "backend": "newton",
+    "backend": None,  # the fastest installed backend on the run's device (registry.fastest)
     "seed": 0,
     "gravity": LUNAR_GRAVITY,
 }
@@ -82,7 +82,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
         f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)",
     )
-    p.add_argument("--backend", help="simulation backend, see `m2oe backends` (default: newton)")
+    p.add_argument(
+        "--backend",
+        help="simulation backend, see `m2oe backends` (default: the installed backend that declares the "
+        "highest throughput on the device: mujoco on a CPU where the plugin is installed, newton on a GPU)",
+    )
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
     p.add_argument(
         "--gravity",
@@ -232,6 +236,20 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
     return Path(dist.all_gather_object(str(default_run_dir(policy)))[0])
 
 
+def _fastest_backend(device: str, dist: Distributed) -> str:
+    """The backend that declares the most worlds/s on ``device`` (:func:`m2oe.backends.registry.fastest`),
+    said in one line with what every backend declared."""
+    from m2oe.backends.registry import fastest
+
+    name, rates, notes = fastest(device)
+    if dist.is_main:
+        for note in notes:
+            print(note)
+        declared = ", ".join(f"{n} {r:,.0f}" for n, r in sorted(rates.items(), key=lambda kv: -kv[1]))
+        print(f"backend: {name}, the fastest declared on {device} (worlds/s: {declared}); --backend picks another")
+    return name
+
+
 def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphs: list[str], dist: Distributed) -> None:
     """Refuse, before a scene is built, what Runner.load would refuse only after."""
     from m2oe.morph import morphology_from_string
@@ -302,6 +320,8 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     dist = from_environment(device)
     device = rank_device(device, dist)
 
+    if opts["backend"] is None:
+        opts["backend"] = _fastest_backend(device, dist)
     run_dir = _run_dir(args, opts["policy"], dist)
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
     checkpoint = None
@@ -335,8 +355,13 @@ def stop_status(stop_reason: str | None) -> int:
     """The exit status of a run that ended for ``stop_reason``: 0 when it finished or reached
     ``--max-minutes``, 128 + the signal's number when SIGINT (130) or SIGTERM (143) stopped it, as
     a shell reports a process that signal ended, so that a script can tell a stopped run from a
-    finished one (the checkpoint and report are written either way)."""
+    finished one (the checkpoint and report are written either way); 1 when non-finite updates
+    stopped it."""
+    from m2oe.core.learn.runner import NONFINITE_STOP
+
     for signum in (signal.SIGINT, signal.SIGTERM):
         if stop_reason is not None and stop_reason.startswith(signum.name):
             return 128 + int(signum)
+    if stop_reason is not None and stop_reason.startswith(NONFINITE_STOP):
+        return 1
     return 0

@@ -64,6 +64,9 @@ class NewtonBackend(Backend):
     """Builds :class:`NewtonScene` objects: USD morphologies on layered terrain, MuJoCo-Warp physics."""
 
     name = "newton"
+    # bench/RESULTS.md: raw stepping of the three presets, 64 worlds on the 2-core CPU (MuJoCo-Warp's
+    # ~800 kernel launches a step), 2048 worlds on an H200 (graph-captured)
+    throughput = {"cpu": 130.0, "cuda": 179_000.0}
 
     def __init__(self, verbose: bool | None = None) -> None:
         """``verbose=True`` lets Warp's module load messages through from now on (the default,

@@ -2,8 +2,26 @@
 
 ``L = L_surrogate + λ_v·L_value − λ_e·L_entropy (+ λ_lb·L_lb for policies with gates)``, with a
 clipped surrogate, a clipped value loss, gradient-norm clipping and rsl_rl's adaptive learning
-rate: divided by 1.5 when the KL between the rollout policy and the current one exceeds twice the
-target, multiplied by 1.5 when it falls below half of it.
+rate, which keeps the KL between the rollout policy and the updated one near ``desired_kl``:
+
+* before every minibatch step, the learning rate is divided by 1.5 when that KL exceeds twice the
+  target (rsl_rl's brake, unchanged);
+* it is multiplied by 1.5 once per update, when the KL the whole update reached (the mean over its
+  last epoch) stayed below half the target.
+
+rsl_rl raises the rate per minibatch too.  But the KL is measured against the rollout policy, so
+it grows with every step an update takes: the first minibatches of every update see a policy that
+has hardly moved (the very first sees KL 0) and raise the rate, the last ones see the sum of all
+steps and lower it.  Measured on the CPU defaults (64 worlds, 1152-sample minibatches, action std
+0.3), that swung the rate by up to 1.5^10 within each update, and the rate logged at the update's
+end was its trough: at the 1e-5 floor in most iterations while the mean KL sat at the 0.01 target,
+although with the rate held fixed the KL follows it (0.10 at 1e-3, 1.5e-3 at 1e-5, 1.6e-5 at 1e-6,
+``docs/fidelity.md``).  Raising once per update on the KL the update reached lets the rate settle
+where the update's KL is in the target band, and the logged rate is the one the steps used.
+
+A minibatch whose loss or gradient is not finite is not applied: the fused Adam skips it (its
+``found_inf``), and the update counts it (``nonfinite_steps``), so one bad batch cannot poison the
+weights.
 
 The update never waits for the device between minibatches: the learning rate is a tensor that
 the schedule changes in place and the fused Adam reads, and the loss terms are summed on the
@@ -68,43 +86,64 @@ class PPO:
             loss = loss + c.load_balance_coef * terms["load_balance"]
         return loss
 
-    def adapt_learning_rate(self, kl: torch.Tensor | float) -> None:
-        """rsl_rl's schedule: step the learning rate down or up when ``kl`` leaves the target band
+    def brake_learning_rate(self, kl: torch.Tensor) -> None:
+        """rsl_rl's per-minibatch brake: divide the rate by 1.5 when ``kl`` exceeds twice the target
         (in place, on the device)."""
         c = self.cfg
-        kl = torch.as_tensor(kl, dtype=self.lr.dtype, device=self.lr.device)
         down = (self.lr / 1.5).clamp_min(c.min_learning_rate)
+        self.lr.copy_(torch.where(kl > 2.0 * c.desired_kl, down, self.lr))
+
+    def raise_learning_rate(self, kl: torch.Tensor) -> None:
+        """Once per update: multiply the rate by 1.5 when the KL the update reached stayed below
+        half the target, i.e. when the policy changed little (in place, on the device)."""
+        c = self.cfg
         up = (self.lr * 1.5).clamp_max(c.max_learning_rate)
-        lr = torch.where(kl > 2.0 * c.desired_kl, down, torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
-        self.lr.copy_(lr)
+        self.lr.copy_(torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
 
     def update(self, storage: RolloutStorage) -> dict[str, float]:
-        """Epochs of minibatch updates on a filled rollout; returns the mean of every loss term."""
+        """Epochs of minibatch updates on a filled rollout; returns the mean of every loss term over
+        the applied steps, the KL the update reached, and how many steps were not finite."""
         c = self.cfg
+        adaptive = c.schedule == "adaptive"
         old_std = self.policy.std.detach().clone()  # the std the rollout was sampled with
+        params = list(self.policy.parameters())
+        zero = torch.zeros((), device=self.lr.device)
         sums: dict[str, torch.Tensor] = {}
-        count = 0
-        for batch in storage.mini_batches(c.num_mini_batches, c.num_learning_epochs):
+        applied, nonfinite, last_epoch_kl = zero, zero, zero
+        for step, batch in enumerate(storage.mini_batches(c.num_mini_batches, c.num_learning_epochs)):
             ev = self.policy.evaluate(batch, batch.actions)
-            if c.schedule == "adaptive":
+            if adaptive:
                 with torch.no_grad():
                     kl_batch = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()
                     kl = self.dist.all_reduce_mean(kl_batch)  # so every rank steps the same lr
-                self.adapt_learning_rate(kl)
-                sums["kl"] = sums.get("kl", 0.0) + kl
+                self.brake_learning_rate(kl)
+                if step >= (c.num_learning_epochs - 1) * c.num_mini_batches:
+                    last_epoch_kl = last_epoch_kl + kl / c.num_mini_batches
             terms = self.losses(batch, ev)
+            loss = self.total_loss(terms)
             self.optimizer.zero_grad(set_to_none=True)
-            self.total_loss(terms).backward()
-            self.dist.average_gradients(self.policy.parameters())
-            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
+            loss.backward()
+            self.dist.average_gradients(params)
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm)
+            local_bad = (~(torch.isfinite(loss) & torch.isfinite(grad_norm))).to(torch.float32)
+            finite = self.dist.all_reduce_sum(local_bad) == 0  # every rank skips the same steps
+            self.optimizer.found_inf = (~finite).to(torch.float32)  # the fused Adam skips the step
             self.optimizer.step()
+            weight = finite.to(torch.float32)
             for name, term in terms.items():
-                sums[name] = sums.get(name, 0.0) + term.detach()
-            count += 1
+                sums[name] = sums.get(name, zero) + torch.where(finite, term.detach(), 0.0)
+            applied, nonfinite = applied + weight, nonfinite + (1.0 - weight)
+        self.optimizer.found_inf = None
+        if adaptive:
+            self.raise_learning_rate(last_epoch_kl)
         names = list(sums)
-        means = (torch.stack([sums[n] for n in names]) / count).tolist() if names else []  # the one read
+        read = torch.stack([*(sums[n] / applied.clamp_min(1.0) for n in names), last_epoch_kl, nonfinite, self.lr])
+        *means, kl, nonfinite_steps, lr = read.tolist()  # the one read
         stats = dict(zip(names, means))
-        stats["learning_rate"] = self.learning_rate
+        if adaptive:
+            stats["kl"] = kl
+        stats["nonfinite_steps"] = nonfinite_steps
+        stats["learning_rate"] = lr
         stats["action_std"] = float(self.policy.std.detach().mean())
         return stats
 

@@ -48,6 +48,8 @@ from m2oe.core.learn.stop import StopSignals
 from m2oe.core.learn.storage import RolloutStorage
 
 OBS_FIELDS = ("tokens", "general", "mask", "critic")
+MAX_NONFINITE_UPDATES = 3
+NONFINITE_STOP = "non-finite updates"  # how a stop_reason for them begins
 
 
 def seed_everything(seed: int) -> None:
@@ -180,8 +182,9 @@ class Runner:
                 "perf/update_s": t2 - t1,
             }
         )
-        metrics.update({f"loss/{k}": v for k, v in losses.items() if k not in ("kl", "learning_rate", "action_std")})
-        metrics.update({f"policy/{k}": losses[k] for k in ("kl", "learning_rate", "action_std") if k in losses})
+        policy_stats = ("kl", "learning_rate", "action_std", "nonfinite_steps")
+        metrics.update({f"loss/{k}": v for k, v in losses.items() if k not in policy_stats})
+        metrics.update({f"policy/{k}": losses[k] for k in policy_stats if k in losses})
         for i, morph in enumerate(self.morph_names):
             for row, name in enumerate(ROLLOUT_MEANS + ROLLOUT_COUNTS):
                 if name != "gate_entropy":
@@ -212,6 +215,7 @@ class Runner:
         bar = tqdm(total=target, initial=self.iteration, disable=not self.dist.is_main, desc="train", unit="it")
         rows: list[dict[str, Any]] = []
         self.stop_reason = None
+        nonfinite_run = 0  # iterations in a row whose update refused a non-finite step
         with StopSignals() as signals:
             while self.iteration < target:
                 metrics = self.iterate()
@@ -221,7 +225,8 @@ class Runner:
                 returns = [metrics.get(f"rollout/reward/{m}", math.nan) for m in self.morph_names]
                 bar.set_postfix({m: f"{r:.3f}" for m, r in zip(self.morph_names, returns)}, refresh=False)
                 bar.update(1)
-                self.stop_reason = self._stop_reason(signals, deadline, max_minutes)
+                nonfinite_run = nonfinite_run + 1 if metrics.get("policy/nonfinite_steps", 0.0) > 0 else 0
+                self.stop_reason = self._stop_reason(signals, deadline, max_minutes, nonfinite_run)
                 end = self.iteration == target or self.stop_reason is not None
                 if self.run_dir is not None and (self.iteration % self.cfg.save_interval == 0 or end):
                     self.save(checkpoint_path(self.run_dir, self.iteration))
@@ -246,8 +251,18 @@ class Runner:
                 "or load() one of its checkpoints to continue it"
             )
 
-    def _stop_reason(self, signals: "StopSignals", deadline: float | None, max_minutes: float | None) -> str | None:
-        """Why to stop after this iteration (agreed by every rank), or None to go on."""
+    def _stop_reason(
+        self, signals: "StopSignals", deadline: float | None, max_minutes: float | None, nonfinite_run: int
+    ) -> str | None:
+        """Why to stop after this iteration (agreed by every rank), or None to go on.  Updates that
+        refuse non-finite steps ``MAX_NONFINITE_UPDATES`` iterations in a row stop the run: the
+        refused steps never reached the weights, so the checkpoint written then is finite."""
+        if nonfinite_run >= MAX_NONFINITE_UPDATES:  # the losses, hence this count, agree on every rank
+            return (
+                f"{NONFINITE_STOP}: the PPO update refused a non-finite loss or gradient in {nonfinite_run} "
+                "iterations in a row (see policy/nonfinite_steps); the weights are finite, look for "
+                "non-finite observations or rewards, or lower ppo.learning_rate"
+            )
         local = signals.received is not None or (deadline is not None and time.monotonic() >= deadline)
         flag = torch.tensor(float(local), device=self.device)
         if float(self.dist.all_reduce_sum(flag)) == 0.0:

@@ -9,9 +9,13 @@ from m2oe_mujoco.scene import MujocoScene
 
 
 class MujocoBackend(Backend):
-    """DeepMind's MuJoCo, CPU only: a second simulator for sim-to-sim checks of trained policies."""
+    """DeepMind's MuJoCo, CPU only: the fastest way to train on a CPU, and a second simulator for
+    sim-to-sim checks of policies trained on Newton."""
 
     name = "mujoco"
+    # bench/stepping.py --envs 64 on a 2-core CPU: 12.9k / 7.3k / 6.8k env-steps/s of Minimal /
+    # Dragon / Tricycle, i.e. about 2,800 worlds/s of all three (Newton's CPU path: about 130)
+    throughput = {"cpu": 2800.0}
 
     def build(self, spec: SceneSpec) -> MujocoScene:
         return MujocoScene(spec)
