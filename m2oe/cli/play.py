@@ -57,11 +57,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def first_env_poses(env: Any) -> dict[str, Any]:
-    """Body poses ``[B, 7]`` of env 0 of every group, by morphology name."""
-    return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
-
-
 def play(env: Any, trained: Any, num_steps: int, recordings: list[Any], progress: bool = False) -> list[Any]:
     """Roll ``trained`` out on ``env`` for ``num_steps`` steps, adding env 0 of every group to each
     of ``recordings`` after each step; returns the per-morphology tracking results.  ``progress``
@@ -69,6 +64,7 @@ def play(env: Any, trained: Any, num_steps: int, recordings: list[Any], progress
     from tqdm import tqdm
 
     from m2oe.core.eval.evaluation import TrackingStatistics, rollout
+    from m2oe.core.eval.video import first_env_poses
 
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     for step in tqdm(rollout(env, trained, num_steps), total=num_steps, desc="play", unit="step", disable=not progress):

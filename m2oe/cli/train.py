@@ -31,7 +31,7 @@ from m2oe.cli import overrides
 from m2oe.cli.checks import gravity_argument
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
-from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
+from m2oe.core.learn.config import LOGGERS, POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 from m2oe.core.validation import from_fields
 
@@ -121,6 +121,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="keep only the K newest checkpoints (default: 0, keep every one)",
     )
     p.add_argument(
+        "--logger",
+        choices=LOGGERS,
+        help="where metrics go besides progress.csv: tensorboard, or tensorboard and Weights & Biases "
+        "(wandb: the optional extra m2oe[wandb]; a resumed run continues its W&B run) (default: tensorboard)",
+    )
+    p.add_argument(
+        "--video-every",
+        type=int,
+        metavar="N",
+        help="every N iterations, render a clip of env 0's next runner.video_steps steps into videos/ and "
+        "log it to TensorBoard (and W&B) (default: 0, no videos)",
+    )
+    p.add_argument(
         "--max-minutes",
         type=float,
         metavar="M",
@@ -197,6 +210,10 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
         runner_fields["save_interval"] = args.save_every
     if args.keep_checkpoints is not None:
         runner_fields["keep_checkpoints"] = args.keep_checkpoints
+    if args.logger is not None:
+        runner_fields["logger"] = args.logger
+    if args.video_every is not None:
+        runner_fields["video_interval"] = args.video_every
     runner_cfg = from_dict(RunnerConfig, runner_fields)
     saved_task = saved.get("train", {}).get("task")
     try:
@@ -316,6 +333,10 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         print(overrides.to_yaml(configs), end="")
         return 0
     policy_cfg, ppo_cfg, runner_cfg, task_cfg = (configs[k] for k in ("policy", "ppo", "runner", "task"))
+    if runner_cfg.logger == "wandb":
+        from m2oe.core.learn.wandb_log import check_wandb_installed
+
+        check_wandb_installed()  # before a scene is built
     opts = {**_resolve(args, saved), "policy": policy_cfg.kind, "seed": runner_cfg.seed}  # --set may name them
     dist = from_environment(device)
     device = rank_device(device, dist)

@@ -20,7 +20,7 @@ import sys
 import tempfile
 from itertools import chain
 from pathlib import Path
-from typing import Iterable, Iterator, Mapping, Protocol, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -183,6 +183,10 @@ class VideoRecording:
         """Frames kept so far: what :meth:`save` writes."""
         return len(self.clip)
 
+    def clear(self) -> None:
+        """Drop the kept frames, to record another clip with the same painter."""
+        self.steps, self.clip = 0, []
+
     def add_frame(self, poses: Mapping[str, torch.Tensor | np.ndarray]) -> None:
         if self.steps % self.stride == 0:
             self.clip.append({m.name: _numpy(poses[m.name]) for m in self.morphologies})
@@ -202,6 +206,11 @@ class VideoRecording:
     def close(self) -> None:
         """Release the renderer's OpenGL contexts."""
         self.painter.close()
+
+
+def first_env_poses(env: Any) -> dict[str, torch.Tensor]:
+    """Body poses ``[B, 7]`` of env 0 of every group of ``env``, by morphology name: a frame."""
+    return {g.morphology.name: g.body_pose_w[0] for g in env.groups}
 
 
 def _numpy(pose: torch.Tensor | np.ndarray) -> np.ndarray:

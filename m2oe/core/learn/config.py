@@ -29,6 +29,8 @@ from m2oe.core.validation import (
 )
 
 POLICY_KINDS: tuple[str, ...] = tuple(POLICIES)
+LOGGERS = ("tensorboard", "wandb")
+"""Where training metrics go besides progress.csv: TensorBoard alone, or TensorBoard and Weights & Biases."""
 
 
 def _layer_sizes(owner: str, name: str, value: Any) -> None:
@@ -194,6 +196,11 @@ class RunnerConfig:
     policy's inputs with them (saved in checkpoints); ``episode_window`` is how many recent
     episodes of each morphology the logged episode metrics average over; ``keep_checkpoints``
     keeps only that many of the newest checkpoints (0: keep every one).
+
+    ``logger`` is where metrics go besides ``progress.csv`` and TensorBoard: nowhere else
+    (``"tensorboard"``) or also Weights & Biases (``"wandb"``, project ``wandb_project``).  Every
+    ``video_interval`` iterations (0: never) a clip of env 0's next ``video_steps`` control steps
+    is rendered into ``videos/`` and logged (:mod:`m2oe.core.eval.clips`).
     """
 
     num_steps_per_env: int = 24
@@ -203,6 +210,10 @@ class RunnerConfig:
     empirical_normalization: bool = True
     episode_window: int = 100
     keep_checkpoints: int = 0
+    logger: str = "tensorboard"
+    wandb_project: str = "m2oe"
+    video_interval: int = 0
+    video_steps: int = 100  # 2 s at the 50 Hz control rate
 
     def __post_init__(self) -> None:
         o = "RunnerConfig"
@@ -220,6 +231,17 @@ class RunnerConfig:
         positive_int(o, "episode_window", self.episode_window)
         integer(o, "keep_checkpoints", self.keep_checkpoints)
         check(o, "keep_checkpoints", self.keep_checkpoints, self.keep_checkpoints >= 0, "an integer >= 0")
+        check(o, "logger", self.logger, self.logger in LOGGERS, f"one of {list(LOGGERS)}")
+        check(
+            o,
+            "wandb_project",
+            self.wandb_project,
+            isinstance(self.wandb_project, str) and bool(self.wandb_project),
+            "a W&B project name",
+        )
+        integer(o, "video_interval", self.video_interval)
+        check(o, "video_interval", self.video_interval, self.video_interval >= 0, "an integer >= 0 (0: no videos)")
+        positive_int(o, "video_steps", self.video_steps)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

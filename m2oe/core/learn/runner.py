@@ -121,6 +121,8 @@ class Runner:
         self.extra_config = extra_config or {}
         self.csv = CsvLog(self.run_dir / "progress.csv") if self.run_dir is not None else None
         self.writer: Any = None  # TensorBoard's SummaryWriter, opened by learn() on the main rank
+        self.wandb: Any = None  # the W&B run (runner.logger "wandb"), opened by learn() on the main rank
+        self.clips: Any = None  # the ClipRecorder around env (runner.video_interval > 0), on the main rank
         self.stop_reason: str | None = None  # why the last learn() ended early, if it did
 
     # --- the loop -----------------------------------------------------------------------------
@@ -238,7 +240,7 @@ class Runner:
         if self.stop_reason is not None and self.dist.is_main:
             print(f"stopped after iteration {self.iteration}: {self.stop_reason}")
         if main:
-            self.writer.close()
+            self._close_logs()
             self.write_report()
         return rows
 
@@ -311,6 +313,25 @@ class Runner:
         atomic_write_text(self.run_dir / "config.json", json.dumps(self.config_dict(), indent=2) + "\n")
         self.csv.resume(self.iteration)
         self.writer = SummaryWriter(str(self.run_dir), purge_step=self.iteration + 1 if self.iteration else None)
+        if self.cfg.logger == "wandb":
+            from m2oe.core.learn.wandb_log import WandbLog
+
+            self.wandb = WandbLog(self.run_dir, self.cfg.wandb_project, self.config_dict())
+        if self.cfg.video_interval > 0:
+            from m2oe.core.eval.clips import ClipRecorder
+
+            self.env = self.clips = ClipRecorder(self.env, self.cfg.video_steps, self.run_dir / "videos")
+            if self.iteration % self.cfg.video_interval == 0:
+                self.clips.start()
+
+    def _close_logs(self) -> None:
+        self.writer.close()
+        if self.wandb is not None:
+            self.wandb.close()
+            self.wandb = None
+        if self.clips is not None:
+            self.clips.close()  # the renderer lets go of its OpenGL contexts
+            self.env, self.clips = self.clips.env, None  # the env is the runner's own again
 
     def _log(self, metrics: dict[str, float]) -> None:
         assert self.csv is not None
@@ -318,6 +339,23 @@ class Runner:
             if key != "iteration" and math.isfinite(value):
                 self.writer.add_scalar(key, value, self.iteration)
         self.csv.append({k: (int(v) if k == "iteration" else v) for k, v in metrics.items()})
+        if self.wandb is not None:
+            self.wandb.log(metrics)
+        if self.clips is not None:
+            self._log_clip()
+
+    def _log_clip(self) -> None:
+        """Write and log the clip that this iteration completed, if it did; start the next one
+        every ``video_interval`` iterations."""
+        from m2oe.core.eval.clips import gif_summary
+
+        clip = self.clips.finished_clip(self.iteration)
+        if clip is not None:
+            self.writer.file_writer.add_summary(gif_summary("video", clip), self.iteration)
+            if self.wandb is not None:
+                self.wandb.log_video("video", clip, self.iteration)
+        if self.iteration % self.cfg.video_interval == 0:
+            self.clips.start()
 
     def write_report(self) -> str:
         """``report.md``: per-morphology return and tracking errors, first vs last iteration.
