@@ -114,6 +114,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def building_status() -> None:
+    """The status line while the differentiable scene builds: shown after the recording was read, so
+    that a bad --trajectory file is refused on its own line first."""
+    from m2oe.cli.eval import COMPILE_NOTE, status
+
+    status(f"building the differentiable scene; {COMPILE_NOTE}")
+
+
 def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
     """The scene, the recording to fit and the body whose mass is fitted: the --trajectory file's,
     or one simulated here with the --true-* parameters."""
@@ -135,9 +143,11 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
                 f"--morphology {args.morphology!r} differs from the --trajectory file's "
                 f"{recording.morphology!r}; drop --morphology"
             )
+        building_status()
         sim = rollout_for(recording)
         return sim, recording, args.body or recording.body or sim.morphology.modules[0].base_body
     morphology = args.morphology or "minimal"
+    building_status()
     sim = DiffRollout(morphology_from_string(morphology), horizon=15 if args.horizon is None else args.horizon)
     body = args.body or sim.morphology.modules[0].base_body
     stage_mass = float(sim.default_parameters()["body_mass"][body_index(sim, body)])
@@ -150,10 +160,14 @@ def _recording(args: argparse.Namespace) -> tuple[DiffRollout, Recording, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from m2oe.backends.newton.calibration import Physical, body_index, fit
-    from m2oe.cli.eval import COMPILE_NOTE, status
+    from m2oe.backends.newton.calibration import Physical, body_index, check_parameter, fit
+    from m2oe.cli.eval import status
 
-    status(f"building the differentiable scene; {COMPILE_NOTE}")
+    for name, kind in (("true_friction", "wheel_friction"), ("init_friction", "wheel_friction")):
+        check_parameter(kind, getattr(args, name), f"--{name.replace('_', '-')}")
+    for name in ("true_mass", "init_mass"):
+        if getattr(args, name) is not None:
+            check_parameter("body_mass", getattr(args, name), f"--{name.replace('_', '-')}")
     sim, recording, body = _recording(args)
     stage_mass = float(sim.default_parameters()["body_mass"][body_index(sim, body)])
     if args.init_mass is not None:

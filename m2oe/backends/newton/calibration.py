@@ -19,6 +19,8 @@ recorded step after the first (:func:`trajectory_error`).
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +33,16 @@ from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
 
 PARAMETERS = ("wheel_friction", "body_mass")
 MAX_PHYSICS_DT = 2e-3  # s: DiffRollout's stable range; a recorded step is split into physics steps of at most this
+MAX_SAMPLE_INTERVAL = 0.1  # s: at most 50 physics steps per recorded step (a 100 s interval once ran for minutes)
+PARAMETER_LIMITS = {"wheel_friction": 10.0, "body_mass": 1e4}  # beyond these no module's physics is plausible
 ANGLE_LENGTH = 0.25  # m per rad: an angle error counts as the distance a wheel's rim (radius 0.25 m) moves
+
+
+def check_parameter(name: str, value: float, option: str | None = None) -> None:
+    """Refuse a value of parameter ``name`` outside (0, its limit], naming ``option`` if given."""
+    limit = PARAMETER_LIMITS[name]
+    if not (math.isfinite(value) and 0 < value <= limit):
+        raise ValueError(f"{option or name} {value!r}: expected a number in (0, {limit:g}]")
 
 
 @dataclass(frozen=True)
@@ -43,9 +54,7 @@ class Physical:
 
     def __post_init__(self) -> None:
         for name in PARAMETERS:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+            check_parameter(name, getattr(self, name))
 
     def as_array(self) -> np.ndarray:
         return np.array([self.wheel_friction, self.body_mass])
@@ -89,6 +98,8 @@ class Recording:
     truth: Physical | None = None
 
     def __post_init__(self) -> None:
+        if self.time.ndim != 1:
+            raise ValueError(f"time has shape {self.time.shape}; expected (T,), one time per sample (s)")
         t, m = len(self.time), self.joint_pos.shape[1] if self.joint_pos.ndim == 3 else -1
         shapes = {
             "time": (t,),
@@ -110,6 +121,11 @@ class Recording:
             raise ValueError(
                 "time must hold at least 2 strictly increasing, evenly spaced samples (s); "
                 f"got {t} samples with steps {steps.min() if t > 1 else None}..{steps.max() if t > 1 else None}"
+            )
+        if steps.mean() > MAX_SAMPLE_INTERVAL:
+            raise ValueError(
+                f"time is sampled every {steps.mean():g} s; expected at most {MAX_SAMPLE_INTERVAL:g} s between "
+                "samples (each interval is simulated in steps of 2 ms)"
             )
         norms = np.linalg.norm(self.root_quat, axis=1)
         if np.abs(norms - 1).max() > 1e-3:
@@ -138,16 +154,37 @@ class Recording:
                 "true_wheel_friction": self.truth.wheel_friction,
                 "true_body_mass": self.truth.body_mass,
             }
-        with path.open("wb") as f:  # np.savez would append .npz to a path without it
-            np.savez(f, **arrays, morphology=self.morphology, **extra)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:  # written beside the target and renamed over it: a reader sees the old file or the new one
+            with os.fdopen(fd, "wb") as f:  # np.savez would append .npz to a path without it
+                np.savez(f, **arrays, morphology=self.morphology, **extra)
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
     @classmethod
     def load(cls, path: Path) -> Recording:
         """The recording in ``path``; a missing or malformed array is refused naming it."""
         try:
-            data = dict(np.load(path, allow_pickle=False))
+            loaded = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as exc:  # numpy raises ValueError for a file that is no .npz
             raise ValueError(f"--trajectory {str(path)!r} cannot be read as an .npz file ({exc})") from exc
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ValueError(f"--trajectory {str(path)!r} holds one array (.npy); expected an .npz of named arrays")
+        with loaded:
+            data = dict(loaded)
+        bad = [k for k, v in data.items() if not _real(v) and k not in ("morphology", "body")]
+        if bad:
+            raise ValueError(
+                f"--trajectory {str(path)!r}: {bad[0]} holds {data[bad[0]].dtype} values; expected numbers"
+            )
+        scalars = ("morphology", "body", "gravity", "true_wheel_friction", "true_body_mass")
+        not_scalar = [k for k in scalars if k in data and data[k].ndim != 0]
+        if not_scalar:
+            key = not_scalar[0]
+            raise ValueError(f"--trajectory {str(path)!r}: {key} has shape {data[key].shape}; expected a single value")
         required = ("time", "root_pos", "root_quat", "joint_pos", "actions", "morphology")
         missing = [k for k in required if k not in data]
         if missing:
@@ -176,6 +213,17 @@ class Recording:
             )
         except ValueError as exc:
             raise ValueError(f"--trajectory {str(path)!r}: {exc}") from exc
+
+
+def _real(value: np.ndarray) -> bool:
+    """Real numbers (integers or floats; not strings, bytes or complex numbers)."""
+    return np.issubdtype(value.dtype, np.integer) or np.issubdtype(value.dtype, np.floating)
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
 
 
 @dataclass
