@@ -6,7 +6,8 @@ A sub-command module defines ``add_parser(subparsers)`` which registers the pars
 Every error a user can cause ends the command with one line on stderr (``m2oe <command>: error:
 …``, naming the option, the value and what is allowed) and exit status 2, never a traceback:
 argparse's own errors, the up-front checks of :mod:`m2oe.cli.checks` (run before any sub-command
-starts work), and ``ValueError``/``LookupError``/``ImportError``/``OSError`` raised later.
+starts work), ``ValueError``/``LookupError``/``ImportError``/``OSError`` raised later, and an
+allocation that fails although the up-front memory estimates (lower bounds) let it through.
 ``M2OE_DEBUG=1`` re-raises instead, for the traceback.
 """
 
@@ -63,6 +64,12 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, ValueError) else f"{text} ({type(exc).__name__}; M2OE_DEBUG=1 shows the traceback)"
 
 
+def _out_of_memory(exc: BaseException) -> bool:
+    """Whether ``exc`` says an allocation failed (Python's, torch's CPU allocator's, CUDA's)."""
+    text = str(exc).lower()
+    return isinstance(exc, MemoryError) or "out of memory" in text or "can't allocate memory" in text
+
+
 def parse(argv: list[str] | None = None) -> tuple[OneLineParser, argparse.Namespace]:
     """The parser and the parsed ``argv``; a bad command line exits with one line and status 2."""
     argv = sys.argv[1:] if argv is None else argv
@@ -84,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         print(f"m2oe {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (MemoryError, RuntimeError) as exc:  # an allocation the up-front estimates did not foresee
+        if debug or not _out_of_memory(exc):
+            raise
+        print(f"m2oe {args.command}: error: out of memory: {_one_line(exc)[:300]}; use smaller sizes", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         if debug:

@@ -193,6 +193,19 @@ def available_bytes(device: str) -> int:
     return fields.get("MemAvailable", 0) + fields.get("SwapFree", 0)
 
 
+def check_bytes(option: str, value: Any, need: int, device: str) -> None:
+    """Refuse ``option value`` when what it needs (``need`` bytes, a lower bound) exceeds ``device``'s free memory."""
+    try:
+        free = available_bytes(device)
+    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
+        return
+    if need > free:
+        gib = 2.0**30
+        raise ValueError(
+            f"{option} {value}: needs at least {need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free"
+        )
+
+
 def check_memory(option: str, num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
     """Refuse ``num_worlds`` when even the lower-bound estimate exceeds the device's free memory."""
     need = estimated_bytes(morphologies, num_worlds, rollout_steps)
@@ -205,6 +218,48 @@ def check_memory(option: str, num_worlds: int, morphologies: Sequence[Any], devi
         raise ValueError(
             f"{option} {num_worlds}: {len(morphologies)} morphologies x {num_worlds} worlds need at least "
             f"{need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free; use fewer worlds"
+        )
+
+
+def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic: bool) -> int:
+    """What the policy of ``policy_cfg`` takes in training (weights, gradients and Adam's two
+    moments, float32), counted on torch's meta device: nothing is allocated, so a
+    ``gate_ff_dim`` of 10^11 is measured, not tried."""
+    import torch
+
+    from m2oe.core.learn.policies import build_actor_critic
+    from m2oe.core.task.observations import CRITIC_OBS_DIM, GENERAL_OBS_DIM, MODULE_OBS_DIM
+    from m2oe.morph import JOINTS_PER_MODULE
+
+    dims = {
+        "max_modules": max(m.num_modules for m in morphologies),
+        "module_obs_dim": MODULE_OBS_DIM,
+        "general_obs_dim": GENERAL_OBS_DIM,
+        "action_dim": JOINTS_PER_MODULE,
+        "critic_obs_dim": CRITIC_OBS_DIM if privileged_critic else 0,
+    }
+    with torch.device("meta"), torch.random.fork_rng(devices=[]):
+        model = build_actor_critic(policy_cfg, **dims)
+    return 4 * BYTES_PER_FLOAT * sum(p.numel() for p in model.parameters())
+
+
+def check_training_memory(
+    num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int, policy_memory: int
+) -> None:
+    """Refuse a training run whose configured sizes (worlds, ``runner.num_steps_per_env``, the
+    policy's widths) need more than the device's free memory even by the lower-bound estimate."""
+    rollout = estimated_bytes(morphologies, num_worlds, rollout_steps)
+    try:
+        free = available_bytes(device)
+    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
+        return
+    if rollout + policy_memory > free:
+        gib = 2.0**30
+        raise ValueError(
+            f"this run needs at least {(rollout + policy_memory) / gib:.1f} GiB ({num_worlds} worlds x "
+            f"{rollout_steps} rollout steps: {rollout / gib:.1f} GiB; the policy: {policy_memory / gib:.1f} GiB), "
+            f"but {device} has {free / gib:.1f} GiB free; use fewer --envs, a smaller runner.num_steps_per_env "
+            "or a smaller policy"
         )
 
 
@@ -257,6 +312,11 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
         video = check_new_file(flag(parser, "video"), values["video"], force=bool(values.get("force")))
         _writable_directory(flag(parser, "video"), video, video.parent)
     morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
+    if values.get("onnx_batch") is not None:  # its inputs alone, a lower bound: 10^9 robots once ran out of memory
+        from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
+
+        floats = values["onnx_batch"] * (values.get("onnx_modules") or 1) * (MODULE_OBS_DIM + GENERAL_OBS_DIM + 1)
+        check_bytes(flag(parser, "onnx_batch"), values["onnx_batch"], floats * BYTES_PER_FLOAT, "cpu")
     if values.get("envs") is not None and args.command != "train":  # train checks with its configured sizes
         from m2oe.morph import PRESETS
 

@@ -28,7 +28,7 @@ import torch
 
 from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.cli import overrides
-from m2oe.cli.checks import gravity_argument
+from m2oe.cli.checks import check_backend, check_morphs, check_training_memory, gravity_argument, policy_bytes
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import LOGGERS, POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
@@ -47,13 +47,12 @@ RESUMABLE = {
     "gravity": LUNAR_GRAVITY,
 }
 # `m2oe train` on a CPU, with no sizes given: a short real run that ends within 10 minutes (the main
-# job).  Measured on the 2-core machine (seed 0): 16 worlds × 150 iterations took 7.5 min, and the
-# per-step rollout reward rose for all three morphologies (0.138→0.160, 0.134→0.178, 0.107→0.151,
-# first vs last 10 iterations) while their fall shares fell; 8 worlds × 60 iterations was too
-# short and noisy (Dragon's reward fell).  It starts with action noise std 0.3 instead of the 1.0
-# of rsl_rl and the paper's code: at 1.0 every wheel target is a random ±10 rad/s and every arm
-# target jumps by ±0.1 rad each 20 ms, noise that a run of this size cannot shed.
-CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 16, 150, 0.3
+# job), on the fastest installed backend (the MuJoCo plugin simulates the three presets about 20x
+# faster than Newton's CPU path), with 64 worlds, the smallest scale of the CPU Table III runs.  It
+# starts with action noise std 0.3 instead of the 1.0 of rsl_rl and the paper's code: at 1.0 every
+# wheel target is a random ±10 rad/s and every arm target jumps by ±0.1 rad each 20 ms, noise that
+# a run of this size cannot shed.
+CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 64, 100, 0.3
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -233,6 +232,25 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
 
 
+def _check_options(opts: dict[str, Any], resumed: Path | None) -> list[Any]:
+    """The morphologies of the resolved options, each option checked as the command line's are:
+    a resumed run takes them from its ``config.json``, which may have been edited by hand."""
+    where = "" if resumed is None else f" (from {str(resumed / 'config.json')!r})"
+    envs, morphs, gravity = opts["envs"], opts["morphs"], opts["gravity"]
+    if not (isinstance(envs, int) and not isinstance(envs, bool) and envs >= 1):
+        raise ValueError(f"--envs {envs!r}{where}: expected a positive integer")
+    if not (isinstance(morphs, list) and morphs and all(isinstance(m, str) for m in morphs)):
+        raise ValueError(f"--morphs {morphs!r}{where}: expected a list of morphology names")
+    if not (
+        isinstance(gravity, (int, float)) and not isinstance(gravity, bool) and math.isfinite(gravity) and gravity > 0
+    ):
+        raise ValueError(f"--gravity {gravity!r}{where}: expected m/s² > 0")
+    if not isinstance(opts["backend"], str):
+        raise ValueError(f"--backend {opts['backend']!r}{where}: expected a backend's name")
+    check_backend("--backend", opts["backend"])
+    return check_morphs("--morphs", morphs)
+
+
 def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
     """Where the run writes: a resumed run's own directory, ``--out`` (new or empty, unless
     ``--force``), or a new ``runs/<policy>-<time>`` (rank 0's choice, for every rank)."""
@@ -343,6 +361,10 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
 
     if opts["backend"] is None:
         opts["backend"] = _fastest_backend(device, dist)
+    morphologies = _check_options(opts, args.resume)
+    policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations.privileged_critic)
+    check_training_memory(opts["envs"], morphologies, device, runner_cfg.num_steps_per_env, policy_memory)
+
     run_dir = _run_dir(args, opts["policy"], dist)
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
     checkpoint = None

@@ -147,6 +147,8 @@ def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
     so that the file loads without its run directory.  The optimizer, RNG and env states of a
     training checkpoint are left out: a few hundred kB instead of megabytes."""
     path = _resolve_checkpoint(checkpoint)
+    if Path(out).resolve() == path.resolve():
+        raise ValueError(f"--export-policy {str(out)!r} is the checkpoint it exports; choose another file")
     ckpt = load_checkpoint(path)
     problem = contents_problem(ckpt, CHECKPOINT_KEYS)
     if problem is not None:

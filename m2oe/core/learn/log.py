@@ -31,7 +31,7 @@ class CsvLog:
         with self.path.open(newline="") as f:
             reader = csv.DictReader(f)
             self.columns = list(reader.fieldnames or [])
-            self.rows = [r for r in reader if int(r["iteration"]) <= up_to_iteration]
+            self.rows = [r for r in reader if _whole(r) and int(r["iteration"]) <= up_to_iteration]
         self._rewrite()
 
     def append(self, row: dict[str, Any]) -> None:
@@ -50,6 +50,12 @@ class CsvLog:
         writer.writeheader()
         writer.writerows(self.rows)
         atomic_write_text(self.path, buffer.getvalue())
+
+
+def _whole(row: dict[str, Any]) -> bool:
+    """A row written completely: every column there (a kill mid-append leaves a partial last row,
+    which the resumed run writes again) and an integer iteration."""
+    return None not in row and None not in row.values() and str(row.get("iteration", "")).isdigit()
 
 
 def _cell(row: dict[str, Any], key: str) -> float:
