@@ -6,7 +6,9 @@ env's ``morph_ids``.  The runner takes any env with the :class:`m2oe.core.task.e
 interface; it never touches a simulator.
 
 A run directory holds ``config.json``, ``progress.csv`` (one row per iteration), TensorBoard
-events, ``model_<iteration>.pt`` checkpoints and, at the end, ``report.md``.  Resuming from a
+events, ``model_<iteration>.pt`` checkpoints and, at the end, ``report.md``; with
+``video_interval`` rendered clips in ``videos/`` (:mod:`m2oe.core.eval.clips`), with the ``wandb``
+logger the W&B run's id in ``wandb_run.json`` (:mod:`m2oe.core.learn.wandb_log`).  Resuming from a
 checkpoint restores weights, optimizer, normalizer, learning rate, iteration, the RNG states, the
 env's state when it offers ``state_dict()``, and the observation the run was about to act on, so
 the resumed run repeats the uninterrupted one bit for bit (on CPU).
