@@ -58,7 +58,7 @@ CASES = {
     "missing cuda device (train)": (["train", "--device", "cuda:99"], "--device 'cuda:99'"),
     "missing cuda device (eval)": (["eval", "x.pt", "--device", "cuda:99"], "--device 'cuda:99'"),
     "no such device": (["train", "--device", "tpu"], "expected cpu, cuda or cuda:N"),
-    "impossible size": (["train", "--device", "cpu", "--envs", "1000000000"], "GiB free; use fewer worlds"),
+    "impossible size": (["train", "--device", "cpu", "--envs", "1000000000"], "GiB free; use fewer --envs"),
     "zero size": (["train", "--envs", "0"], "--envs 0: expected a positive integer"),
     "not an int": (["train", "--envs", "many"], "argument --envs: invalid int value: 'many'"),
     "unknown morphology": (["train", "--morphs", "arm,leg"], "--morphs 'arm,leg'"),

@@ -285,7 +285,7 @@ class UnsafeCheckpointError(ValueError):
 
 # What checkpoints of earlier m2oe versions hold beyond plain data: NumPy's RNG key as an array.
 # Rebuilding an array calls no code of the file's choosing (its type must itself be allowed).
-LEGACY_SAFE_GLOBALS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype]
+LEGACY_SAFE_GLOBALS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType]
 
 
 def load_checkpoint(path: Path | str) -> Any:
@@ -303,7 +303,7 @@ def load_checkpoint(path: Path | str) -> Any:
         code = re.search(r"GLOBAL ([\w.]+)", text)
         if code is not None:
             raise UnsafeCheckpointError(path, code.group(1)) from None
-        why = re.search(r"Unsupported [^\n]+", text)  # garbage, or a pickle feature plain data never needs
+        why = re.search(r"WeightsUnpickler error:\s*([^\n]+)", text)  # garbage, or what plain data never needs
         raise pickle.UnpicklingError(
-            f"not a file of tensors and plain data ({why.group(0) if why else 'unreadable pickle'})"
+            f"not a file of tensors and plain data ({why.group(1).strip() if why else 'unreadable pickle'})"
         ) from None
