@@ -81,7 +81,9 @@ def report(
     tables: dict[str, dict[tuple[str, str], dict[str, float]]], stages: list[tuple[str, str]]
 ) -> tuple[str, list[str]]:
     """A Markdown table (a row per backend and stage, Lin./Ang. per preset) and the targets' verdicts."""
-    head = "| backend | policy | " + " | ".join(f"{p} Lin. / Ang." for p in PRESETS) + " | average Lin. / Ang. | falls |"
+    head = (
+        "| backend | policy | " + " | ".join(f"{p} Lin. / Ang." for p in PRESETS) + " | average Lin. / Ang. | falls |"
+    )
     lines = [head, "|" + "---|" * (len(PRESETS) + 4)]
     verdicts = []
     for backend, rows in tables.items():

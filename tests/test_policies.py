@@ -154,3 +154,21 @@ def test_a_registered_kind_builds_and_declares_its_capabilities(monkeypatch):
     assert policy.kind == "tiny" and not policy_spec("tiny").has_gates
     with pytest.raises(ValueError, match="unknown"):
         policy_spec("nope")
+
+
+def test_token_encoder_computes_what_pytorchs_encoder_computes() -> None:
+    """The encoder runs PyTorch's layers with its own small-sequence attention: same outputs on real
+    modules, padded keys ignored, gradients flowing to every parameter."""
+    from m2oe.core.learn.policies.blocks import TokenEncoder, module_inputs
+
+    torch.manual_seed(0)
+    encoder = TokenEncoder(45, 64, 3, 4, 128)
+    obs = random_obs(batch=64)
+    reference = encoder.encoder(encoder.input(module_inputs(obs.tokens, obs.general)), src_key_padding_mask=~obs.mask)
+    out = encoder(obs.tokens, obs.general, obs.mask)
+    torch.testing.assert_close(out[obs.mask], reference[obs.mask], atol=2e-6, rtol=1e-5)
+    noisy = obs.tokens.clone()
+    noisy[~obs.mask] = 1e3  # whatever a padded token holds
+    torch.testing.assert_close(encoder(noisy, obs.general, obs.mask)[obs.mask], out[obs.mask])
+    out[obs.mask].square().sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.parameters())

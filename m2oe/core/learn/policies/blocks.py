@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 if TYPE_CHECKING:  # the config module imports the policy registry, which imports this file
@@ -40,11 +41,31 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (x * w).sum(1) / w.sum(1).clamp_min(1.0)
 
 
+def _encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, padded: torch.Tensor) -> torch.Tensor:
+    """``layer``'s pre-LayerNorm forward pass (no dropout), with attention over the few module tokens
+    written as broadcast products instead of PyTorch's scaled-dot-product kernel.
+
+    That kernel is built for long sequences; over 1–8 tokens its per-call cost dominates: on the
+    2-core CPU a 1152-sample minibatch of 3 tokens took 21 % less time forward and backward this way
+    (the same numbers to 5e-7).  ``padded`` ``[B, L]`` masks keys.
+    """
+    attn = layer.self_attn
+    b, length, dim = x.shape
+    heads = attn.num_heads
+    q, k, v = F.linear(layer.norm1(x), attn.in_proj_weight, attn.in_proj_bias).view(b, length, 3, heads, -1).unbind(2)
+    scores = (q.unsqueeze(2) * k.unsqueeze(1)).sum(-1) * (dim // heads) ** -0.5  # [B, query, key, head]
+    weights = scores.masked_fill(padded[:, None, :, None], float("-inf")).softmax(2)
+    mixed = (weights.unsqueeze(-1) * v.unsqueeze(1)).sum(2).reshape(b, length, dim)
+    x = x + attn.out_proj(mixed)
+    return x + layer.linear2(F.gelu(layer.linear1(layer.norm2(x))))
+
+
 class TokenEncoder(nn.Module):
     """Encoder-only Transformer over module tokens (module obs ⊕ general obs, projected).
 
     Pre-LayerNorm layers without dropout (dropout only adds noise to an RL loss).  Padded modules
     are masked out as attention keys; their own outputs are meaningless and callers mask them.
+    The layers are PyTorch's (their parameters, their checkpoints); :func:`_encoder_layer` runs them.
     """
 
     def __init__(self, in_dim: int, dim: int, layers: int, heads: int, ff_dim: int) -> None:
@@ -57,7 +78,9 @@ class TokenEncoder(nn.Module):
 
     def forward(self, tokens: torch.Tensor, general: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         x = self.input(module_inputs(tokens, general))
-        return self.encoder(x, src_key_padding_mask=~mask)
+        for layer in self.encoder.layers:
+            x = _encoder_layer(layer, x, ~mask)
+        return self.encoder.norm(x)
 
 
 @dataclass
