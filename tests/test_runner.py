@@ -276,17 +276,18 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     common = ["--iterations", "2", "--save-every", "1", "--device", "cpu"]
     args = ["train", "--policy", "jointmlp", "--morphs", "minimal", "arm,arm", "--envs", "2", "--seed", "3"]
     assert main([*args, *common, "--out", str(run), "--gravity", "earth"]) == 0
-    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3, 9.81)
+    assert built[-1] == (["minimal", "arm,arm"], 2, "mujoco", "cpu", 3, 9.81)  # the fastest declared on a CPU
     out = capsys.readouterr().out
+    assert "backend: mujoco, the fastest declared on cpu (worlds/s: mujoco 2,800, newton 130)" in out
     assert "actor parameters (M_max=3): m2oe " in out and "# Training report: jointmlp" in out
     assert out.rstrip().endswith(f"report: {run / 'report.md'}")  # where the report went, last
     config = json.loads((run / "config.json").read_text())
     assert config["policy"]["kind"] == "jointmlp" and config["runner"]["seed"] == 3
     assert config["train"]["morphs"] == ["minimal", "arm,arm"] and config["train"]["task"]["seed"] == 3
-    assert config["train"]["gravity"] == 9.81
+    assert config["train"]["gravity"] == 9.81 and config["train"]["backend"] == "mujoco"
 
     assert main(["train", "--resume", str(run), "--iterations", "3", "--device", "cpu"]) == 0
-    assert built[-1] == (["minimal", "arm,arm"], 2, "newton", "cpu", 3, 9.81)  # the run's own options
+    assert built[-1] == (["minimal", "arm,arm"], 2, "mujoco", "cpu", 3, 9.81)  # the run's own options
     assert [r["iteration"] for r in read_csv(run / "progress.csv")] == ["1", "2", "3"]
     assert (run / "report.md").exists() and checkpoint_path(run, 3).exists()
 
@@ -420,3 +421,38 @@ def test_nonfinite_updates_stop_the_run_with_finite_weights(tmp_path: Path) -> N
     assert runner.stop_reason.startswith(NONFINITE_STOP)
     saved = torch.load(checkpoint_path(tmp_path, 3), weights_only=True)
     assert all(torch.isfinite(v).all() for v in saved["model"].values())
+
+
+def test_the_fastest_backend_is_chosen_by_what_backends_declare(monkeypatch) -> None:
+    """No name is written into the choice: a third backend that declares more on the CPU wins, one
+    that declares nothing there is never picked, one that fails to import is left out and named."""
+    from importlib import metadata
+
+    from m2oe.backends import registry
+    from m2oe.backends.base import Backend
+
+    class Quick(Backend):
+        throughput = {"cpu": 1e9}
+
+    class GpuOnly(Backend):
+        throughput = {"cuda": 1e12}
+
+    classes = {"quick": Quick, "gpuonly": GpuOnly}
+    real = registry.registrations()
+    eps = {n: metadata.EntryPoint(n, f"tests:{n}", registry.ENTRY_POINT_GROUP) for n in (*classes, "broken")}
+    fake = registry.Registrations({**real.entry_points, **eps}, {}, [])
+    monkeypatch.setattr(registry, "registrations", lambda: fake)
+    load = registry.load_entry_point
+
+    def load_fake(ep):
+        if ep.name == "broken":
+            raise registry.BackendLoadError("backend 'broken' failed to import: ImportError: no")
+        return classes[ep.name] if ep.name in classes else load(ep)
+
+    monkeypatch.setattr(registry, "load_entry_point", load_fake)
+    name, rates, notes = registry.fastest("cpu")
+    assert name == "quick" and "gpuonly" not in rates and rates["mujoco"] > rates["newton"]
+    assert notes == ["left out 'broken': backend 'broken' failed to import: ImportError: no"]
+    assert registry.fastest("cuda:0")[0] == "gpuonly"
+    with pytest.raises(registry.BackendNotFoundError, match="no installed backend declares a throughput on 'mps'"):
+        registry.fastest("mps")
