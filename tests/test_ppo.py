@@ -95,26 +95,25 @@ def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
     assert new_log_prob.grad[0] == 0 and new_log_prob.grad[1] < 0
 
 
-def test_adaptive_learning_rate_brakes_per_minibatch_and_rises_once_per_update() -> None:
+def test_adaptive_learning_rate_follows_rsl_rl_rule() -> None:
     policy = build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-3, desired_kl=0.01))
-    ppo.brake_learning_rate(torch.tensor(0.05))
+    ppo.adapt_learning_rate(torch.tensor(0.05))
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
-    ppo.brake_learning_rate(torch.tensor(0.001))  # the brake never raises
-    ppo.raise_learning_rate(torch.tensor(0.01))  # inside [desired/2, 2·desired]: unchanged
+    ppo.adapt_learning_rate(torch.tensor(0.01))  # inside [desired/2, 2·desired]: unchanged
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
-    ppo.raise_learning_rate(torch.tensor(0.001))
+    ppo.adapt_learning_rate(torch.tensor(0.001))
     assert ppo.learning_rate == pytest.approx(1e-3)
     assert float(ppo.optimizer.param_groups[0]["lr"]) == pytest.approx(1e-3)
     for _ in range(50):
-        ppo.brake_learning_rate(torch.tensor(1.0))
+        ppo.adapt_learning_rate(torch.tensor(1.0))
     assert ppo.learning_rate == pytest.approx(1e-5)  # floor
 
 
 def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> None:
     """From the floor, an update whose steps barely move the policy (KL far below the target)
     raises the rate by 1.5, and repeated updates keep raising it: the rate follows the KL up, not
-    only down."""
+    only down (per minibatch, the KL measured after a few steps was the trough of every update)."""
     torch.manual_seed(0)
     policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-5, desired_kl=0.01))
@@ -126,12 +125,13 @@ def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> Non
     assert rates == pytest.approx([1.5e-5, 2.25e-5, 3.375e-5])
 
 
-def test_update_brakes_within_an_update_when_the_policy_moves_too_far() -> None:
+def test_update_lowers_the_learning_rate_once_when_the_policy_moves_too_far() -> None:
+    """An update that overshoots the target lowers the rate by 1.5, once: not to the floor."""
     torch.manual_seed(0)
     policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-2, max_learning_rate=1e-2, desired_kl=0.01))
     stats = ppo.update(filled_storage(policy, steps=8, envs=16))
-    assert stats["learning_rate"] < 1e-2 / 1.5**3  # several minibatches braked
+    assert stats["kl"] > 0.02 and stats["learning_rate"] == pytest.approx(1e-2 / 1.5)
 
 
 def test_a_nonfinite_loss_skips_its_step_and_is_counted() -> None:

@@ -3,21 +3,21 @@
 ``L = L_surrogate + λ_v·L_value − λ_e·L_entropy (+ λ_lb·L_lb for policies with gates)``, with a
 clipped surrogate, a clipped value loss, gradient-norm clipping and rsl_rl's adaptive learning
 rate, which keeps the KL between the rollout policy and the updated one near ``desired_kl``:
+rsl_rl's rule (divide by 1.5 when the KL exceeds twice the target, multiply by 1.5 when it falls
+below half of it, within [min, max]), applied once per update to the KL the update reached (the
+mean over its last epoch's minibatches).
 
-* before every minibatch step, the learning rate is divided by 1.5 when that KL exceeds twice the
-  target (rsl_rl's brake, unchanged);
-* it is multiplied by 1.5 once per update, when the KL the whole update reached (the mean over its
-  last epoch) stayed below half the target.
-
-rsl_rl raises the rate per minibatch too.  But the KL is measured against the rollout policy, so
-it grows with every step an update takes: the first minibatches of every update see a policy that
-has hardly moved (the very first sees KL 0) and raise the rate, the last ones see the sum of all
-steps and lower it.  Measured on the CPU defaults (64 worlds, 1152-sample minibatches, action std
-0.3), that swung the rate by up to 1.5^10 within each update, and the rate logged at the update's
-end was its trough: at the 1e-5 floor in most iterations while the mean KL sat at the 0.01 target,
-although with the rate held fixed the KL follows it (0.10 at 1e-3, 1.5e-3 at 1e-5, 1.6e-5 at 1e-6,
-``docs/fidelity.md``).  Raising once per update on the KL the update reached lets the rate settle
-where the update's KL is in the target band, and the logged rate is the one the steps used.
+rsl_rl applies the rule before every minibatch step.  But the KL is measured against the rollout
+policy, so within an update it grows with every step taken: the first minibatches always raised
+the rate (the very first sees KL 0) and the last ones lowered it, and once one minibatch was over
+twice the target every later one was too, so a single update could take the rate from its
+settled value to the floor (seen at iteration 81 of a CPU run: 7.6e-5 to 1e-5, then 5 updates to
+climb back).  Measured on the CPU defaults (64 worlds, 1152-sample minibatches, action std 0.3),
+the rate logged at the update's end sat at the 1e-5 floor in most iterations while the mean KL
+sat at the target, although with the rate held fixed the KL follows it (0.10 at 1e-3, 1.5e-3 at
+1e-5, 1.6e-5 at 1e-6, ``docs/fidelity.md``): the KL was measured right, the per-minibatch
+reaction to a quantity that accumulates within the update was not.  Once per update, the rate
+settles where an update's KL lies in the target band, and the logged rate is the one its steps used.
 
 A minibatch whose loss or gradient is not finite is not applied: the fused Adam skips it (its
 ``found_inf``), and the update counts it (``nonfinite_steps``), so one bad batch cannot poison the
@@ -86,19 +86,14 @@ class PPO:
             loss = loss + c.load_balance_coef * terms["load_balance"]
         return loss
 
-    def brake_learning_rate(self, kl: torch.Tensor) -> None:
-        """rsl_rl's per-minibatch brake: divide the rate by 1.5 when ``kl`` exceeds twice the target
-        (in place, on the device)."""
+    def adapt_learning_rate(self, kl: torch.Tensor) -> None:
+        """rsl_rl's rule on the KL an update reached: divide the rate by 1.5 above twice the target,
+        multiply it by 1.5 below half of it (in place, on the device)."""
         c = self.cfg
         down = (self.lr / 1.5).clamp_min(c.min_learning_rate)
-        self.lr.copy_(torch.where(kl > 2.0 * c.desired_kl, down, self.lr))
-
-    def raise_learning_rate(self, kl: torch.Tensor) -> None:
-        """Once per update: multiply the rate by 1.5 when the KL the update reached stayed below
-        half the target, i.e. when the policy changed little (in place, on the device)."""
-        c = self.cfg
         up = (self.lr * 1.5).clamp_max(c.max_learning_rate)
-        self.lr.copy_(torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
+        lr = torch.where(kl > 2.0 * c.desired_kl, down, torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
+        self.lr.copy_(lr)
 
     def update(self, storage: RolloutStorage) -> dict[str, float]:
         """Epochs of minibatch updates on a filled rollout; returns the mean of every loss term over
@@ -109,16 +104,14 @@ class PPO:
         params = list(self.policy.parameters())
         zero = torch.zeros((), device=self.lr.device)
         sums: dict[str, torch.Tensor] = {}
-        applied, nonfinite, last_epoch_kl = zero, zero, zero
+        applied, nonfinite, last_epoch_kl = zero, zero, zero  # every rank agrees on the KL, hence the rate
+        last_epoch = (c.num_learning_epochs - 1) * c.num_mini_batches
         for step, batch in enumerate(storage.mini_batches(c.num_mini_batches, c.num_learning_epochs)):
             ev = self.policy.evaluate(batch, batch.actions)
-            if adaptive:
+            if adaptive and step >= last_epoch:
                 with torch.no_grad():
-                    kl_batch = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()
-                    kl = self.dist.all_reduce_mean(kl_batch)  # so every rank steps the same lr
-                self.brake_learning_rate(kl)
-                if step >= (c.num_learning_epochs - 1) * c.num_mini_batches:
-                    last_epoch_kl = last_epoch_kl + kl / c.num_mini_batches
+                    kl = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()
+                    last_epoch_kl = last_epoch_kl + self.dist.all_reduce_mean(kl) / c.num_mini_batches
             terms = self.losses(batch, ev)
             loss = self.total_loss(terms)
             self.optimizer.zero_grad(set_to_none=True)
@@ -135,7 +128,7 @@ class PPO:
             applied, nonfinite = applied + weight, nonfinite + (1.0 - weight)
         self.optimizer.found_inf = None
         if adaptive:
-            self.raise_learning_rate(last_epoch_kl)
+            self.adapt_learning_rate(last_epoch_kl)
         names = list(sums)
         read = torch.stack([*(sums[n] / applied.clamp_min(1.0) for n in names), last_epoch_kl, nonfinite, self.lr])
         *means, kl, nonfinite_steps, lr = read.tolist()  # the one read
