@@ -42,7 +42,7 @@ def test_unknown_body_names_the_choices(sim: DiffRollout) -> None:
 
 
 def test_bad_parameter_is_named() -> None:
-    with pytest.raises(ValueError, match="wheel_friction must be a positive number, got -1.0"):
+    with pytest.raises(ValueError, match=r"wheel_friction -1.0: expected a number in \(0, 10\]"):
         Physical(-1.0, 10.0)
 
 
