@@ -7,8 +7,12 @@ value and what is allowed; :func:`m2oe.cli.main` prints it and exits with status
 
 :func:`validate` applies the checks by argument name (``dest``), so that an option means the same
 in every sub-command: ``device``, ``backend``, ``out`` (a directory), ``record`` (a USD file),
-``export_onnx`` (an ONNX file), ``export_jit`` (a TorchScript file), ``morphs``, ``envs`` and the
-other sizes.  ``m2oe compose -o`` checks its own path, whose default depends on the morphology.
+``export_onnx`` (an ONNX file), ``export_jit`` (a TorchScript file), ``export_policy``,
+``write_trajectory``, ``out_json`` and ``video`` (none replaced without ``--force`` or written
+through a symbolic link), ``morphs``, ``envs`` and the other sizes, ``seed`` and the real-valued
+options (finite, in range).  ``m2oe compose -o`` checks its own path, whose default depends on the
+morphology; ``m2oe train`` checks its memory with its configured sizes
+(:func:`check_training_memory`).
 """
 
 from __future__ import annotations
@@ -141,7 +145,7 @@ def check_new_file(option: str, value: Path | str, force: bool) -> Path:
     return path
 
 
-def check_output_file(option: str, value: Path | str, suffixes: Sequence[str], force: bool = True) -> Path:
+def check_output_file(option: str, value: Path | str, suffixes: Sequence[str], force: bool) -> Path:
     """``value`` if it names a file with one of ``suffixes`` in an existing writable directory,
     and is not a directory, a read-only file, a symbolic link or (unless ``force``) an existing file."""
     allowed = ", ".join(suffixes)
