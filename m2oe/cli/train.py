@@ -48,11 +48,17 @@ RESUMABLE = {
 }
 # `m2oe train` on a CPU, with no sizes given: a short real run that ends within 10 minutes (the main
 # job), on the fastest installed backend (the MuJoCo plugin simulates the three presets about 20x
-# faster than Newton's CPU path), with 64 worlds, the smallest scale of the CPU Table III runs.  It
-# starts with action noise std 0.3 instead of the 1.0 of rsl_rl and the paper's code: at 1.0 every
-# wheel target is a random ±10 rad/s and every arm target jumps by ±0.1 rad each 20 ms, noise that
-# a run of this size cannot shed.
-CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD = 64, 100, 0.3
+# faster than Newton's CPU path), with 64 worlds, the scale of the CPU Table III runs.  Two CPU-only
+# departures from rsl_rl and the paper's code, for every new run on a CPU:
+# * action noise std 0.3 instead of 1.0: at 1.0 every wheel target is a random ±10 rad/s and every
+#   arm target jumps by ±0.1 rad each 20 ms, noise that a run of this size cannot shed;
+# * 2 learning epochs instead of 5: on a CPU the update, not the simulator, is most of an iteration,
+#   and the adaptive learning rate reaches the update's target KL in 2 passes as in 5 (it settles
+#   about 2.6x higher).  Measured on the 2-core machine, 64 worlds, seed 0, 10 minutes each: 5
+#   epochs ran 82 iterations (update ~3x the rollout) and left the rollout's |v_x - v_x*| at
+#   0.53 / 0.47 / 0.55 m/s (Minimal / Dragon / Tricycle, from 0.55 / 0.55 / 0.69); 2 epochs ran 158
+#   (update ~1x the rollout) and left it at 0.19 / 0.19 / 0.21 (docs/fidelity.md).
+CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD, CPU_LEARNING_EPOCHS = 64, 120, 0.3, 2
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -78,8 +84,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--device",
-        help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU "
-        f"also starts with action noise std {CPU_INIT_NOISE_STD} (see CPU_INIT_NOISE_STD)",
+        help="cpu, cuda or cuda:N (default: cuda if available); a new run on a CPU also starts with "
+        f"action noise std {CPU_INIT_NOISE_STD} and updates in {CPU_LEARNING_EPOCHS} epochs (see CPU_LEARNING_EPOCHS)",
     )
     p.add_argument(
         "--backend",
@@ -201,6 +207,8 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     if on_cpu and not saved:
         policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
     ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
+    if on_cpu and not saved:
+        ppo_cfg = replace(ppo_cfg, num_learning_epochs=CPU_LEARNING_EPOCHS)
     runner_fields = dict(saved["runner"]) if saved else {}
     runner_fields["seed"] = opts["seed"]
     if args.iterations is not None:
