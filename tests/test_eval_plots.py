@@ -129,7 +129,7 @@ def test_heatmap_shows_experts_by_modules_per_morphology():
 def test_report_cli_writes_learning_curves(tmp_path, capsys):
     run = write_run(tmp_path / "run", "jointmlp", 0)
     assert main(["report", str(run), "--out", str(tmp_path / "figs")]) == 0
-    png(tmp_path / "figs" / "learning_curves.png")
+    png(tmp_path / "figs" / "learning_curves_run.png")  # written outside its run: named by the run
     assert "skipping the expert utilization" in capsys.readouterr().out
 
 

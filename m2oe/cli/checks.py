@@ -197,8 +197,9 @@ def available_bytes(device: str) -> int:
     return fields.get("MemAvailable", 0) + fields.get("SwapFree", 0)
 
 
-def check_bytes(option: str, value: Any, need: int, device: str) -> None:
-    """Refuse ``option value`` when what it needs (``need`` bytes, a lower bound) exceeds ``device``'s free memory."""
+def check_bytes(option: str, value: Any, need: int, device: str, what: str = "needs", advice: str = "") -> None:
+    """Refuse ``option value`` when what it needs (``need`` bytes, a lower bound) exceeds ``device``'s
+    free memory; the message says ``what`` needs it and ends with ``advice``."""
     try:
         free = available_bytes(device)
     except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
@@ -206,23 +207,15 @@ def check_bytes(option: str, value: Any, need: int, device: str) -> None:
     if need > free:
         gib = 2.0**30
         raise ValueError(
-            f"{option} {value}: needs at least {need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free"
+            f"{option} {value}: {what} at least {need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free{advice}"
         )
 
 
 def check_memory(option: str, num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
     """Refuse ``num_worlds`` when even the lower-bound estimate exceeds the device's free memory."""
     need = estimated_bytes(morphologies, num_worlds, rollout_steps)
-    try:
-        free = available_bytes(device)
-    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
-        return
-    if need > free:
-        gib = 2.0**30
-        raise ValueError(
-            f"{option} {num_worlds}: {len(morphologies)} morphologies x {num_worlds} worlds need at least "
-            f"{need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free; use fewer worlds"
-        )
+    what = f"{len(morphologies)} morphologies x {num_worlds} worlds need"
+    check_bytes(option, num_worlds, need, device, what, "; use fewer worlds")
 
 
 def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic: bool) -> int:
