@@ -98,7 +98,7 @@ def test_missing_checkpoint_is_refused_clearly(tmp_path):
 
 def test_foreign_and_mismatched_checkpoints_are_refused_clearly(runs, tmp_path):
     torch.save({"state_dict": {}}, tmp_path / "other.pt")
-    with pytest.raises(ValueError, match=r"not a checkpoint of `m2oe train`: it lacks \['policy_kind'"):
+    with pytest.raises(ValueError, match=r"not a checkpoint of `m2oe train` \(it lacks \[.policy_kind."):
         load_trained_policy(tmp_path / "other.pt")
     ckpt = torch.load(runs["m2oe"] / "model_000001.pt", weights_only=False)
     ckpt["policy_config"]["gate_dim"] = 32  # the weights are those of a 16-wide gate
