@@ -95,7 +95,10 @@ def run_dir_of(policy: str) -> str:
 def test_every_other_command_runs_at_cpu_size(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     Path("run.toml").write_text("[ppo]\nentropy_coef = 0.002\n")
-    places = {"examples/minimal_trajectory.npz": str(ROOT / "examples" / "minimal_trajectory.npz")}
+    places = {
+        "examples/minimal_trajectory.npz": str(ROOT / "examples" / "minimal_trajectory.npz"),
+        "assets/policies/m2oe.pt": str(ROOT / "assets" / "policies" / "m2oe.pt"),
+    }
     for command in [c for c in COMMANDS if not c.startswith(RUN_AS_WRITTEN)]:
         words = at_cpu_size(shlex.split(command)[1:], places)
         assert main(words) == 0, f"{command}\n{capsys.readouterr().err}"

@@ -1,0 +1,42 @@
+"""The policies shipped in ``assets/policies/`` work on a fresh clone with no training: each loads as
+its kind with its task and morphologies, and the M2oE policy drives every preset forward near the
+paper's evaluation command on Newton (``docs/results.md`` has how they were trained)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate
+from m2oe.core.eval.inference import load_trained_policy
+
+POLICIES = Path(__file__).resolve().parents[1] / "assets" / "policies"
+PRESETS = ["minimal", "dragon", "tricycle"]
+# Mean |v_x − 0.8| over 2 worlds × 300 steps (6 s from standing, the start-up included) measured
+# for the shipped M2oE policy on Newton, and the margin this test allows above it.
+MEASURED_LIN = {"minimal": 0.210, "dragon": 0.162, "tricycle": 0.094}
+MARGIN = 0.1  # so every preset's mean v_x stays above 0.49 m/s
+
+
+@pytest.mark.parametrize("kind", ["m2oe", "transformer", "jointmlp"])
+def test_a_shipped_policy_loads_as_its_kind_with_its_task(kind: str) -> None:
+    trained = load_trained_policy(POLICIES / f"{kind}.pt")
+    assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == 1500
+    assert trained.task is not None and trained.task.randomization is not None  # trained with it on
+    assert all(torch.isfinite(p).all() for p in trained.policy.parameters())
+
+
+def test_the_shipped_m2oe_policy_drives_every_preset_forward_near_the_command() -> None:
+    torch.set_num_threads(1)
+    trained = load_trained_policy(POLICIES / "m2oe.pt")
+    protocol = EvalProtocol(num_worlds=2, num_steps=300)
+    env = build_evaluation_env(trained, protocol, None, "newton", "cpu")
+    try:
+        result = evaluate(env, trained, protocol)
+    finally:
+        env.close()
+    for morph in result.morphologies:
+        assert morph.falls == 0, morph
+        assert morph.lin_vel_mae < MEASURED_LIN[morph.name] + MARGIN, morph
