@@ -17,10 +17,8 @@ from m2oe.backends.newton.solver import make_solver
 
 WHEEL_SPEED = 4.0  # rad/s: about 1 m/s on 0.25 m wheels
 DRIVE_STEPS = 100  # 2 s of control at 50 Hz
-MIN_DRIVE_DISTANCE = 0.5  # m in 2 s; rolling without slip gives 2 m (the tricycle sags when reversing, more
-# under Earth gravity with the original's 800 N·m/rad arm drives, built for lunar gravity: 0.65 m measured
-# on layers 10 m past the worlds, 0.596 and 0.658 m on the 25 m layers of 76838f3, whose larger
-# MuJoCo-Warp box contact slips a little more)
+MIN_DRIVE_DISTANCE = 0.6  # m in 2 s; rolling without slip gives 2 m (the tricycle sags when reversing, more
+# under Earth gravity with the original's 800 N·m/rad arm drives, built for lunar gravity: 0.65 m measured)
 
 
 def reset_all(scene) -> None:

@@ -47,11 +47,8 @@ class TerrainSpec:
     wavelength: float = 3.0
     env_spacing: float = 6.0
     layer_spacing: float = 10.0
-    border: float = 25.0
-    """How far (m) each layer extends beyond the outermost env origins: far enough that a robot
-    driving the fastest training command (1.2 m/s) for a whole 20 s episode (24 m) stays on it.
-    With 10 m, a third of the 20 s evaluation episodes at 0.8 m/s ended with the outer worlds'
-    robots driving off their layer's edge, counted as falls."""
+    border: float = 10.0
+    """How far (m) each layer extends beyond the outermost env origins."""
     friction: float = 1.0
 
     def __post_init__(self) -> None:

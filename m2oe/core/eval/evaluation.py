@@ -43,6 +43,15 @@ PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
 """``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
 
 
+EVAL_TERRAIN_BORDER = 25.0
+"""How far (m) the evaluation's terrain layers extend beyond the outermost worlds (the training
+default is 10): a 20 s test episode at the protocol's 0.8 m/s covers 16 m, and with 10 m the
+robots of the outer worlds drove off their layer's edge, a third of all Newton episodes counted as
+falls (the plugin's unbounded plane: none).  Only evaluation gets the wider layers: on Newton a
+larger terrain box made contacts slip a little more (a reversing tricycle covered 0.596 m instead
+of 0.65 m in 2 s, and the plugin cross-check's yaw rate moved 0.016 rad/s)."""
+
+
 @dataclass(frozen=True)
 class EvalProtocol:
     """What one evaluation runs; the defaults are the paper's (Sec. V-B)."""
@@ -123,7 +132,7 @@ def evaluation_scene(
     spec = SceneSpec(
         morphologies,
         num_worlds=protocol.num_worlds,
-        terrain=TerrainSpec(kind=protocol.terrain),
+        terrain=TerrainSpec(kind=protocol.terrain, border=EVAL_TERRAIN_BORDER),
         device=device,
         seed=protocol.seed,
         gravity=evaluation_gravity(trained, gravity),
