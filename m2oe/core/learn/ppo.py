@@ -104,7 +104,7 @@ class PPO:
         params = list(self.policy.parameters())
         zero = torch.zeros((), device=self.lr.device)
         sums: dict[str, torch.Tensor] = {}
-        applied, nonfinite, last_epoch_kl = zero, zero, zero  # every rank agrees on the KL, hence the rate
+        nonfinite, last_epoch_kl = zero, zero  # every rank agrees on the KL, hence the rate
         last_epoch = (c.num_learning_epochs - 1) * c.num_mini_batches
         for step, batch in enumerate(storage.mini_batches(c.num_mini_batches, c.num_learning_epochs)):
             ev = self.policy.evaluate(batch, batch.actions)
@@ -119,18 +119,18 @@ class PPO:
             self.dist.average_gradients(params)
             grad_norm = torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm)
             local_bad = (~(torch.isfinite(loss) & torch.isfinite(grad_norm))).to(torch.float32)
-            finite = self.dist.all_reduce_sum(local_bad) == 0  # every rank skips the same steps
-            self.optimizer.found_inf = (~finite).to(torch.float32)  # the fused Adam skips the step
+            skipped = (self.dist.all_reduce_sum(local_bad) > 0).to(torch.float32)  # alike on every rank
+            self.optimizer.found_inf = skipped  # the fused Adam skips the step
             self.optimizer.step()
-            weight = finite.to(torch.float32)
             for name, term in terms.items():
-                sums[name] = sums.get(name, zero) + torch.where(finite, term.detach(), 0.0)
-            applied, nonfinite = applied + weight, nonfinite + (1.0 - weight)
+                sums[name] = sums.get(name, zero) + torch.where(skipped > 0, 0.0, term.detach())
+            nonfinite = nonfinite + skipped
         self.optimizer.found_inf = None
         if adaptive:
             self.adapt_learning_rate(last_epoch_kl)
         names = list(sums)
-        read = torch.stack([*(sums[n] / applied.clamp_min(1.0) for n in names), last_epoch_kl, nonfinite, self.lr])
+        applied = (c.num_learning_epochs * c.num_mini_batches - nonfinite).clamp_min(1.0)
+        read = torch.stack([*(sums[n] / applied for n in names), last_epoch_kl, nonfinite, self.lr])
         *means, kl, nonfinite_steps, lr = read.tolist()  # the one read
         stats = dict(zip(names, means))
         if adaptive:
