@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -34,10 +35,8 @@ def m2oe(*args: str) -> None:
     subprocess.run([sys.executable, "-m", "m2oe.cli", *args], check=True)
 
 
-def untrained_checkpoint(run: Path, out: Path) -> Path:
-    """The run's policy before any update: a runner built from the run's own config, saved unlearned."""
-    import json
-
+def untrained_checkpoint(config: dict, out: Path) -> Path:
+    """The run's policy before any update: a runner built from the run's ``config.json``, saved unlearned."""
     import torch
 
     from m2oe.cli.train import build_env
@@ -46,7 +45,6 @@ def untrained_checkpoint(run: Path, out: Path) -> Path:
     from m2oe.core.task.config import TaskConfig
 
     torch.set_num_threads(1)
-    config = json.loads((run / "config.json").read_text())
     train = config["train"]
     env = build_env(train["morphs"], 1, train["backend"], "cpu", TaskConfig(**train["task"]), train["gravity"])
     try:
@@ -126,9 +124,10 @@ def main() -> int:
         kept.write_bytes(latest.read_bytes())  # --keep-checkpoints may prune it later
         checkpoints.append(kept)
     stages = [("untrained", "untrained")] + [(f"{b:g} min", f"{b:g}min") for b in budgets]
-    backend = __import__("json").loads((run / "config.json").read_text())["train"]["backend"]
-    all_checkpoints = [untrained_checkpoint(run, args.out), *checkpoints]
-    tables = {name: evaluate(all_checkpoints, name, args.out) for name in dict.fromkeys(["newton", backend])}
+    config = json.loads((run / "config.json").read_text())
+    all_checkpoints = [untrained_checkpoint(config, args.out), *checkpoints]
+    backends = dict.fromkeys(["newton", config["train"]["backend"]])
+    tables = {name: evaluate(all_checkpoints, name, args.out) for name in backends}
     table, verdicts = report(tables, stages)
     text = f"# Learning speed\n\n{table}\n\n" + "\n".join(f"- {v}" for v in verdicts) + "\n"
     (args.out / "learning_speed.md").write_text(text)
