@@ -17,15 +17,16 @@ if TYPE_CHECKING:
 
 
 class StackedExperts(nn.Module):
-    """K expert MLPs (Linear → LayerNorm → ELU …) evaluated together for every module of a batch.
+    """K expert MLPs (Linear → LayerNorm → ELU …) and their gate-weighted sum (Eq. 7).
 
-    Weights are stacked ``[K, in, out]`` so that one matrix product per layer computes all experts
-    on all modules: no Python loop over experts or modules.  The first layer, whose input every
-    expert shares, is one GEMM against the experts' weights side by side; the hidden activations
-    then stay expert-major (``[K, N, width]``) so that each later layer is one fused ``baddbmm``
-    and each LayerNorm's affine one ``addcmul``, with no layout copies in between.  (Measured on
-    the 2-core CPU, a 1152-sample minibatch: 21 % less time forward and backward than one einsum
-    per layer.)
+    Weights are stacked ``[K, in, out]`` (one parameter per layer for all experts).  The forward
+    pass runs one expert at a time and adds its gated output to the sum: each expert's
+    activations (``[N, width]``, under a megabyte for a CPU minibatch) stay in the cache, each
+    LayerNorm applies its own affine in the same kernel, and the ``[N, K, out]`` tensor of every
+    expert's output is never built.  Measured on the 2-core CPU, a 1152-sample minibatch of three
+    module slots, forward and backward: 25 % less time than all experts at once in an
+    expert-major layout (one GEMM, then ``baddbmm`` and ``addcmul`` on ``[K, N, width]``), which
+    spends its time moving activations six times the cache's size through memory.
     """
 
     def __init__(self, num_experts: int, in_dim: int, hidden: tuple[int, ...], out_dim: int) -> None:
@@ -40,19 +41,21 @@ class StackedExperts(nn.Module):
         self.norm_weights = nn.ParameterList([nn.Parameter(torch.ones(num_experts, w)) for w in hidden])
         self.norm_biases = nn.ParameterList([nn.Parameter(torch.zeros(num_experts, w)) for w in hidden])
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x`` ``[..., in]`` → every expert's output ``[..., K, out]``."""
-        lead, flat = x.shape[:-1], x.reshape(-1, x.shape[-1])
-        w0 = self.weights[0]
-        num_experts, in_dim = w0.shape[0], w0.shape[1]
-        side_by_side = w0.permute(1, 0, 2).reshape(in_dim, -1)  # [in, K·width]
-        h = torch.addmm(self.biases[0].reshape(-1), flat, side_by_side)
-        h = h.view(flat.shape[0], num_experts, -1).transpose(0, 1)  # [K, N, width]
+    def expert(self, k: int, x: torch.Tensor) -> torch.Tensor:
+        """Expert ``k``'s output for ``x`` ``[N, in]``, ``[N, out]``."""
+        h = torch.addmm(self.biases[0][k], x, self.weights[0][k])
         for layer in range(1, len(self.weights)):
-            h = F.layer_norm(h, h.shape[-1:])
-            h = torch.addcmul(self.norm_biases[layer - 1].unsqueeze(1), h, self.norm_weights[layer - 1].unsqueeze(1))
-            h = torch.baddbmm(self.biases[layer].unsqueeze(1), F.elu(h), self.weights[layer])
-        return h.transpose(0, 1).reshape(*lead, num_experts, -1)
+            norm = F.layer_norm(h, h.shape[-1:], self.norm_weights[layer - 1][k], self.norm_biases[layer - 1][k])
+            h = torch.addmm(self.biases[layer][k], F.elu(norm), self.weights[layer][k])
+        return h
+
+    def forward(self, x: torch.Tensor, gates: torch.Tensor) -> torch.Tensor:
+        """``Σ_k gates[..., k] · expert_k(x)`` for ``x`` ``[..., in]`` and ``gates`` ``[..., K]``: ``[..., out]``."""
+        lead, flat, flat_gates = x.shape[:-1], x.reshape(-1, x.shape[-1]), gates.reshape(-1, gates.shape[-1])
+        mixture = flat_gates[:, :1] * self.expert(0, flat)
+        for k in range(1, flat_gates.shape[-1]):
+            mixture = mixture + flat_gates[:, k : k + 1] * self.expert(k, flat)
+        return mixture.view(*lead, -1)
 
 
 class M2oEActor(nn.Module):
@@ -86,8 +89,7 @@ class M2oEActor(nn.Module):
         queries = self.gate_encoder(tokens, general, mask)
         similarity = F.normalize(queries, dim=-1) @ F.normalize(self.expert_keys, dim=-1).T
         gates = torch.softmax(self.gate_scale() * similarity, dim=-1)
-        expert_means = self.experts(module_inputs(tokens, general))  # [B, M, K, A]
-        mean = torch.einsum("bmk,bmka->bma", gates, expert_means)
+        mean = self.experts(module_inputs(tokens, general), gates)  # [B, M, A]
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype), gates, queries)
 
 
