@@ -6,7 +6,8 @@ as a rollout step does (batch = 3 × worlds).  ``test_policy_update``: one PPO m
 clipping, Adam; batch = steps per env × 3 × worlds / minibatches, as in an update.
 
 Observations are random with the env's layout: a third of the rows each with 1, 2 and 3 real
-modules, padding zeroed.
+modules, padding zeroed, in blocks of one module count (which the update evaluates block by block,
+as training does).
 """
 
 from __future__ import annotations
@@ -25,6 +26,12 @@ from m2oe.morph import JOINTS_PER_MODULE, PRESETS
 ROUNDS = 20
 COUNTS = [m.num_modules for m in PRESETS.values()]  # modules of each preset: 1, 2, 3
 MODULES = max(COUNTS)
+
+
+def robot_blocks(batch: int) -> tuple[tuple[int, int], ...]:
+    """The rows of :func:`observations` in blocks of one module count, ``(rows, modules)``."""
+    per = -(-batch // len(COUNTS))
+    return tuple((min(per, batch - i * per), c) for i, c in enumerate(COUNTS) if batch > i * per)
 
 
 def observations(batch: int, device: str) -> Observations:
@@ -53,7 +60,9 @@ def test_policy_act(benchmark, measure, kind, worlds, device) -> None:
 def test_policy_update(benchmark, measure, kind, worlds, device) -> None:
     batch = RunnerConfig().num_steps_per_env * len(COUNTS) * worlds // PPOConfig().num_mini_batches
     model, obs = policy(kind, device), observations(batch, device)
-    storage = RolloutStorage(1, batch, MODULES, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE, 0, device)
+    storage = RolloutStorage(
+        1, batch, MODULES, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE, 0, device, robot_blocks(batch)
+    )
     with torch.no_grad():
         actions, log_prob, value, mean, _ = model.act(obs)
         rewards = torch.randn(batch, device=device)

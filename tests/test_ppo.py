@@ -36,6 +36,67 @@ def filled_storage(policy, steps: int = 4, envs: int = 6) -> RolloutStorage:
     return storage
 
 
+BLOCKS = ((2, 1), (3, 2), (1, 3))  # robots and module count of each block, in row order
+
+
+def blocked_storage(policy, steps: int = 4, critic_dim: int = 0) -> RolloutStorage:
+    """A rollout of robots in blocks of one module count, padding last, as the env keeps them."""
+    counts = torch.cat([torch.full((robots,), modules) for robots, modules in BLOCKS])
+    robots = len(counts)
+    storage = RolloutStorage(steps, robots, 3, 33, 12, 9, critic_dim, "cpu", robot_blocks=BLOCKS)
+    with torch.no_grad():
+        for t in range(steps):
+            obs = random_obs(batch=robots, critic_dim=critic_dim, seed=t)
+            obs.mask = torch.arange(3) < counts[:, None]
+            obs.tokens = obs.tokens * obs.mask[..., None]
+            actions, log_prob, value, mean, _ = policy.act(obs)
+            storage.add(obs, actions, log_prob, value, mean, torch.randn(robots), torch.rand(robots) < 0.2)
+        storage.compute_returns(torch.zeros(robots), 0.99, 0.95)
+    return storage
+
+
+def test_minibatches_of_robot_blocks_take_every_block_in_equal_shares() -> None:
+    torch.manual_seed(0)
+    storage = blocked_storage(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=3))
+    for epoch in range(2):
+        batches = list(storage.mini_batches(2, 1))
+        # 4 steps x (2, 3, 1) robots = 8, 12, 4 transitions per block, half of each per minibatch
+        assert [b.blocks for b in batches] == [((4, 1), (6, 2), (2, 3))] * 2
+        for b in batches:
+            counts = b.mask.sum(-1)
+            assert counts.tolist() == [1] * 4 + [2] * 6 + [3] * 2
+            assert torch.equal(b.mask, torch.arange(3) < counts[:, None])  # real modules first
+        seen = torch.cat([b.value for b in batches]).sort().values
+        assert torch.equal(seen, storage.value.flatten().sort().values), epoch  # each transition once
+
+
+def test_robot_blocks_must_cover_the_robots() -> None:
+    with pytest.raises(ValueError, match=r"robot_blocks \[\(2, 1\), \(3, 2\)\] do not add up to num_robots = 6"):
+        RolloutStorage(4, 6, 3, 33, 12, 9, 0, "cpu", robot_blocks=[(2, 1), (3, 2)])
+
+
+@pytest.mark.parametrize("kind", ("m2oe", "jointmlp", "transformer"))
+def test_evaluating_block_by_block_gives_the_numbers_and_gradients_of_the_padded_batch(kind: str) -> None:
+    torch.manual_seed(0)
+    policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3, critic_obs_dim=4)
+    assert policy.per_block == (kind != "jointmlp")  # the JointMLP reads a fixed M_max of slots
+    batch = next(blocked_storage(policy, critic_dim=4).mini_batches(2, 1))
+    padded = policy.evaluate(batch, batch.actions)
+    policy.zero_grad()
+    (padded.log_prob.sum() + padded.value.sum()).backward()
+    padded_grads = [p.grad.clone() for p in policy.parameters()]
+    policy.zero_grad()
+    blockwise = policy.evaluate(batch, batch.actions, batch.blocks)
+    (blockwise.log_prob.sum() + blockwise.value.sum()).backward()
+    for name in ("log_prob", "entropy", "value", "mean"):
+        torch.testing.assert_close(getattr(blockwise, name), getattr(padded, name), msg=name)
+    for (name, p), grad in zip(policy.named_parameters(), padded_grads):
+        torch.testing.assert_close(p.grad, grad, msg=name)
+    if kind == "m2oe":
+        torch.testing.assert_close(blockwise.gates[batch.mask], padded.gates[batch.mask])
+        assert torch.all(blockwise.gates[~batch.mask] == 0)  # padding was never evaluated
+
+
 def test_ppo_loss_gradients_reach_keys_gate_and_every_expert() -> None:
     torch.manual_seed(0)
     policy = build_actor_critic(PolicyConfig(kind="m2oe", gate_learn_temperature=True), max_modules=3)

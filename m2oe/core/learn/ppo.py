@@ -107,7 +107,7 @@ class PPO:
         nonfinite, last_epoch_kl = zero, zero  # every rank agrees on the KL, hence the rate
         last_epoch = (c.num_learning_epochs - 1) * c.num_mini_batches
         for step, batch in enumerate(storage.mini_batches(c.num_mini_batches, c.num_learning_epochs)):
-            ev = self.policy.evaluate(batch, batch.actions)
+            ev = self.policy.evaluate(batch, batch.actions, batch.blocks)
             if adaptive and step >= last_epoch:
                 with torch.no_grad():
                     kl = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()

@@ -3,7 +3,9 @@
 Training is group-based: the env holds every morphology, one rollout batch holds all of them,
 and one PPO update serves them all.  Every metric is also reported per morphology, read off the
 env's ``morph_ids``.  The runner takes any env with the :class:`m2oe.core.task.env.MultiMorphEnv`
-interface; it never touches a simulator.
+interface; it never touches a simulator.  An env that offers ``robot_blocks`` (its robots in
+consecutive blocks of one morphology) gets minibatches stratified by block, which the token
+policies evaluate without padding.
 
 A run directory holds ``config.json``, ``progress.csv`` (one row per iteration), TensorBoard
 events, ``model_<iteration>.pt`` checkpoints and, at the end, ``report.md``; with
@@ -117,6 +119,7 @@ class Runner:
             env.module_action_dim,
             critic_dim,
             self.device,
+            robot_blocks=getattr(env, "robot_blocks", None),  # minibatches by morphology block, if offered
         )
         self.stats = MorphologyStatistics(self.morph_names, env.morph_ids.to(self.device), runner_cfg.episode_window)
         self.iteration = 0

@@ -2,6 +2,9 @@
 
 All morphologies share one buffer (the paper's group-based training): a Minimal env and a
 Tricycle env are rows of the same ``[T, E, M_max, …]`` tensors, told apart by their module mask.
+Given the env's robot blocks (consecutive robots of one morphology and their module count), the
+minibatches are stratified by block and ordered by it, so that a policy can evaluate each block on
+its real modules only (:meth:`RolloutStorage.mini_batches`).
 Observations are stored already normalized, with the statistics they were acted on, so the
 log-probabilities PPO recomputes refer to the same inputs as the stored ones.
 """
@@ -9,7 +12,7 @@ log-probabilities PPO recomputes refer to the same inputs as the stored ones.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 import torch
 
@@ -40,9 +43,18 @@ def generalized_advantages(
     return advantages + values, advantages
 
 
+Blocks = tuple[tuple[int, int], ...]
+"""Consecutive row blocks of a batch, ``(rows, modules)`` each: every row of a block has exactly
+``modules`` real modules, in its first slots (the env keeps padding last)."""
+
+
 @dataclass
 class Batch:
-    """A minibatch of transitions; it also serves as the observation a policy evaluates."""
+    """A minibatch of transitions; it also serves as the observation a policy evaluates.
+
+    ``blocks`` (from a storage that knows the env's robot blocks) says which rows share a module
+    count, for :meth:`ActorCritic.evaluate`; ``None`` when the rows are in random order.
+    """
 
     tokens: torch.Tensor
     general: torch.Tensor
@@ -54,10 +66,15 @@ class Batch:
     value: torch.Tensor
     returns: torch.Tensor
     advantages: torch.Tensor
+    blocks: Blocks | None = None
 
 
 class RolloutStorage:
-    """``num_steps`` transitions of ``num_robots`` robots, filled by :meth:`add`, read by :meth:`mini_batches`."""
+    """``num_steps`` transitions of ``num_robots`` robots, filled by :meth:`add`, read by :meth:`mini_batches`.
+
+    ``robot_blocks`` ((robots, modules), … in row order, as ``MultiMorphEnv.robot_blocks``) makes
+    the minibatches stratified by block; without it they are drawn from all transitions at once.
+    """
 
     def __init__(
         self,
@@ -69,8 +86,11 @@ class RolloutStorage:
         action_dim: int,
         critic_obs_dim: int,
         device: torch.device | str,
+        robot_blocks: Sequence[tuple[int, int]] | None = None,
     ) -> None:
         t, e, m = num_steps, num_robots, max_modules
+        if robot_blocks is not None and sum(robots for robots, _ in robot_blocks) != num_robots:
+            raise ValueError(f"robot_blocks {list(robot_blocks)} do not add up to num_robots = {num_robots}")
 
         def zeros(*shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.zeros(*shape, dtype=dtype, device=device)
@@ -89,6 +109,13 @@ class RolloutStorage:
         self.returns = zeros(t, e)
         self.advantages = zeros(t, e)
         self.step = 0
+        self.robot_blocks = None if robot_blocks is None else tuple((int(r), int(c)) for r, c in robot_blocks)
+        self._block_samples: list[torch.Tensor] = []  # flat [T·E] indices of each block's transitions
+        first = 0
+        for robots, _ in self.robot_blocks or ():
+            robot = torch.arange(first, first + robots, device=device)
+            self._block_samples.append((torch.arange(t, device=device)[:, None] * e + robot).flatten())
+            first += robots
 
     def add(
         self,
@@ -127,11 +154,19 @@ class RolloutStorage:
         self.advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
     def mini_batches(self, num_mini_batches: int, num_epochs: int) -> Iterator[Batch]:
-        """``num_epochs`` passes over the rollout in ``num_mini_batches`` random minibatches each."""
+        """``num_epochs`` passes over the rollout in ``num_mini_batches`` random minibatches each.
+
+        With robot blocks, each minibatch holds the same share of every block's transitions
+        (drawn at random within the block), block after block, and says so in ``Batch.blocks``:
+        the sizes are fixed, so nothing is read back from the device.  Otherwise the minibatches
+        split one random permutation of all transitions.
+        """
         n = self.rewards.numel()
-        size = n // num_mini_batches
-        if size == 0:
+        sources = self._block_samples or [torch.arange(n, device=self.rewards.device)]
+        sizes = [len(samples) // num_mini_batches for samples in sources]
+        if min(sizes) == 0:
             raise ValueError(f"{n} transitions cannot make {num_mini_batches} minibatches; collect more steps or envs")
+        blocks = None if self.robot_blocks is None else tuple(zip(sizes, (c for _, c in self.robot_blocks)))
 
         def flat(x: torch.Tensor | None) -> torch.Tensor | None:
             return None if x is None else x.flatten(0, 1)
@@ -149,7 +184,7 @@ class RolloutStorage:
             "advantages": flat(self.advantages),
         }
         for _ in range(num_epochs):
-            order = torch.randperm(num_mini_batches * size, device=self.rewards.device)
+            orders = [samples[torch.randperm(len(samples), device=samples.device)] for samples in sources]
             for i in range(num_mini_batches):
-                idx = order[i * size : (i + 1) * size]
-                yield Batch(**{k: None if v is None else v[idx] for k, v in fields.items()})
+                idx = torch.cat([order[i * size : (i + 1) * size] for order, size in zip(orders, sizes)])
+                yield Batch(**{k: None if v is None else v[idx] for k, v in fields.items()}, blocks=blocks)

@@ -92,6 +92,7 @@ class MultiMorphEnv:
         self.max_modules = max(g.num_modules for g in self.groups)
         self.morph_names = [g.morphology.name for g in self.groups]
         self.morph_ids = torch.arange(len(self.groups), device=self.device).repeat_interleave(per_group)
+        self.robot_blocks = tuple((per_group, g.num_modules) for g in self.groups)  # (robots, modules), row order
         self._rows = [slice(i * per_group, (i + 1) * per_group) for i in range(len(self.groups))]
         self._num_contact_bodies = max(len(g.morphology.undesired_contact_bodies) for g in self.groups)
         self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)

@@ -70,4 +70,4 @@ def build_actor_critic(
     fixed = (max_modules,) if spec.fixed_module_count else ()
     actor: nn.Module = spec.actor(module_obs_dim, general_obs_dim, action_dim, *fixed, cfg)
     critic: nn.Module = spec.critic(module_obs_dim, general_obs_dim, critic_obs_dim, *fixed, cfg)
-    return ActorCritic(cfg.kind, actor, critic, action_dim, cfg.init_noise_std)
+    return ActorCritic(cfg.kind, actor, critic, action_dim, cfg.init_noise_std, per_block=not spec.fixed_module_count)

@@ -7,9 +7,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from m2oe.core.learn.policies.blocks import ActorOutput, masked_mean
+from m2oe.core.learn.storage import Blocks
 
 
 def load_balancing_loss(gates: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -41,11 +43,24 @@ class PolicyEvaluation:
 
 
 class ActorCritic(nn.Module):
-    """An actor, a critic and a learned log-std: a Gaussian policy over the real modules' actions."""
+    """An actor, a critic and a learned log-std: a Gaussian policy over the real modules' actions.
 
-    def __init__(self, kind: str, actor: nn.Module, critic: nn.Module, action_dim: int, init_noise_std: float) -> None:
+    ``per_block`` says that actor and critic take any number of module slots (the token models),
+    so that :meth:`evaluate` can run them on each block of a batch without its padding.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        actor: nn.Module,
+        critic: nn.Module,
+        action_dim: int,
+        init_noise_std: float,
+        per_block: bool = False,
+    ) -> None:
         super().__init__()
         self.kind = kind
+        self.per_block = per_block
         self.actor = actor
         self.critic = critic
         self.log_std = nn.Parameter(torch.full((action_dim,), math.log(init_noise_std)))
@@ -82,12 +97,41 @@ class ActorCritic(nn.Module):
         value = self.critic(obs.tokens, obs.general, obs.mask, obs.critic)
         return actions, self.log_prob(out.mean, actions, obs.mask), value, out.mean, out
 
-    def evaluate(self, obs: Any, actions: torch.Tensor) -> PolicyEvaluation:
-        out = self.actor(obs.tokens, obs.general, obs.mask)
+    def evaluate(self, obs: Any, actions: torch.Tensor, blocks: Blocks | None = None) -> PolicyEvaluation:
+        """Everything PPO needs of ``obs`` and ``actions``.
+
+        ``blocks`` (``Batch.blocks``): rows come in blocks of one module count, real modules
+        first.  A per-block policy then runs on each block's real module slots only: the same
+        numbers (attention never reads padded keys; padded outputs are zeros), and for the three
+        presets of 1, 2 and 3 modules a third less work than over three slots for every row.
+        """
+        if blocks is None or not self.per_block:
+            out = self.actor(obs.tokens, obs.general, obs.mask)
+            mean, gates = out.mean, out.gates
+            value = self.critic(obs.tokens, obs.general, obs.mask, obs.critic)
+        else:
+            mean, gates, value = self._evaluate_blocks(obs, blocks)
         return PolicyEvaluation(
-            log_prob=self.log_prob(out.mean, actions, obs.mask),
+            log_prob=self.log_prob(mean, actions, obs.mask),
             entropy=self.entropy(obs.mask),
-            value=self.critic(obs.tokens, obs.general, obs.mask, obs.critic),
-            mean=out.mean,
-            gates=out.gates,
+            value=value,
+            mean=mean,
+            gates=gates,
         )
+
+    def _evaluate_blocks(self, obs: Any, blocks: Blocks) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Actor means, gates (zeros on padding) and values, block by block, padded back to ``M_max``."""
+        max_modules = obs.mask.shape[1]
+        means, gates, values = [], [], []
+        first = 0
+        for rows, modules in blocks:
+            r = slice(first, first + rows)
+            first += rows
+            tokens, general, mask = obs.tokens[r, :modules], obs.general[r], obs.mask[r, :modules]
+            out = self.actor(tokens, general, mask)
+            pad = (0, 0, 0, max_modules - modules)
+            means.append(F.pad(out.mean, pad))
+            if out.gates is not None:
+                gates.append(F.pad(out.gates, pad))
+            values.append(self.critic(tokens, general, mask, None if obs.critic is None else obs.critic[r]))
+        return torch.cat(means), torch.cat(gates) if gates else None, torch.cat(values)
