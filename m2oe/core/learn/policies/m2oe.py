@@ -52,9 +52,7 @@ class StackedExperts(nn.Module):
     def forward(self, x: torch.Tensor, gates: torch.Tensor) -> torch.Tensor:
         """``Σ_k gates[..., k] · expert_k(x)`` for ``x`` ``[..., in]`` and ``gates`` ``[..., K]``: ``[..., out]``."""
         lead, flat, flat_gates = x.shape[:-1], x.reshape(-1, x.shape[-1]), gates.reshape(-1, gates.shape[-1])
-        mixture = flat_gates[:, :1] * self.expert(0, flat)
-        for k in range(1, flat_gates.shape[-1]):
-            mixture = mixture + flat_gates[:, k : k + 1] * self.expert(k, flat)
+        mixture = sum(flat_gates[:, k : k + 1] * self.expert(k, flat) for k in range(flat_gates.shape[-1]))
         return mixture.view(*lead, -1)
 
 
