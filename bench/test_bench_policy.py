@@ -36,7 +36,7 @@ def robot_blocks(batch: int) -> tuple[tuple[int, int], ...]:
 
 def observations(batch: int, device: str) -> Observations:
     generator = torch.Generator(device=device).manual_seed(0)
-    modules = torch.tensor(COUNTS, device=device).repeat_interleave(-(-batch // len(COUNTS)))[:batch]
+    modules = torch.cat([torch.full((rows,), c, device=device) for rows, c in robot_blocks(batch)])
     mask = torch.arange(MODULES, device=device) < modules[:, None]
     tokens = torch.randn(batch, MODULES, MODULE_OBS_DIM, generator=generator, device=device) * mask[..., None]
     general = torch.randn(batch, GENERAL_OBS_DIM, generator=generator, device=device)
