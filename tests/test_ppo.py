@@ -25,39 +25,34 @@ def test_gae_matches_a_hand_computed_rollout() -> None:
     torch.testing.assert_close(returns, torch.tensor([[2.62], [2.0], [4.8]]))
 
 
-def filled_storage(policy, steps: int = 4, envs: int = 6) -> RolloutStorage:
-    storage = RolloutStorage(steps, envs, 3, 33, 12, 9, 0, "cpu")
+BLOCKS = ((2, 1), (3, 2), (1, 3))  # robots and module count of each block, in row order
+
+
+def filled_storage(
+    policy, steps: int = 4, envs: int = 6, critic_dim: int = 0, robot_blocks: tuple | None = None
+) -> RolloutStorage:
+    """A random rollout.  Robots cycle through 1, 2 and 3 modules, or, with ``robot_blocks``, come
+    in those blocks of one module count (padding last, as the env keeps them)."""
+    counts = None
+    if robot_blocks is not None:
+        counts = torch.cat([torch.full((robots,), modules) for robots, modules in robot_blocks])
+        envs = len(counts)
+    storage = RolloutStorage(steps, envs, 3, 33, 12, 9, critic_dim, "cpu", robot_blocks=robot_blocks)
     with torch.no_grad():
         for t in range(steps):
-            obs = random_obs(batch=envs, seed=t)
+            obs = random_obs(batch=envs, critic_dim=critic_dim, seed=t)
+            if counts is not None:
+                obs.mask = torch.arange(3) < counts[:, None]
+                obs.tokens = obs.tokens * obs.mask[..., None]
             actions, log_prob, value, mean, _ = policy.act(obs)
             storage.add(obs, actions, log_prob, value, mean, torch.randn(envs), torch.rand(envs) < 0.2)
         storage.compute_returns(torch.zeros(envs), 0.99, 0.95)
     return storage
 
 
-BLOCKS = ((2, 1), (3, 2), (1, 3))  # robots and module count of each block, in row order
-
-
-def blocked_storage(policy, steps: int = 4, critic_dim: int = 0) -> RolloutStorage:
-    """A rollout of robots in blocks of one module count, padding last, as the env keeps them."""
-    counts = torch.cat([torch.full((robots,), modules) for robots, modules in BLOCKS])
-    robots = len(counts)
-    storage = RolloutStorage(steps, robots, 3, 33, 12, 9, critic_dim, "cpu", robot_blocks=BLOCKS)
-    with torch.no_grad():
-        for t in range(steps):
-            obs = random_obs(batch=robots, critic_dim=critic_dim, seed=t)
-            obs.mask = torch.arange(3) < counts[:, None]
-            obs.tokens = obs.tokens * obs.mask[..., None]
-            actions, log_prob, value, mean, _ = policy.act(obs)
-            storage.add(obs, actions, log_prob, value, mean, torch.randn(robots), torch.rand(robots) < 0.2)
-        storage.compute_returns(torch.zeros(robots), 0.99, 0.95)
-    return storage
-
-
 def test_minibatches_of_robot_blocks_take_every_block_in_equal_shares() -> None:
     torch.manual_seed(0)
-    storage = blocked_storage(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=3))
+    storage = filled_storage(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=3), robot_blocks=BLOCKS)
     for epoch in range(2):
         batches = list(storage.mini_batches(2, 1))
         # 4 steps x (2, 3, 1) robots = 8, 12, 4 transitions per block, half of each per minibatch
@@ -80,7 +75,7 @@ def test_evaluating_block_by_block_gives_the_numbers_and_gradients_of_the_padded
     torch.manual_seed(0)
     policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3, critic_obs_dim=4)
     assert policy.per_block == (kind != "jointmlp")  # the JointMLP reads a fixed M_max of slots
-    batch = next(blocked_storage(policy, critic_dim=4).mini_batches(2, 1))
+    batch = next(filled_storage(policy, critic_dim=4, robot_blocks=BLOCKS).mini_batches(2, 1))
     padded = policy.evaluate(batch, batch.actions)
     policy.zero_grad()
     (padded.log_prob.sum() + padded.value.sum()).backward()
