@@ -194,9 +194,12 @@ def test_evaluation_task_fixes_the_command_and_removes_noise():
     trained = TaskConfig()
     trained.observations.add_noise = True
     task = evaluation_task(trained, EvalProtocol(seed=7))
-    assert task.commands.fixed_command == (0.8, 0.0, 0.0)
+    assert task.commands.fixed_command == (0.8, 0.0, 0.0, "heading") and not task.pushes.enabled
     assert not task.observations.add_noise and not task.resets.random_initial_episode_length
     assert task.seed == 7 and trained.observations.add_noise  # the training config is not changed
+    trained.pushes.velocity = 2.0
+    pushed = evaluation_task(trained, EvalProtocol(pushes=True)).pushes
+    assert pushed.enabled and pushed.velocity == 0.5 and pushed.interval_s == (3.0, 7.0)  # PushConfig's defaults
 
 
 @pytest.mark.parametrize("bad", [{"num_worlds": 0}, {"num_steps": -1}, {"terrain": "moon"}, {"command": (0.8, 0.0)}])

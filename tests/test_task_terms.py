@@ -342,7 +342,7 @@ def test_commands_are_resampled_when_their_timer_runs_out() -> None:
 def test_a_fixed_command_fixes_every_env() -> None:
     cfg = CommandsConfig(fixed_command=FixedCommand(0.8))
     assert (
-        cfg.fixed_command == (0.8, 0.0, 0.0)
+        cfg.fixed_command == (0.8, 0.0, 0.0, "heading")
         and CommandsConfig(fixed_command=[0.8, 0, 0]).fixed_command == cfg.fixed_command
     )
     c = VelocityCommand(5, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))

@@ -37,10 +37,10 @@ import torch
 
 from m2oe.core.eval.inference import TrainedPolicy, check_drivable
 from m2oe.core.learn.policies import ActorOutput
-from m2oe.core.task.config import FixedCommand, TaskConfig
+from m2oe.core.task.config import FixedCommand, PushConfig, TaskConfig
 
-PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0)
-"""``(v_x, v_y, heading)``: 0.8 m/s forward, heading along world X."""
+PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0, "heading")
+"""0.8 m/s forward, heading along world X."""
 
 
 EVAL_TERRAIN_BORDER = 25.0
@@ -61,15 +61,21 @@ class EvalProtocol:
     command: FixedCommand = PAPER_COMMAND
     terrain: str = "flat"
     seed: int = 0
+    pushes: bool = False
+    """Push the robots as in training (:class:`~m2oe.core.task.config.PushConfig`'s defaults): a
+    push-recovery test; the paper's protocol has none."""
 
     def __post_init__(self) -> None:
         for name in ("num_worlds", "num_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"evaluation {name} = {value!r} is invalid; expected a positive integer")
-        if len(self.command) != 3 or not all(math.isfinite(float(c)) for c in self.command):
-            raise ValueError(f"evaluation command {self.command!r} is invalid; expected finite (v_x, v_y, heading)")
-        object.__setattr__(self, "command", FixedCommand(*(float(c) for c in self.command)))
+        try:
+            object.__setattr__(self, "command", FixedCommand.of(self.command))
+        except ValueError as exc:
+            raise ValueError(f"evaluation command: {exc}") from exc
+        if not isinstance(self.pushes, bool):
+            raise ValueError(f"evaluation pushes = {self.pushes!r} is invalid; expected True or False")
         if self.terrain not in ("flat", "wave"):
             raise ValueError(f"evaluation terrain {self.terrain!r} is unknown; expected 'flat' or 'wave'")
 
@@ -79,8 +85,8 @@ class EvalProtocol:
 
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
     """The training task with the protocol's changes: a fixed command, no observation noise, no
-    randomization (standing pose facing world X, no pushes), episodes starting at step 0, the
-    protocol's seed."""
+    randomization (standing pose facing world X; no pushes, or the default pushes if the protocol
+    asks for them), episodes starting at step 0, the protocol's seed."""
     base = TaskConfig() if trained is None else trained
     resets = dataclasses.replace(
         base.resets,
@@ -95,7 +101,7 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
         commands=dataclasses.replace(base.commands, fixed_command=protocol.command),
         observations=dataclasses.replace(base.observations, add_noise=False),
         resets=resets,
-        pushes=dataclasses.replace(base.pushes, enabled=False),
+        pushes=PushConfig() if protocol.pushes else dataclasses.replace(base.pushes, enabled=False),
         randomization=None,
         seed=protocol.seed,
     )
@@ -214,6 +220,12 @@ def to_module_order(x: torch.Tensor, module_order: torch.Tensor) -> torch.Tensor
 
 
 # --- metrics --------------------------------------------------------------------------------------
+def measured(step: Step) -> torch.Tensor:
+    """``[E]``: the envs whose state at ``step`` was finite, so that it carries a measurement."""
+    finished = step.extras["finished"]
+    return ~(finished["mask"] & (finished["termination/nonfinite"] > 0.5))
+
+
 @dataclass
 class MorphologyResult:
     """Table III's entries for one morphology, with the counts behind the fall rate."""
@@ -265,10 +277,8 @@ class TrackingStatistics:
     def add_step(self, step: Step) -> None:
         """The errors and outcomes an env step reports (see :meth:`MultiMorphEnv.step`)."""
         errors, finished = step.extras["tracking_error"], step.extras["finished"]
-        ended = finished["mask"]
-        failed = ended & (finished["termination/time_out"] < 0.5)
-        nonfinite = ended & (finished["termination/nonfinite"] > 0.5)
-        self.add(errors["lin_vel"], errors["ang_vel"], ~nonfinite, step.dones, failed, errors.get("lin_vel_xy"))
+        failed = finished["mask"] & (finished["termination/time_out"] < 0.5)
+        self.add(errors["lin_vel"], errors["ang_vel"], measured(step), step.dones, failed, errors.get("lin_vel_xy"))
 
     def results(self) -> list[MorphologyResult]:
         running = (self.running_length > 0).to(torch.float64)
@@ -380,10 +390,12 @@ def evaluate(
     gates: bool = False,
     max_query_points: int = 3000,
     progress: bool = False,
+    observers: tuple[Any, ...] = (),
 ) -> EvalResult:
     """Run the protocol on ``env`` (built for it, e.g. by :func:`build_evaluation_env`).
 
-    ``gates`` also gathers M2oE's gate record, sampling about ``max_query_points`` query features.
+    ``gates`` also gathers M2oE's gate record, sampling about ``max_query_points`` query features;
+    each of ``observers`` is handed every :class:`Step` too (its ``add_step``).
     """
     if gates and not trained.spec.has_gates:
         raise ValueError(
@@ -402,6 +414,8 @@ def evaluate(
         tracking.add_step(step)
         if gate_stats is not None:
             gate_stats.add_step(step)
+        for observer in observers:
+            observer.add_step(step)
     return EvalResult(
         policy_kind=trained.kind,
         checkpoint=str(trained.path),

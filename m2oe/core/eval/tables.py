@@ -46,7 +46,7 @@ def table_markdown(results: list[EvalResult]) -> str:
         "# Evaluation",
         "",
         f"{p.num_worlds} envs per morphology, {p.num_steps} control steps, command "
-        f"(v_x, v_y) = ({p.command[0]:g}, {p.command[1]:g}) m/s, heading {p.command[2]:g} rad, {p.terrain} terrain.",
+        f"{p.command.describe()}, {p.terrain} terrain{', pushes on' if p.pushes else ''}.",
         "",
         "Average step error, Table III's metric as the paper's code computes it: Lin. = mean |v_x* − v_x| (m/s, "
         "root frame), Ang. = mean |ω_z* − ω_z| (rad/s); the planar error's norm mean ‖v_xy* − v_xy‖ is in the CSV "

@@ -3,7 +3,8 @@
 Each env holds ``(v_x, v_y, ω_z)``.  It is drawn at reset and again whenever the env's resampling
 timer runs out.  Heading envs draw a heading target instead of ``ω_z`` and turn towards it with a
 proportional yaw command; standing envs are commanded zero.  An evaluation fixes the command
-(``CommandsConfig.fixed_command``), e.g. the paper's (0.8, 0) m/s with the heading along world X.
+(``CommandsConfig.fixed_command``), e.g. the paper's (0.8, 0) m/s with the heading along world X,
+or a turn in place at a fixed yaw rate.
 """
 
 from __future__ import annotations
@@ -39,9 +40,11 @@ class VelocityCommand:
         cfg = self.cfg
         self.time_left = torch.where(mask, self._uniform(cfg.resampling_time_s), self.time_left)
         if cfg.fixed_command is not None:
-            vx, vy, heading = cfg.fixed_command
-            new = (torch.full_like(self.time_left, vx), torch.full_like(self.time_left, vy), self.command[:, 2])
-            heading_target, is_heading, is_standing = torch.full_like(self.time_left, heading), True, False
+            fixed = cfg.fixed_command
+            is_heading, is_standing = fixed.mode == "heading", False
+            v_x, v_y, yaw = (torch.full_like(self.time_left, value) for value in fixed[:3])
+            new = (v_x, v_y, self.command[:, 2] if is_heading else yaw)  # heading mode: update() sets ω_z
+            heading_target = yaw if is_heading else torch.zeros_like(yaw)
         else:
             new = (self._uniform(cfg.lin_vel_x), self._uniform(cfg.lin_vel_y), self._uniform(cfg.ang_vel_z))
             heading_target = self._uniform(cfg.heading)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from m2oe.backends.base import ARM, PhysicsRandomization
-from m2oe.core.validation import check, from_fields, non_negative, positive, unit_interval, valid_seed
+from m2oe.core.validation import check, finite, from_fields, non_negative, positive, unit_interval, valid_seed
 from m2oe.morph import JOINTS_PER_MODULE
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
@@ -27,14 +27,38 @@ ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
 ROLLING_MODES: tuple[str, ...] = ("speed", "table")
 
 
+COMMAND_MODES: tuple[str, ...] = ("heading", "yaw_rate")
+
+
 class FixedCommand(NamedTuple):
-    """A command held by every env: ``(v_x, v_y)`` m/s in the root frame while turning towards
-    world yaw ``heading`` (rad).  Not the command tensor's ``(v_x, v_y, ω_z)``: the yaw rate follows
-    from the heading every step.  A tuple, so it reads and writes as a JSON list."""
+    """A command held by every env: ``(v_x, v_y)`` m/s in the root frame, and in ``mode``
+    ``"heading"`` a world yaw ``yaw`` (rad) to turn towards (the yaw-rate command follows from the
+    heading every step, as in training's heading envs), in ``mode`` ``"yaw_rate"`` the yaw rate
+    ω_z = ``yaw`` (rad/s) itself.  A tuple, so it reads and writes as a JSON list; a saved 3-list
+    ``(v_x, v_y, heading)`` is heading mode."""
 
     v_x: float
     v_y: float = 0.0
-    heading: float = 0.0
+    yaw: float = 0.0
+    mode: str = "heading"
+
+    @classmethod
+    def of(cls, value: Any) -> FixedCommand:
+        """``value`` (a FixedCommand, or a 3- or 4-sequence as read back from JSON) as a checked
+        FixedCommand; a ValueError naming the value otherwise."""
+        items = tuple(value) if isinstance(value, (list, tuple)) else (value,)
+        numbers, mode = (items[:3], items[3]) if len(items) == 4 else (items, "heading")
+        if len(numbers) != 3 or not all(finite(v) for v in numbers) or mode not in COMMAND_MODES:
+            raise ValueError(
+                f"{value!r} is not a fixed command; expected finite (v_x, v_y, yaw) and optionally a mode in "
+                f"{COMMAND_MODES} (yaw: the heading in rad, or the yaw rate in rad/s)"
+            )
+        return cls(*(float(v) for v in numbers), mode)
+
+    def describe(self) -> str:
+        """``v_x 0.8, v_y 0 m/s, heading 0 rad`` or ``…, ω_z 0.3 rad/s``."""
+        turn = f"heading {self.yaw:g} rad" if self.mode == "heading" else f"ω_z {self.yaw:g} rad/s"
+        return f"v_x {self.v_x:g}, v_y {self.v_y:g} m/s, {turn}"
 
 
 def _range(owner: str, name: str, value: Any, positive: bool = False) -> tuple[float, float]:
@@ -93,8 +117,8 @@ class CommandsConfig:
     ``lin_vel_y`` defaults to zero: every module's wheels roll along the root's x axis, so a
     wheeled Moonbot can only move sideways by first turning; widen it to train lateral commands.
 
-    ``fixed_command`` (a :class:`FixedCommand`; any ``(v_x, v_y, heading)`` triple is converted)
-    replaces sampling for evaluation.
+    ``fixed_command`` (a :class:`FixedCommand`, heading or yaw-rate mode; a ``(v_x, v_y, heading)``
+    triple is heading mode) replaces sampling for evaluation.
     """
 
     lin_vel_x: tuple[float, float] = (-1.2, 1.2)
@@ -116,14 +140,10 @@ class CommandsConfig:
         unit_interval(o, "rel_standing_envs", self.rel_standing_envs)
         non_negative(o, "heading_stiffness", self.heading_stiffness)
         if self.fixed_command is not None:
-            value = tuple(self.fixed_command) if isinstance(self.fixed_command, list) else self.fixed_command
-            ok = (
-                isinstance(value, tuple)
-                and len(value) == 3
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-            )
-            check(o, "fixed_command", self.fixed_command, ok, "None or a (v_x, v_y, heading) triple of finite numbers")
-            self.fixed_command = FixedCommand(*(float(v) for v in value))
+            try:
+                self.fixed_command = FixedCommand.of(self.fixed_command)
+            except ValueError as exc:
+                raise ValueError(f"{o}.fixed_command: {exc}") from exc
 
 
 @dataclass
