@@ -7,6 +7,11 @@ morphologies (an unseen module count, zero-shot).  On a GPU the protocol is the 
 20 s episode each: 3 minutes on a shared 2-core CPU); ``--envs``/``--steps`` choose.  The table is printed and
 written to ``--out`` as Markdown and CSV, named by terrain, morphologies, checkpoints and sizes so
 that evaluations never overwrite each other.
+
+``--commands`` runs the same protocol under each of a list of commands (``0.4 0.8 1.2``: forward
+at those speeds; ``0,0,w0.5``: turning in place at 0.5 rad/s; ``0.8,push``: with pushes) and
+``--sweep`` under the default list; one table then holds Lin., Ang., the falls and the measured
+mean v_x and ω_z (whole test and last 5 s) per command and morphology.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import torch
 
 from m2oe.cli.checks import check_output_dir, gravity_argument
 from m2oe.core.eval.evaluation import EvalProtocol
+from m2oe.core.eval.sweep import COMMAND_SYNTAX, DEFAULT_SWEEP, SweepCommand, parse_command
 
 DEFAULTS = EvalProtocol()
 CPU_DEFAULTS = EvalProtocol(num_worlds=16, num_steps=1000)
@@ -122,13 +128,38 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     add_protocol_arguments(p)
     add_size_arguments(p, "the test")
+    sweep = p.add_mutually_exclusive_group()
+    sweep.add_argument(
+        "--commands",
+        nargs="+",
+        action="extend",
+        type=command_argument,
+        metavar="CMD",
+        help=f"run the protocol under each command instead of (0.8, 0): {COMMAND_SYNTAX}; h: heading "
+        "target (rad, default h0 along world X), w: yaw rate (rad/s), push: pushes on; a command of "
+        "several fields that starts with a minus goes as --commands=-0.6,0,w0.3",
+    )
+    sweep.add_argument(
+        "--sweep",
+        action="store_true",
+        help="run the default command sweep: " + " ".join(e.spec() for e in DEFAULT_SWEEP),
+    )
     p.add_argument("--out", type=Path, help="directory for the tables (default: the first checkpoint's directory)")
     p.set_defaults(func=run)
+
+
+def command_argument(text: str) -> SweepCommand:
+    """``--commands`` items, refused by argparse in one line with the expected form."""
+    try:
+        return parse_command(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import evaluate, evaluation_env, evaluation_gravity, evaluation_scene
     from m2oe.core.eval.inference import load_trained_policy
+    from m2oe.core.eval.sweep import run_sweep, sweep_markdown, write_sweep_tables
     from m2oe.core.eval.tables import table_markdown, write_tables
 
     device = prepare(args)
@@ -138,11 +169,22 @@ def run(args: argparse.Namespace) -> int:
     trained = [load_trained_policy(c, device) for c in args.checkpoints]
     building_status(args.morphs, protocol, device)
     scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device, args.gravity)
+    gravity = evaluation_gravity(trained, args.gravity)
+    entries = list(DEFAULT_SWEEP) if args.sweep else args.commands
     try:
-        results = [evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=True) for t in trained]
+        if entries:
+            status(f"command sweep: {len(entries)} command(s) × {len(trained)} checkpoint(s)")
+            sweep = run_sweep(scene, trained, protocol, entries, progress=True)
+        else:
+            results = [evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=True) for t in trained]
     finally:
         scene.close()
-    print(table_markdown(results))
-    for path in write_tables(results, out_dir, evaluation_gravity(trained, args.gravity), args.backend):
+    if entries:
+        print(sweep_markdown(sweep))
+        paths = write_sweep_tables(sweep, out_dir, gravity, args.backend)
+    else:
+        print(table_markdown(results))
+        paths = write_tables(results, out_dir, gravity, args.backend)
+    for path in paths:
         print(f"wrote {path}")
     return 0
