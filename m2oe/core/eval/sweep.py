@@ -162,6 +162,10 @@ def run_sweep(
 
 
 # --- the table ------------------------------------------------------------------------------------
+METRICS = ("lin_vel_mae", "ang_vel_mae", "fall_rate", "lin_vel_xy_mae", "falls", "episodes", "env_steps")
+"""Table III's entries of each morphology (:class:`~m2oe.core.eval.evaluation.MorphologyResult`)."""
+SPEEDS = ("lin_vel_x", "ang_vel_z", "steady_lin_vel_x", "steady_ang_vel_z")
+"""The measured means (:class:`MeasuredVelocity`): over the test, then over its last 5 s."""
 CSV_COLUMNS = (
     "model",
     "checkpoint",
@@ -173,22 +177,10 @@ CSV_COLUMNS = (
     "pushes",
     "terrain",
     "morphology",
-    "lin_vel_mae",
-    "ang_vel_mae",
-    "fall_rate",
-    "lin_vel_xy_mae",
-    "falls",
-    "episodes",
-    "env_steps",
-    "lin_vel_x",
-    "ang_vel_z",
-    "steady_lin_vel_x",
-    "steady_ang_vel_z",
+    *METRICS,
+    *SPEEDS,
 )
-"""``command_yaw`` is the heading (rad) in ``heading`` mode, ω_z (rad/s) in ``yaw_rate`` mode;
-``lin_vel_x``/``ang_vel_z`` the measured means over the test, ``steady_*`` over its last 5 s."""
-
-
+"""``command_yaw`` is the heading (rad) in ``heading`` mode, ω_z (rad/s) in ``yaw_rate`` mode."""
 MARKDOWN_SPEEDS = ("lin_vel_x", "steady_lin_vel_x", "ang_vel_z", "steady_ang_vel_z")
 """The measured speeds in the Markdown table's order: v_x, then ω_z, each over the test and its end."""
 
@@ -211,8 +203,8 @@ def _rows(results: list[CommandResult]) -> list[dict[str, Any]]:
             "terrain": r.result.protocol.terrain,
         }
         for m, v in zip(r.result.morphologies, r.velocities):
-            metrics = {k: getattr(m, k) for k in CSV_COLUMNS[10:17]}
-            speeds = {k: getattr(v, k) for k in CSV_COLUMNS[17:]}
+            metrics = {k: getattr(m, k) for k in METRICS}
+            speeds = {k: getattr(v, k) for k in SPEEDS}
             rows.append({**common, "morphology": m.name, **metrics, **speeds})
     return rows
 
@@ -235,11 +227,12 @@ def sweep_markdown(results: list[CommandResult]) -> str:
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
-    for row in _rows(results):
+    rows = _rows(results)
+    for row in rows:
         values = [row[k] for k in ("lin_vel_mae", "ang_vel_mae", *MARKDOWN_SPEEDS)]
         cells = [row["model"], f"`{row['command']}`", row["morphology"], *(f"{v:.3f}" for v in values)]
         lines.append("| " + " | ".join([*cells, f"{row['falls']}/{row['episodes']}"]) + " |")
-    checkpoints = dict.fromkeys(f"- {row['model']}: `{row['checkpoint']}`" for row in _rows(results))
+    checkpoints = dict.fromkeys(f"- {row['model']}: `{row['checkpoint']}`" for row in rows)
     return "\n".join([*lines, "", "Checkpoints:", "", *checkpoints]) + "\n"
 
 
