@@ -21,6 +21,7 @@ from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report
+from m2oe.core.learn.ppo import noise_cap
 from m2oe.core.learn.runner import NONFINITE_STOP, Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.morph import morphology_from_string
@@ -149,6 +150,20 @@ def make_runner(
     ppo = PPOConfig(num_learning_epochs=2, num_mini_batches=2) if quick else PPOConfig()
     cfg = RunnerConfig(num_steps_per_env=8 if quick else 16, save_interval=2)
     return Runner(env or ReachTargetsEnv(), small_policy(kind), ppo, cfg, run_dir)
+
+
+def test_the_action_std_falls_to_its_final_cap_over_the_last_part_of_the_run() -> None:
+    cfg = PPOConfig(noise_std_final=0.05, noise_anneal_start=0.5)
+    assert noise_cap(cfg, 0.3, 0.5) is None
+    assert noise_cap(cfg, 0.3, 0.75) == pytest.approx(0.175)
+    assert noise_cap(cfg, 0.3, 1.0) == pytest.approx(0.05)
+    assert noise_cap(PPOConfig(noise_std_final=None), 0.3, 1.0) is None
+    ppo = PPOConfig(num_learning_epochs=2, num_mini_batches=2, noise_std_final=0.05, noise_anneal_start=0.5)
+    runner = Runner(ReachTargetsEnv(), small_policy("m2oe"), ppo, RunnerConfig(num_steps_per_env=8, max_iterations=4))
+    stds = [row["policy/action_std"] for row in runner.learn()]
+    # iterations 1-2 roll out under the initial std 1.0; iteration 4 under at most 1 + (0.05 - 1) / 2
+    assert stds[0] > 0.95 and stds[1] > 0.95
+    assert stds[3] < 0.55 and float(runner.policy.std.detach().max()) < 0.55
 
 
 def evaluation_returns(runner: Runner) -> torch.Tensor:

@@ -206,7 +206,8 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
     if on_cpu and not saved:
         policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
-    ppo_cfg = from_dict(PPOConfig, saved["ppo"]) if saved else PPOConfig()
+    # a run saved before the noise cap existed trained without one, and resumes so
+    ppo_cfg = from_dict(PPOConfig, {"noise_std_final": None, **saved["ppo"]}) if saved else PPOConfig()
     if on_cpu and not saved:
         ppo_cfg = replace(ppo_cfg, num_learning_epochs=CPU_LEARNING_EPOCHS)
     runner_fields = dict(saved["runner"]) if saved else {}

@@ -139,6 +139,13 @@ class PPOConfig:
 
     ``load_balance_coef`` is λ_lb of Eq. 9; the paper gives no value, its code uses 0.1 (and an
     entropy coefficient of 0.001).  It only acts on policies that have gates (M2oE).
+
+    ``noise_std_final``: over the last ``1 − noise_anneal_start`` of the run's iterations the
+    action std is capped by a line falling from the policy's initial std to this value (None: the
+    std is learned freely, as in rsl_rl).  Evaluation takes the mean action, so a policy must be
+    trained, in the end, under little noise: exploration noise on the wheels' velocity targets
+    makes the wheels slip and drags the robot, and a policy trained only under it learns to ask
+    for more speed than it wants, which the noise-free test then gets (``docs/fidelity.md``).
     """
 
     num_learning_epochs: int = 5
@@ -156,6 +163,8 @@ class PPOConfig:
     desired_kl: float = 0.01
     min_learning_rate: float = 1e-5
     max_learning_rate: float = 1e-2
+    noise_std_final: float | None = 0.05
+    noise_anneal_start: float = 0.6
 
     def __post_init__(self) -> None:
         o = "PPOConfig"
@@ -186,6 +195,11 @@ class PPOConfig:
             finite(self.max_learning_rate) and self.max_learning_rate >= self.min_learning_rate,
             f"a finite number >= min_learning_rate = {self.min_learning_rate}",
         )
+        if self.noise_std_final is not None:
+            positive(o, "noise_std_final", self.noise_std_final)
+        start = self.noise_anneal_start
+        ok = isinstance(start, (int, float)) and not isinstance(start, bool) and 0.0 <= start < 1.0
+        check(o, "noise_anneal_start", start, ok, "a number in [0, 1): the share of the run before the std falls")
 
 
 @dataclass

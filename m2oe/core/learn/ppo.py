@@ -30,6 +30,8 @@ device and read once at the end.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from m2oe.core.learn.config import PPOConfig
@@ -44,6 +46,15 @@ def gaussian_kl(
     """KL(old ‖ new) of diagonal Gaussians, summed over real modules' action dims, ``[B]``."""
     per_dim = torch.log(std / old_std) + (old_std**2 + (old_mean - mean) ** 2) / (2 * std**2) - 0.5
     return (per_dim.sum(-1) * mask.to(mean.dtype)).sum(-1)
+
+
+def noise_cap(cfg: PPOConfig, init_std: float, progress: float) -> float | None:
+    """The cap on the action std at ``progress`` (iterations done / the run's iterations): none
+    before ``cfg.noise_anneal_start``, then a line from ``init_std`` to ``cfg.noise_std_final``."""
+    if cfg.noise_std_final is None or progress <= cfg.noise_anneal_start:
+        return None
+    share = min(1.0, (progress - cfg.noise_anneal_start) / (1.0 - cfg.noise_anneal_start))
+    return init_std + (cfg.noise_std_final - init_std) * share
 
 
 class PPO:
@@ -94,6 +105,11 @@ class PPO:
         up = (self.lr * 1.5).clamp_max(c.max_learning_rate)
         lr = torch.where(kl > 2.0 * c.desired_kl, down, torch.where((kl > 0) & (kl < 0.5 * c.desired_kl), up, self.lr))
         self.lr.copy_(lr)
+
+    @torch.no_grad()
+    def cap_noise(self, cap: float) -> None:
+        """Lower every action std above ``cap`` to it (the optimizer's state is kept)."""
+        self.policy.log_std.clamp_(max=math.log(cap))
 
     def update(self, storage: RolloutStorage) -> dict[str, float]:
         """Epochs of minibatch updates on a filled rollout; returns the mean of every loss term over

@@ -46,7 +46,7 @@ from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import CsvLog, training_report
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import build_actor_critic, gate_entropy, policy_spec
-from m2oe.core.learn.ppo import PPO
+from m2oe.core.learn.ppo import PPO, noise_cap
 from m2oe.core.learn.statistics import ROLLOUT_COUNTS, ROLLOUT_MEANS, MorphologyStatistics, merged_episode_means
 from m2oe.core.learn.stop import StopSignals
 from m2oe.core.learn.storage import RolloutStorage
@@ -167,6 +167,9 @@ class Runner:
 
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: collect, update; returns this iteration's metrics (all ranks agree)."""
+        cap = noise_cap(self.ppo_cfg, self.policy_cfg.init_noise_std, self.iteration / self.cfg.max_iterations)
+        if cap is not None:
+            self.ppo.cap_noise(cap)
         t0 = time.perf_counter()
         metrics = self.collect()
         t1 = time.perf_counter()
