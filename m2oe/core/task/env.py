@@ -199,7 +199,8 @@ class MultiMorphEnv:
         ``lin_vel`` (``|v_x − v_x*|``, Table III's Lin. as the original computes it), ``lin_vel_xy``
         (``‖v_xy − v_xy*‖``) and ``ang_vel`` (``|ω_z − ω_z*|``) errors ``[E]``; ``velocity``, this
         step's measured ``lin_vel_x`` (v_x, m/s) and ``ang_vel_z`` (ω_z, rad/s) ``[E]`` in the root
-        frame, before resets; ``nonfinite_actions``,
+        frame, before resets; ``reward_terms``, this step's weighted reward terms ``[E]`` each
+        (they sum to the reward); ``nonfinite_actions``,
         ``[E]`` counts of non-finite action entries replaced by zero; ``limited_targets``, ``[E]``
         counts of drive targets the drive limits changed.  Everything stays on the device: a step
         reads nothing back to the host.
@@ -236,6 +237,7 @@ class MultiMorphEnv:
             "nonfinite_resets": terminations.nonfinite.sum(),
             "tracking_error": errors,
             "velocity": {"lin_vel_x": state.robot.root_lin_vel_b[:, 0], "ang_vel_z": state.robot.root_ang_vel_b[:, 2]},
+            "reward_terms": terms,
             "nonfinite_actions": nonfinite_actions,
             "limited_targets": limited_targets,
         }
