@@ -134,8 +134,8 @@ def test_report_cli_writes_learning_curves(tmp_path, capsys):
 
 
 def test_the_video_skeleton_joins_every_body_of_every_preset_into_one_figure() -> None:
-    from m2oe.core.eval.video import check_video_path, skeleton
     from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+    from m2oe.viz.video import check_video_path, skeleton
 
     for morphology in (MINIMAL, DRAGON, TRICYCLE):
         pairs = skeleton(morphology)

@@ -152,7 +152,7 @@ def test_usd_recording_of_a_rollout_has_samples_for_every_body(flat_scene, runs,
 
     from m2oe.cli.play import play
     from m2oe.core.eval.recording import UsdRecording
-    from m2oe.core.eval.video import VideoRecording
+    from m2oe.viz.video import VideoRecording
 
     trained = load_trained_policy(runs["m2oe"])
     env = eval_env(flat_scene, trained, EvalProtocol(num_worlds=2, num_steps=5))

@@ -17,6 +17,7 @@ from test_policies import single_thread  # noqa: F401 (autouse fixture)
 
 import m2oe.cli.train as train_cli
 from m2oe.cli import main
+from m2oe.core.learn.callbacks import RunnerCallback
 from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
@@ -236,6 +237,47 @@ def test_resume_repeats_the_uninterrupted_run_bitwise(tmp_path: Path) -> None:
     assert list((tmp_path / "a").glob("events.out.tfevents.*"))
     report = (tmp_path / "a" / "report.md").read_text()
     assert "| three | reward per step |" in report and "| three | fall share |" in report
+
+
+class Tally(RunnerCallback):
+    """Counts the hooks it is called through, and what the runner showed it."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+        self.iterations: list[int] = []
+
+    def on_learn_start(self, runner) -> None:
+        self.calls.append("start")
+        assert runner.writer is not None  # the logs are open
+
+    def on_step(self, runner) -> None:
+        self.calls.append("step")
+
+    def on_iteration_end(self, runner, metrics) -> None:
+        self.calls.append("iteration")
+        self.iterations.append(runner.iteration)
+        assert metrics["iteration"] == runner.iteration
+
+    def on_learn_end(self, runner) -> None:
+        self.calls.append("end")
+
+
+def test_callbacks_see_every_step_and_iteration_and_leave_training_unchanged(tmp_path: Path) -> None:
+    plain = make_runner(tmp_path / "plain")  # each runner seeds the global RNGs as it is made
+    plain.learn(2)
+    hooked, tally = make_runner(tmp_path / "hooked"), Tally()
+    hooked.callbacks.append(tally)
+    hooked.learn(2)
+    steps = ["step"] * hooked.cfg.num_steps_per_env
+    assert tally.calls == ["start", *steps, "iteration", *steps, "iteration", "end"]
+    assert tally.iterations == [1, 2]
+    for (name, a), b in zip(plain.policy.state_dict().items(), hooked.policy.state_dict().values()):
+        assert torch.equal(a, b), name
+
+    library = make_runner(None)  # no run directory, no logs: the hooks are not called
+    library.callbacks.append(Tally())
+    library.learn(1)
+    assert library.callbacks[0].calls == []
 
 
 def test_finished_episodes_join_the_windows_in_order_and_only_where_masked() -> None:

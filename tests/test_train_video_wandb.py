@@ -10,8 +10,8 @@ import sys
 import pytest
 from PIL import Image
 
-import m2oe.gl
 from m2oe.cli import main
+from m2oe.viz.gl import choose_gl
 
 TINY = ["--backend", "mujoco", "--envs", "1", "--device", "cpu", "--set", "runner.num_steps_per_env=4"]
 
@@ -21,7 +21,7 @@ def gif_frames(path) -> int:
         return gif.n_frames
 
 
-@pytest.mark.skipif(m2oe.gl.UNAVAILABLE is not None, reason=f"no OpenGL: {m2oe.gl.UNAVAILABLE}")
+@pytest.mark.skipif(choose_gl() is not None, reason=f"no OpenGL: {choose_gl()}")
 def test_clips_reach_tensorboard_and_wandb_and_a_resumed_run_continues_its_wandb_run(tmp_path, monkeypatch):
     pytest.importorskip("wandb", reason="wandb is the optional extra m2oe[wandb]")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

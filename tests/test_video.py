@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import m2oe.gl
-from m2oe.core.eval.video import StickFigures, VideoRecording, check_video_path, write_video
+import m2oe.viz.render
 from m2oe.morph import MINIMAL, TRICYCLE
 from m2oe.morph.kinematics import matrix_to_quat
 from m2oe.morph.shapes import world_matrix
+from m2oe.viz.gl import choose_gl
+from m2oe.viz.video import StickFigures, VideoRecording, check_video_path, write_video
 
-needs_opengl = pytest.mark.skipif(m2oe.gl.UNAVAILABLE is not None, reason=f"no OpenGL: {m2oe.gl.UNAVAILABLE}")
+needs_opengl = pytest.mark.skipif(choose_gl() is not None, reason=f"no OpenGL: {choose_gl()}")
 
 
 def standing_poses(morphology) -> np.ndarray:
@@ -83,7 +84,7 @@ def test_a_rendered_video_holds_the_frames_it_reports_with_every_robot_in_its_pa
 
 @needs_opengl
 def test_rendered_frames_follow_the_poses_they_are_given():
-    from m2oe.core.eval.render import FrameRenderer
+    from m2oe.viz.render import FrameRenderer
 
     standing = {MINIMAL.name: standing_poses(MINIMAL)}
     raised = {MINIMAL.name: standing[MINIMAL.name].copy()}
@@ -98,7 +99,7 @@ def test_rendered_frames_follow_the_poses_they_are_given():
 
 
 def test_without_opengl_it_says_why_in_one_line_and_draws_stick_figures(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(m2oe.gl, "UNAVAILABLE", "no headless OpenGL: (test)")
+    monkeypatch.setattr(m2oe.viz.render, "choose_gl", lambda: "no headless OpenGL: (test)")
     video = VideoRecording([MINIMAL, TRICYCLE], control_rate=50.0, stride=1)
     assert isinstance(video.painter, StickFigures)
     assert capsys.readouterr().err.strip().splitlines() == [
@@ -126,12 +127,39 @@ def test_a_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
         check_video_path("clip.avi")
 
 
+HEADLESS = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="headless OpenGL selection is Linux's")
-def test_importing_the_mujoco_plugin_first_still_chooses_a_headless_opengl_before_mujoco_loads():
-    """MuJoCo fixes its OpenGL backend on import: the plugin imports m2oe (which sets MUJOCO_GL) first."""
-    code = "import m2oe_mujoco, os, sys, m2oe.gl; print(os.environ.get('MUJOCO_GL'), m2oe.gl.UNAVAILABLE)"
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+def test_the_first_renderer_chooses_a_headless_opengl_after_a_backend_imported_mujoco():
+    """MuJoCo fixes its OpenGL backend on import; the plugin imports it long before a video is made."""
+    code = (
+        "import os, m2oe_mujoco, mujoco\n"
+        "assert 'MUJOCO_GL' not in os.environ\n"
+        "from m2oe.morph import MINIMAL\n"
+        "from m2oe.viz.render import open_renderer\n"
+        "renderer, why = open_renderer([MINIMAL])\n"
+        "print(os.environ.get('MUJOCO_GL'), why if renderer is None else 'rendered')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=HEADLESS, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     backend, why = out.stdout.split(maxsplit=1)
-    assert backend in ("egl", "osmesa") or why.startswith("no headless OpenGL"), out.stdout
+    assert (backend in ("egl", "osmesa") and why.strip() == "rendered") or why.startswith("no headless OpenGL"), (
+        out.stdout
+    )
+
+
+def test_a_users_mujoco_gl_is_kept_and_a_failing_one_is_named_in_one_line():
+    code = (
+        "import os\n"
+        "from m2oe.morph import MINIMAL\n"
+        "from m2oe.viz.render import open_renderer\n"
+        "renderer, why = open_renderer([MINIMAL])\n"
+        "assert renderer is None and os.environ['MUJOCO_GL'] == 'disable', (renderer, os.environ['MUJOCO_GL'])\n"
+        "print(why)\n"
+    )
+    env = {**HEADLESS, "MUJOCO_GL": "disable"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    (line,) = out.stdout.strip().splitlines()
+    assert line.startswith("MuJoCo could not open an OpenGL context (MUJOCO_GL='disable')"), line

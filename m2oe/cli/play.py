@@ -4,7 +4,7 @@
   command and writes the bodies' poses as a time-sampled USD stage (open it with usdview);
 * ``--video out.mp4`` (or ``.gif``) renders the same rollout as shaded 3D frames, a panel per
   morphology, with MuJoCo's renderer on a CPU (EGL, no GPU or display needed); without OpenGL it
-  says why and draws stick figures instead (:mod:`m2oe.core.eval.video`);
+  says why and draws stick figures instead (:mod:`m2oe.viz.video`);
 * ``--export-jit policy.pt`` and ``--export-onnx policy.onnx`` write the actor, normalizer
   included, for deployment: a TorchScript module that ``torch.jit.load`` runs without m2oe, and an
   ONNX model; both carry the action scales, default joint positions, observation layout and
@@ -64,7 +64,7 @@ def play(env: Any, trained: Any, num_steps: int, recordings: list[Any], progress
     from tqdm import tqdm
 
     from m2oe.core.eval.evaluation import TrackingStatistics, rollout
-    from m2oe.core.eval.video import first_env_poses
+    from m2oe.viz.video import first_env_poses
 
     tracking = TrackingStatistics(env.morph_ids, env.morph_names)
     for step in tqdm(rollout(env, trained, num_steps), total=num_steps, desc="play", unit="step", disable=not progress):
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.recording import UsdRecording, check_recording_path
-    from m2oe.core.eval.video import VideoRecording, check_video_path
+    from m2oe.viz.video import VideoRecording, check_video_path
 
     if args.record is not None:
         check_recording_path(args.record)  # before a rollout is spent on it

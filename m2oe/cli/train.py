@@ -384,7 +384,21 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
     train_record = {**opts, "device": device, "task": asdict(task_cfg)}
     try:
-        runner = Runner(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, dist, extra_config={"train": train_record})
+        callbacks = []
+        if runner_cfg.video_interval > 0:
+            from m2oe.viz.clips import TrainingClips
+
+            callbacks.append(TrainingClips(runner_cfg.video_interval, runner_cfg.video_steps))
+        runner = Runner(
+            env,
+            policy_cfg,
+            ppo_cfg,
+            runner_cfg,
+            run_dir,
+            dist,
+            extra_config={"train": train_record},
+            callbacks=callbacks,
+        )
         if checkpoint is not None:
             runner.load(checkpoint)
             if dist.is_main:

@@ -214,7 +214,8 @@ class RunnerConfig:
     ``logger`` is where metrics go besides ``progress.csv`` and TensorBoard: nowhere else
     (``"tensorboard"``) or also Weights & Biases (``"wandb"``, project ``wandb_project``).  Every
     ``video_interval`` iterations (0: never) a clip of env 0's next ``video_steps`` control steps
-    is rendered into ``videos/`` and logged (:mod:`m2oe.core.eval.clips`).
+    is rendered into ``videos/`` and logged: ``m2oe train`` then gives the runner the callback
+    :class:`m2oe.viz.clips.TrainingClips`.
     """
 
     num_steps_per_env: int = 24

@@ -8,9 +8,9 @@ consecutive blocks of one morphology) gets minibatches stratified by block, whic
 policies evaluate without padding.
 
 A run directory holds ``config.json``, ``progress.csv`` (one row per iteration), TensorBoard
-events, ``model_<iteration>.pt`` checkpoints and, at the end, ``report.md``; with
-``video_interval`` rendered clips in ``videos/`` (:mod:`m2oe.core.eval.clips`), with the ``wandb``
-logger the W&B run's id in ``wandb_run.json`` (:mod:`m2oe.core.learn.wandb_log`).  Resuming from a
+events, ``model_<iteration>.pt`` checkpoints and, at the end, ``report.md``; with the ``wandb``
+logger the W&B run's id in ``wandb_run.json`` (:mod:`m2oe.core.learn.wandb_log`).  Extras such as
+rendered clips hook into the loop as callbacks (:mod:`m2oe.core.learn.callbacks`).  Resuming from a
 checkpoint restores weights, optimizer, normalizer, learning rate, iteration, the RNG states, the
 env's state when it offers ``state_dict()``, and the observation the run was about to act on, so
 the resumed run repeats the uninterrupted one bit for bit (on CPU).
@@ -24,12 +24,13 @@ import math
 import random
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from m2oe.core.learn.callbacks import RunnerCallback
 from m2oe.core.learn.checkpoint import (
     atomic_torch_save,
     atomic_write_text,
@@ -84,6 +85,7 @@ class Runner:
         run_dir: Path | str | None = None,
         dist: Distributed | None = None,
         extra_config: dict[str, Any] | None = None,
+        callbacks: Sequence[RunnerCallback] = (),
     ) -> None:
         self.env = env
         self.policy_cfg, self.ppo_cfg, self.cfg = policy_cfg, ppo_cfg, runner_cfg
@@ -127,7 +129,8 @@ class Runner:
         self.csv = CsvLog(self.run_dir / "progress.csv") if self.run_dir is not None else None
         self.writer: Any = None  # TensorBoard's SummaryWriter, opened by learn() on the main rank
         self.wandb: Any = None  # the W&B run (runner.logger "wandb"), opened by learn() on the main rank
-        self.clips: Any = None  # the ClipRecorder around env (runner.video_interval > 0), on the main rank
+        self.callbacks = list(callbacks)
+        self._hooked: list[RunnerCallback] = []  # the callbacks while learn() runs on the main rank
         self.stop_reason: str | None = None  # why the last learn() ended early, if it did
 
     # --- the loop -----------------------------------------------------------------------------
@@ -147,6 +150,8 @@ class Runner:
             obs = self._normalized(self.obs, update=True)
             actions, log_prob, value, mean, out = self.policy.act(obs)
             self.obs, rewards, dones, extras = self.env.step(actions)
+            for callback in self._hooked:
+                callback.on_step(self)
             rewards = rewards.to(torch.float32)
             entropy = None if out.gates is None else gate_entropy(out.gates, obs.mask)
             self.stats.add_step(rewards, entropy, extras, dones)
@@ -221,6 +226,9 @@ class Runner:
         if main:
             self._open_logs()
             print(self.parameter_summary())
+            self._hooked = self.callbacks
+            for callback in self._hooked:
+                callback.on_learn_start(self)
         deadline = None if max_minutes is None else time.monotonic() + 60.0 * max_minutes
         bar = tqdm(total=target, initial=self.iteration, disable=not self.dist.is_main, desc="train", unit="it")
         rows: list[dict[str, Any]] = []
@@ -232,6 +240,8 @@ class Runner:
                 rows.append(metrics)
                 if main:
                     self._log(metrics)
+                for callback in self._hooked:
+                    callback.on_iteration_end(self, metrics)
                 returns = [metrics.get(f"rollout/reward/{m}", math.nan) for m in self.morph_names]
                 bar.set_postfix({m: f"{r:.3f}" for m, r in zip(self.morph_names, returns)}, refresh=False)
                 bar.update(1)
@@ -248,6 +258,9 @@ class Runner:
         if self.stop_reason is not None and self.dist.is_main:
             print(f"stopped after iteration {self.iteration}: {self.stop_reason}")
         if main:
+            for callback in self._hooked:
+                callback.on_learn_end(self)
+            self._hooked = []
             self._close_logs()
             self.write_report()
         return rows
@@ -325,21 +338,12 @@ class Runner:
             from m2oe.core.learn.wandb_log import WandbLog
 
             self.wandb = WandbLog(self.run_dir, self.cfg.wandb_project, self.config_dict())
-        if self.cfg.video_interval > 0:
-            from m2oe.core.eval.clips import ClipRecorder
-
-            self.env = self.clips = ClipRecorder(self.env, self.cfg.video_steps, self.run_dir / "videos")
-            if self.iteration % self.cfg.video_interval == 0:
-                self.clips.start()
 
     def _close_logs(self) -> None:
         self.writer.close()
         if self.wandb is not None:
             self.wandb.close()
             self.wandb = None
-        if self.clips is not None:
-            self.clips.close()  # the renderer lets go of its OpenGL contexts
-            self.env, self.clips = self.clips.env, None  # the env is the runner's own again
 
     def _log(self, metrics: dict[str, float]) -> None:
         assert self.csv is not None
@@ -349,21 +353,6 @@ class Runner:
         self.csv.append({k: (int(v) if k == "iteration" else v) for k, v in metrics.items()})
         if self.wandb is not None:
             self.wandb.log(metrics)
-        if self.clips is not None:
-            self._log_clip()
-
-    def _log_clip(self) -> None:
-        """Write and log the clip that this iteration completed, if it did; start the next one
-        every ``video_interval`` iterations."""
-        from m2oe.core.eval.clips import gif_summary
-
-        clip = self.clips.finished_clip(self.iteration)
-        if clip is not None:
-            self.writer.file_writer.add_summary(gif_summary("video", clip), self.iteration)
-            if self.wandb is not None:
-                self.wandb.log_video("video", clip, self.iteration)
-        if self.iteration % self.cfg.video_interval == 0:
-            self.clips.start()
 
     def write_report(self) -> str:
         """``report.md``: per-morphology return and tracking errors, first vs last iteration.

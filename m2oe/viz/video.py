@@ -2,7 +2,7 @@
 
 A :class:`VideoRecording` keeps every morphology's body poses frame by frame (every ``stride``-th
 control step) and, on :meth:`~VideoRecording.save`, draws them with
-:class:`m2oe.core.eval.render.FrameRenderer` (shaded frames from MuJoCo's renderer, headless on
+:class:`m2oe.viz.render.FrameRenderer` (shaded frames from MuJoCo's renderer, headless on
 a CPU) and encodes them with the ffmpeg binary that the ``imageio-ffmpeg`` wheel ships.  Where no
 OpenGL context can be opened it says why in one line and draws stick figures with matplotlib
 instead (each robot's bodies joined along its joint tree).  Either way every panel follows its
@@ -154,7 +154,7 @@ def _half_width(poses: Sequence[np.ndarray]) -> float:
 
 def open_painter(morphologies: Sequence[Morphology]) -> tuple[FramePainter, str | None]:
     """MuJoCo's renderer where OpenGL works; else stick figures and the one line saying why."""
-    from m2oe.core.eval.render import open_renderer
+    from m2oe.viz.render import open_renderer
 
     renderer, why = open_renderer(morphologies)
     return (renderer, None) if renderer is not None else (StickFigures(morphologies), why)

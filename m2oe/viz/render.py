@@ -9,9 +9,8 @@ frame sets the mocap poses and renders one panel per morphology from a camera th
 root; the panels are tiled side by side.  The camera stands far enough back that the robot's
 widest pose in the whole clip fits, so nothing is clipped.
 
-MuJoCo fixes its OpenGL backend when it is first imported, from ``MUJOCO_GL``, which
-``import m2oe`` sets on a headless machine (:mod:`m2oe.gl`: EGL, else OSMesa).
-:func:`open_renderer` says in one line why it cannot render, where it cannot.
+The first renderer chooses MuJoCo's OpenGL backend on a headless machine (:mod:`m2oe.viz.gl`:
+EGL, else OSMesa).  :func:`open_renderer` says in one line why it cannot render, where it cannot.
 """
 
 from __future__ import annotations
@@ -22,9 +21,9 @@ from typing import Iterator, Mapping, Sequence
 import mujoco
 import numpy as np
 
-from m2oe import gl
 from m2oe.morph import Morphology
 from m2oe.morph.shapes import collision_shapes
+from m2oe.viz.gl import choose_gl
 
 PANEL_WIDTH, PANEL_HEIGHT = 320, 240
 MODULE_COLOURS = ((0.90, 0.45, 0.15), (0.20, 0.50, 0.85), (0.30, 0.70, 0.35), (0.80, 0.30, 0.60))
@@ -108,8 +107,9 @@ class FrameRenderer:
     """Rendered frames of ``morphologies``: one ``PANEL_WIDTH`` × ``PANEL_HEIGHT`` panel each, side by side."""
 
     def __init__(self, morphologies: Sequence[Morphology]) -> None:
-        if gl.UNAVAILABLE is not None:
-            raise RenderUnavailable(gl.UNAVAILABLE)
+        why = choose_gl()
+        if why is not None:
+            raise RenderUnavailable(why)
         self.morphologies = list(morphologies)
         self._models = [scene_model(m) for m in self.morphologies]
         self._data = [mujoco.MjData(model) for model in self._models]
