@@ -25,7 +25,8 @@ import m2oe.cli.train as train_cli
 from m2oe.backends import BackendLoadError, registry
 from m2oe.cli import main
 from m2oe.cli.rundir import LOCK_NAME, RunLock
-from m2oe.core.learn.checkpoint import atomic_write_text, checkpoint_path, checkpoints, load_checkpoint
+from m2oe.core.io import atomic_write_text
+from m2oe.core.learn.checkpoint import checkpoint_path, checkpoints, load_checkpoint
 
 TESTS = Path(__file__).parent
 SMALL = ["--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu", "--save-every", "1"]

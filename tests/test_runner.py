@@ -17,8 +17,9 @@ from test_policies import single_thread  # noqa: F401 (autouse fixture)
 
 import m2oe.cli.train as train_cli
 from m2oe.cli import main
+from m2oe.core.io import atomic_torch_save
 from m2oe.core.learn.callbacks import RunnerCallback
-from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
+from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report

@@ -10,7 +10,7 @@ import textwrap
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 
 if TYPE_CHECKING:
     from m2oe.backends.newton.calibration import Recording

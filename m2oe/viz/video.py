@@ -15,9 +15,7 @@ morphology's body poses ``[B, 7]`` (in ``morphology.body_paths`` order), then ``
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from itertools import chain
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Protocol, Sequence
@@ -25,6 +23,7 @@ from typing import Any, Iterable, Iterator, Mapping, Protocol, Sequence
 import numpy as np
 import torch
 
+from m2oe.core.io import atomic_path
 from m2oe.morph import Morphology
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -41,8 +40,8 @@ def check_video_path(path: Path | str) -> Path:
 
 def write_video(path: Path | str, frames: Iterable[np.ndarray], frames_per_second: float) -> int:
     """Encode ``frames`` (``[H, W, 3]`` uint8, all one size) into ``path`` (H.264 MP4 or a GIF with
-    its own palette), through a temporary file in the same directory renamed over ``path``, so that
-    a reader sees the old file or the new one, never half.  Returns the number of frames written."""
+    its own palette), all or nothing (:func:`m2oe.core.io.atomic_path`).  Returns the number of
+    frames written."""
     import imageio_ffmpeg
 
     path = check_video_path(path)
@@ -59,16 +58,10 @@ def write_video(path: Path | str, frames: Iterable[np.ndarray], frames_per_secon
         "output_params": (["-vf", "split[a][b];[a]palettegen[p];[b][p]paletteuse"] if gif else [])
         + ["-f", "gif" if gif else "mp4"],
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
-    os.close(fd)
     count = 0
-    try:
+    with atomic_path(path) as tmp:
         size = (first.shape[1], first.shape[0])
-        writer = imageio_ffmpeg.write_frames(tmp, size, fps=frames_per_second, ffmpeg_log_level="error", **options)
+        writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=frames_per_second, ffmpeg_log_level="error", **options)
         writer.send(None)  # start ffmpeg
         try:
             for frame in chain([first], frames):
@@ -76,10 +69,6 @@ def write_video(path: Path | str, frames: Iterable[np.ndarray], frames_per_secon
                 count += 1
         finally:
             writer.close()  # ffmpeg ends (and stops writing) before the file is renamed or removed
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return count
 
 

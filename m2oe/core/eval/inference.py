@@ -11,13 +11,8 @@ from typing import Any
 
 import torch
 
-from m2oe.core.learn.checkpoint import (
-    UnsafeCheckpointError,
-    atomic_torch_save,
-    contents_problem,
-    latest_checkpoint,
-    load_checkpoint,
-)
+from m2oe.core.io import atomic_torch_save
+from m2oe.core.learn.checkpoint import UnsafeCheckpointError, contents_problem, latest_checkpoint, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec

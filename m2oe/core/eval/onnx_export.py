@@ -32,7 +32,7 @@ from m2oe.core.eval.deployment import (
     metadata_strings,
 )
 from m2oe.core.eval.inference import TrainedPolicy
-from m2oe.core.learn.checkpoint import atomic_write
+from m2oe.core.io import atomic_write
 
 OPSET = 17
 

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from m2oe.core.eval.evaluation import GateRecord
-from m2oe.core.learn.checkpoint import atomic_write
+from m2oe.core.io import atomic_write
 
 EMA_SPAN = 50
 CURVE_METRICS = {

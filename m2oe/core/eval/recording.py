@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from pxr import Gf, Sdf, Usd, UsdGeom
 
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 from m2oe.morph import Morphology
 
 RECORDING_ROOT = "/World"

@@ -27,7 +27,7 @@ import torch
 from m2oe.core.eval.evaluation import EvalProtocol, EvalResult, Step, evaluate, evaluation_env, measured
 from m2oe.core.eval.inference import TrainedPolicy
 from m2oe.core.eval.tables import model_labels, name_part, output_stem
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 from m2oe.core.task.config import FixedCommand
 
 STEADY_STATE_S = 5.0

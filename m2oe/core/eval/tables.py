@@ -10,7 +10,7 @@ import re
 from pathlib import Path
 
 from m2oe.core.eval.evaluation import EvalProtocol, EvalResult
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 
 
 def _title(name: str) -> str:

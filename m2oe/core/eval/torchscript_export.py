@@ -26,7 +26,7 @@ import torch
 
 from m2oe.core.eval.deployment import ActionGraph, check_exportable, deployment_metadata, example_inputs
 from m2oe.core.eval.inference import TrainedPolicy
-from m2oe.core.learn.checkpoint import atomic_write
+from m2oe.core.io import atomic_write
 
 METADATA_FILE = "m2oe.json"
 TRACE_BATCH = 2  # not 1, so that no operation is traced as a broadcast over a batch of one

@@ -1,7 +1,8 @@
-"""Checkpoints: atomic files, RNG capture, and refusing a checkpoint that belongs to another run.
+"""Checkpoints: their files, RNG capture, and refusing a checkpoint that belongs to another run.
 
-A checkpoint is written to a temporary file in its own directory, fsynced and renamed over the
-target, so a crash mid-write leaves the previous checkpoint intact rather than a truncated one.
+A checkpoint is written all or nothing (:mod:`m2oe.core.io`: a temporary file in its own
+directory, fsynced and renamed over the target), so a crash mid-write leaves the previous
+checkpoint intact rather than a truncated one.
 It records the policy kind, the policy config and the morphology names; loading it for a
 different policy or morphology set is refused with both named, before any tensor is touched.
 
@@ -13,14 +14,12 @@ found by :func:`checkpoint_problem`, which says why it cannot be resumed from.
 
 from __future__ import annotations
 
-import os
 import pickle
 import random
 import re
-import tempfile
 import warnings
 from pathlib import Path
-from typing import IO, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -28,7 +27,7 @@ import torch
 from m2oe.core.learn.config import PolicyConfig, from_dict
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
-# The temporary files atomic_write's mkstemp names for the files `m2oe train` writes into its run
+# The temporary files m2oe.core.io names for the files `m2oe train` writes into its run
 # directory: only these are a killed run's leftovers (a user's ``.notes.20241217.tmp`` is not).
 TEMP_PATTERN = re.compile(r"\.(?:model_\d+\.pt|config\.json|progress\.csv|report\.md)\.[a-z0-9_]{8}\.tmp")
 DAMAGED_SUFFIX = ".damaged"  # a damaged checkpoint set aside keeps its name plus this, so it is never resumed
@@ -44,45 +43,6 @@ RESUME_KEYS = (
     "world_size",
     "local_states",
 )
-
-
-def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write ``path`` through a temporary file renamed over it, with the process's umask mode.
-
-    A read-only ``path`` is refused (``PermissionError``): the rename would replace it, although
-    its owner marked it as not to be changed."""
-    path = Path(path)
-    if path.exists() and not path.stat().st_mode & 0o222:
-        raise PermissionError(f"{str(path)!r} is read-only; refusing to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)  # make the rename itself durable
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-def atomic_write_text(path: Path | str, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old file or the new one, never half."""
-    atomic_write(Path(path), lambda f: f.write(text.encode("utf-8")))
-
-
-def atomic_torch_save(obj: Any, path: Path | str) -> None:
-    """``torch.save`` with the same all-or-nothing guarantee."""
-    atomic_write(Path(path), lambda f: torch.save(obj, f))
 
 
 def checkpoint_path(run_dir: Path | str, iteration: int) -> Path:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 
 
 class CsvLog:

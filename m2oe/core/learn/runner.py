@@ -30,10 +30,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from m2oe.core.io import atomic_torch_save, atomic_write_text
 from m2oe.core.learn.callbacks import RunnerCallback
 from m2oe.core.learn.checkpoint import (
-    atomic_torch_save,
-    atomic_write_text,
     capture_rng_state,
     check_compatible,
     checkpoint_path,

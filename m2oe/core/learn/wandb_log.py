@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from m2oe.core.learn.checkpoint import atomic_write_text
+from m2oe.core.io import atomic_write_text
 
 RUN_ID_FILE = "wandb_run.json"
 MISSING = "--logger wandb needs the wandb package, an optional extra: pip install 'm2oe[wandb]'"
