@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from m2oe.backends.newton.group import quat_rotate_inverse
 from m2oe.backends.newton.solver import make_solver
+from m2oe.backends.readings import quat_rotate_inverse
 
 WHEEL_SPEED = 4.0  # rad/s: about 1 m/s on 0.25 m wheels
 DRIVE_STEPS = 100  # 2 s of control at 50 Hz

@@ -14,9 +14,9 @@ import pytest
 import torch
 
 from m2oe.backends import SceneSpec, load
+from m2oe.backends.readings import yaw_from_quat
 from m2oe.core.task.config import ActionsConfig, CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
 from m2oe.core.task.env import MultiMorphEnv
-from m2oe.core.task.math_utils import yaw_from_quat
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.morph.arm import ARM as ARM_SPEC
 

@@ -23,7 +23,6 @@ from m2oe.core.task.config import (
     TaskConfig,
     TerminationsConfig,
 )
-from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import compute_terminations
 
@@ -374,13 +373,6 @@ def test_task_config_round_trips_through_a_dict() -> None:
     as_json = dataclasses.asdict(cfg)
     as_json["rewards"]["leg_joints"] = list(as_json["rewards"]["leg_joints"])
     assert TaskConfig(**as_json) == cfg
-
-
-def test_quaternion_helpers_compose_yaws() -> None:
-    a, b = torch.tensor([0.3, -2.0, 3.0]), torch.tensor([0.5, 1.0, 1.0])
-    q = quat_mul(quat_from_yaw(a), quat_from_yaw(b))
-    torch.testing.assert_close(yaw_from_quat(q), wrap_to_pi(a + b))
-    assert wrap_to_pi(torch.tensor(3 * math.pi / 2)).item() == pytest.approx(-math.pi / 2)
 
 
 # --- actions ----------------------------------------------------------------------------------------

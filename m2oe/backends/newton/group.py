@@ -14,6 +14,7 @@ import torch
 
 from m2oe.backends.base import ARM, WHEELS, ResetState, RobotGroup, Scene
 from m2oe.backends.newton.robot import RobotIndices
+from m2oe.backends.readings import quat_rotate_inverse, root_frame_readings, zero_where
 from m2oe.morph import Morphology
 
 
@@ -28,13 +29,6 @@ class StateViews:
     actuator_force: torch.Tensor  # [E, dofs per world], MuJoCo's qfrc_actuator of the last substep
     target_q: torch.Tensor  # [E, coords per world]
     target_qd: torch.Tensor  # [E, dofs per world]
-
-
-def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate ``v [..., 3]`` by the inverse of unit quaternions ``q [..., 4]`` (x, y, z, w)."""
-    u, w = -q[..., :3], q[..., 3:4]
-    t = 2.0 * torch.linalg.cross(u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
 
 
 class NewtonRobotGroup(RobotGroup):
@@ -94,7 +88,6 @@ class NewtonRobotGroup(RobotGroup):
         self._gravity_b = torch.zeros(e, 3, **f32)
         self._undesired_force = torch.zeros(e, len(indices.undesired_bodies), **f32)
         self._nonfinite = torch.zeros(e, dtype=torch.bool, device=self.device)
-        self._down = torch.tensor([0.0, 0.0, -1.0], **f32).expand(e, 3)
 
     # --- reading ------------------------------------------------------------------------
     def refresh(self, nonfinite_worlds: torch.Tensor) -> None:
@@ -109,7 +102,7 @@ class NewtonRobotGroup(RobotGroup):
         root_vel = v.body_qd[:, self._root_body]
 
         def put(dst: torch.Tensor, src: torch.Tensor) -> None:
-            dst.copy_(torch.where(bad.view(-1, *([1] * (src.dim() - 1))), 0.0, src))
+            dst.copy_(zero_where(bad, src))
 
         put(self._joint_pos, v.joint_q[:, self._coords].view(e, m, 9))
         put(self._joint_vel, v.joint_qd[:, self._dofs].view(e, m, 9))
@@ -123,9 +116,10 @@ class NewtonRobotGroup(RobotGroup):
         put(self._root_quat_w, root_quat)
         put(self._root_lin_vel_w, root_vel[:, :3])
         put(self._root_ang_vel_w, root_vel[:, 3:])
-        put(self._root_lin_vel_b, quat_rotate_inverse(root_quat, root_vel[:, :3]))
-        put(self._root_ang_vel_b, quat_rotate_inverse(root_quat, root_vel[:, 3:]))
-        put(self._gravity_b, quat_rotate_inverse(root_quat, self._down))
+        lin_vel_b, ang_vel_b, gravity_b = root_frame_readings(root_quat, root_vel[:, :3], root_vel[:, 3:])
+        put(self._root_lin_vel_b, lin_vel_b)
+        put(self._root_ang_vel_b, ang_vel_b)
+        put(self._gravity_b, gravity_b)
         put(self._undesired_force, torch.linalg.vector_norm(self._contact_force, dim=-1))
 
     joint_pos = property(lambda self: self._joint_pos, doc=RobotGroup.joint_pos.__doc__)

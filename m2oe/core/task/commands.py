@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import torch
 
+from m2oe.backends.readings import wrap_to_pi
 from m2oe.core.task.config import CommandsConfig
-from m2oe.core.task.math_utils import wrap_to_pi
 
 
 class VelocityCommand:

@@ -26,10 +26,10 @@ from typing import Any
 import torch
 
 from m2oe.backends.base import Scene
+from m2oe.backends.readings import quat_from_yaw, quat_mul, yaw_from_quat
 from m2oe.core.task.actions import ARM, DriveLimits, drive_targets, sanitize
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.config import TaskConfig
-from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, yaw_from_quat
 from m2oe.core.task.observations import (
     GENERAL_OBS_DIM,
     MODULE_OBS_DIM,

@@ -22,8 +22,8 @@ from typing import Callable
 import torch
 
 from m2oe.backends.base import ARM, WHEELS
+from m2oe.backends.readings import wrap_to_pi
 from m2oe.core.task.config import ObservationNoiseConfig
-from m2oe.core.task.math_utils import wrap_to_pi
 from m2oe.core.task.state import TaskState
 from m2oe.morph import Morphology
 

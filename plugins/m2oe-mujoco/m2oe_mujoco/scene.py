@@ -26,6 +26,14 @@ import torch
 from mujoco import rollout
 
 from m2oe.backends.base import ResetState, RobotGroup, Scene, SceneSpec
+from m2oe.backends.readings import (
+    quat_rotate,
+    quat_rotate_inverse,
+    root_frame_readings,
+    wxyz_to_xyzw,
+    xyzw_to_wxyz,
+    zero_where,
+)
 from m2oe.morph import JOINTS_PER_MODULE, Morphology
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
@@ -35,18 +43,6 @@ from m2oe_mujoco.terrain import env_origins
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _ARM = JOINTS_PER_MODULE - 2  # the last two joints of a module are wheels
 _MAX_VALUE = 1e10  # MuJoCo's mjMAXVAL: larger positions, velocities or accelerations mean a blow-up
-
-
-def _rotate_inverse(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v [E, 3]`` expressed in the frames of unit quaternions ``quat_wxyz [E, 4]``."""
-    w, u = quat_wxyz[:, :1], quat_wxyz[:, 1:]
-    t = 2.0 * np.cross(v, u)
-    return v + w * t + np.cross(t, u)
-
-
-def _rotate(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    conj = quat_wxyz * np.array([1.0, -1.0, -1.0, -1.0])
-    return _rotate_inverse(conj, v)
 
 
 class MujocoRobotGroup(RobotGroup):
@@ -137,11 +133,12 @@ class MujocoRobotGroup(RobotGroup):
             self._torque[e] = data.sensordata[self._sensors.torque]
 
     def _refresh(self) -> None:
-        """Rebuild the torch readings from the state and sensor arrays."""
+        """Rebuild the torch readings from the state and sensor arrays (float64 until cast)."""
         s, d, e = self._state, self._sensordata, self.num_worlds
-        quat = s[:, self._root_q[3:]]
-        lin_w, ang_b = s[:, self._root_v[:3]], s[:, self._root_v[3:]]
-        gravity = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (e, 3))
+        quat = wxyz_to_xyzw(torch.from_numpy(s[:, self._root_q[3:]]))
+        lin_w = torch.from_numpy(s[:, self._root_v[:3]])
+        ang_w = quat_rotate(quat, torch.from_numpy(s[:, self._root_v[3:]]))  # MuJoCo's free joint: local angular
+        lin_b, ang_b, gravity_b = root_frame_readings(quat, lin_w, ang_w)
         readings = {
             "joint_pos": s[:, self._joint_q].reshape(e, -1, JOINTS_PER_MODULE),
             "joint_vel": s[:, self._joint_v].reshape(e, -1, JOINTS_PER_MODULE),
@@ -149,26 +146,23 @@ class MujocoRobotGroup(RobotGroup):
             "module_base_pos_b": d[:, self._sensors.base_pos],
             "ee_pos_b": d[:, self._sensors.ee_pos],
             "root_pos_w": s[:, self._root_q[:3]] - self._origins,
-            "root_quat_w": quat[:, [1, 2, 3, 0]],
+            "root_quat_w": quat,
             "root_lin_vel_w": lin_w,
-            "root_ang_vel_w": _rotate(quat, ang_b),
-            "root_lin_vel_b": _rotate_inverse(quat, lin_w),
+            "root_ang_vel_w": ang_w,
+            "root_lin_vel_b": lin_b,
             "root_ang_vel_b": ang_b,
-            "projected_gravity_b": _rotate_inverse(quat, gravity),
+            "projected_gravity_b": gravity_b,
             "undesired_contact_force": np.linalg.norm(d[:, self._sensors.contact_force], axis=-1),
-            "body_pose_w": np.concatenate(
+            "body_pose_w": torch.cat(
                 [
-                    d[:, self._sensors.body_pos] - self._origins[:, None],
-                    d[:, self._sensors.body_quat][..., [1, 2, 3, 0]],
+                    torch.from_numpy(d[:, self._sensors.body_pos] - self._origins[:, None]),
+                    wxyz_to_xyzw(torch.from_numpy(d[:, self._sensors.body_quat])),
                 ],
-                axis=-1,
+                dim=-1,
             ),
         }
-        self._readings = {}
-        for name, value in readings.items():
-            value = np.array(value, dtype=np.float32)
-            value[self._nonfinite] = 0.0
-            self._readings[name] = torch.from_numpy(value)
+        bad = torch.from_numpy(self._nonfinite)
+        self._readings = {name: zero_where(bad, torch.as_tensor(v).float()) for name, v in readings.items()}
 
     # --- the RobotGroup contract ----------------------------------------------------------------
     joint_pos = property(lambda self: self._readings["joint_pos"])
@@ -206,17 +200,19 @@ class MujocoRobotGroup(RobotGroup):
         def rows(value: torch.Tensor) -> np.ndarray:
             return value[self.index].numpy()[ids].astype(np.float64)
 
-        quat = rows(state.root_quat)[:, [3, 0, 1, 2]]
-        quat /= np.linalg.norm(quat, axis=1, keepdims=True)  # unit again in MuJoCo's float64
+        quat = torch.from_numpy(rows(state.root_quat))
+        quat /= torch.linalg.vector_norm(quat, dim=1, keepdim=True)  # unit again in MuJoCo's float64
         q = rows(state.joint_pos)[:, :m].reshape(n, -1)
         vel = rows(state.root_vel)
         full = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
-        full[:, self._root_q] = np.concatenate([rows(state.root_pos) + self._origins[ids], quat], axis=1)
+        full[:, self._root_q] = np.concatenate(
+            [rows(state.root_pos) + self._origins[ids], xyzw_to_wxyz(quat).numpy()], axis=1
+        )
         full[:, self._joint_q] = q
         full[:, self._joint_v] = rows(state.joint_vel)[:, :m].reshape(n, -1)
         # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
         full[:, self._root_v[:3]] = vel[:, :3]
-        full[:, self._root_v[3:]] = _rotate_inverse(quat, vel[:, 3:])
+        full[:, self._root_v[3:]] = quat_rotate_inverse(quat, torch.from_numpy(vel[:, 3:])).numpy()
         self._state[ids] = full
         self._ctrl[ids] = np.where(self._arm, q, 0.0)
         self._nonfinite[ids] = False
