@@ -4,8 +4,9 @@
 # Tricycle on the fastest CPU backend, physics randomization and pushes on), in
 # results/table3-cpu/POLICY.  The first sitting starts the run; every later one resumes it from its
 # last checkpoint (weights, optimizer, normalizer, RNG states, every world's state), so its
-# progress.csv and TensorBoard curves continue without a gap.  The run state is committed between
-# sessions: the two newest checkpoints, config.json, progress.csv, the events and report.md.
+# progress.csv continues without a gap.  The run state is committed between sessions: the newest
+# checkpoint (the run keeps only that one), config.json, progress.csv and report.md; TensorBoard's
+# events, which hold progress.csv's scalars again, are not (.gitignore).
 #
 # usage: scripts/table3_cpu.sh POLICY MINUTES [ITERATIONS]   (ITERATIONS: the run's end, default 3000)
 # One run a core: `taskset -c N` pins it (the simulator then steps on the calling thread).
@@ -17,7 +18,7 @@ minutes=${2:?$usage}
 iterations=${3:-3000}
 run=results/table3-cpu/$policy
 if [ -f "$run/config.json" ]; then
-  exec .venv/bin/m2oe train --resume "$run" --iterations "$iterations" --max-minutes "$minutes"
+  exec .venv/bin/m2oe train --resume "$run" --iterations "$iterations" --max-minutes "$minutes" --keep-checkpoints 1
 fi
 exec .venv/bin/m2oe train --policy "$policy" --envs 64 --seed 0 --iterations "$iterations" \
-  --max-minutes "$minutes" --out "$run" --set runner.keep_checkpoints=3 runner.save_interval=25
+  --max-minutes "$minutes" --out "$run" --keep-checkpoints 1 --set runner.save_interval=25
