@@ -13,10 +13,13 @@ import json
 import subprocess
 import sys
 
+import pytest
 from test_reliability import GOOD_PLUGIN, plugins  # noqa: F401 (fixture)
 
 from m2oe.backends import registry
 from m2oe.cli import main
+
+pytestmark = [pytest.mark.slow, pytest.mark.subprocess]
 
 HEAVY = ("torch", "warp", "newton", "mujoco", "pxr", "m2oe_mujoco", "m2oe.backends.newton")
 LISTING = """

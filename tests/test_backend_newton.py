@@ -15,6 +15,8 @@ import torch
 from m2oe.backends.newton.solver import make_solver
 from m2oe.backends.readings import quat_rotate_inverse
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 WHEEL_SPEED = 4.0  # rad/s: about 1 m/s on 0.25 m wheels
 DRIVE_STEPS = 100  # 2 s of control at 50 Hz
 MIN_DRIVE_DISTANCE = 0.6  # m in 2 s; rolling without slip gives 2 m (the tricycle sags when reversing, more

@@ -37,6 +37,7 @@ def test_unknown_name_lists_installed():
         load("nope")
 
 
+@pytest.mark.slow
 def test_broken_plugin_is_named_and_others_still_load(with_broken_plugin):
     assert "broken" in available()
     with pytest.raises(BackendLoadError, match="'broken'.*ModuleNotFoundError.*m2oe_no_such_module"):
@@ -47,6 +48,7 @@ def test_broken_plugin_is_named_and_others_still_load(with_broken_plugin):
     assert infos["newton"].error is None and "cpu" in infos["newton"].devices
 
 
+@pytest.mark.slow
 def test_cli_lists_backends(with_broken_plugin, capsys):
     from m2oe.cli import main
 

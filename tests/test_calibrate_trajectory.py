@@ -17,6 +17,8 @@ import pytest
 from m2oe.backends.newton.calibration import Recording
 from m2oe.cli import build_parser, main
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "minimal_trajectory.npz"
 RTOL = 0.01
 

@@ -4,6 +4,7 @@ and before any scene is built (``build_env`` and the evaluation scene fail the t
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +14,8 @@ from test_reliability import SMALL, small_env_of
 
 import m2oe.cli.train as train_cli
 from m2oe.cli import main
+
+pytestmark = [pytest.mark.sim, pytest.mark.subprocess]
 
 
 @pytest.fixture
@@ -25,8 +28,18 @@ def no_scene(monkeypatch):
     monkeypatch.setattr(evaluation, "build_evaluation_env", lambda *a, **k: pytest.fail("a scene was built"))
 
 
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory) -> Path:
+    """A run of 2 iterations, trained once for every case (each gets a copy)."""
+    run = tmp_path_factory.mktemp("trained") / "run"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(train_cli, "build_env", small_env_of)
+        assert main(["train", *SMALL, "--iterations", "2", "--out", str(run)]) == 0
+    return run
+
+
 @pytest.fixture
-def places(tmp_path: Path, monkeypatch) -> dict[str, str]:
+def places(tmp_path: Path, trained_run: Path) -> dict[str, str]:
     """Paths the cases refer to: a file, a read-only directory, a run with two checkpoints."""
     (tmp_path / "file").write_text("x")
     (tmp_path / "ro").mkdir()
@@ -34,8 +47,7 @@ def places(tmp_path: Path, monkeypatch) -> dict[str, str]:
     (tmp_path / "ro.usda").write_text("#usda 1.0\n")
     (tmp_path / "ro.usda").chmod(0o444)
     run = tmp_path / "run"
-    monkeypatch.setattr(train_cli, "build_env", small_env_of)
-    assert main(["train", *SMALL, "--iterations", "2", "--out", str(run)]) == 0
+    shutil.copytree(trained_run, run)
     for name, make in {
         "zero": lambda p: p.write_bytes(b""),
         "garbage": lambda p: p.write_bytes(b"\x00garbage" * 100),
@@ -101,6 +113,7 @@ def test_one_line_exit_2_no_traceback(argv, expected, places, no_scene, capsys):
     assert expected.format(**places) in lines[0]
 
 
+@pytest.mark.slow
 def test_debug_shows_the_traceback_and_the_default_does_not(tmp_path):
     argv = [sys.executable, "-m", "m2oe.cli", "train", "--device", "tpu"]
     plain = subprocess.run(argv, capture_output=True, text=True)

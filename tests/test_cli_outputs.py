@@ -68,6 +68,7 @@ def test_two_evaluations_in_one_directory_keep_both_tables(tmp_path):
     assert "0.1000" in written[0].read_text() and "0.3000" in written[2].read_text()
 
 
+@pytest.mark.slow
 def test_report_writes_into_the_run_directory_and_names_a_comparison(tmp_path, capsys):
     a, b = write_run(tmp_path / "m2oe-a", "jointmlp", 0), write_run(tmp_path / "m2oe-b", "jointmlp", 1)
     cwd = os.getcwd()
@@ -119,6 +120,9 @@ load("newton").build(SceneSpec([MINIMAL, DRAGON], num_worlds=1, device="cpu", te
 """
 
 
+@pytest.mark.slow
+@pytest.mark.sim
+@pytest.mark.subprocess
 def test_newton_says_nothing_a_user_cannot_act_on_unless_verbose():
     """Building a wave scene of two morphologies (two heightfield layers): nothing on stdout or stderr by
     default; with M2OE_VERBOSE=1 Warp's banner, its module load messages, Newton's heightfield

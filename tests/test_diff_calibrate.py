@@ -16,6 +16,8 @@ from m2oe.backends.newton.diff import DiffRollout
 from m2oe.cli import main
 from m2oe.morph import MINIMAL
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 RTOL = 0.005
 BODY = MINIMAL.modules[0].base_body
 

@@ -18,6 +18,8 @@ from m2oe.backends.base import EARTH_GRAVITY, SceneSpec, TerrainSpec
 from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 HORIZON = 5
 RTOL = 0.03
 # joint_damping: a step of 5 on the wheels' 100 N·m·s/rad, so that the end-effector's change stands

@@ -10,10 +10,13 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
 import torch
 
 from m2oe.backends.newton.diff import DiffRollout
 from m2oe.morph import MINIMAL
+
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "trajectory_optimization.py"
 

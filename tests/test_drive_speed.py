@@ -13,6 +13,8 @@ from m2oe.backends.newton import NewtonBackend
 from m2oe.morph import MINIMAL
 from m2oe.morph.arm import ARM
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 SPEEDS = (1.0, 2.0, 3.0)  # rad/s, one world each
 SETTLE, MEASURE = 100, 50  # control steps at 50 Hz: 2 s to reach the speed (traction is lunar), 1 s measured
 

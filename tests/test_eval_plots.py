@@ -63,6 +63,7 @@ def png(path: Path) -> bytes:
     return data
 
 
+@pytest.mark.slow
 def test_learning_curves_are_written_and_follow_the_data(tmp_path):
     seeds = [write_run(tmp_path / f"m2oe-{s}", "m2oe", s) for s in range(3)]
     baseline = write_run(tmp_path / "mlp", "jointmlp", 0, iterations=40)
@@ -109,6 +110,7 @@ def test_load_run_refuses_a_directory_without_logs(tmp_path):
         load_run(tmp_path)
 
 
+@pytest.mark.slow
 def test_gate_figures_are_written_and_follow_the_data(tmp_path):
     a, b = gate_record(), gate_record(shift=0.5)
     heat_a = png(save_figure(expert_heatmap_figure(a), tmp_path / "heat_a.png"))
@@ -126,6 +128,7 @@ def test_heatmap_shows_experts_by_modules_per_morphology():
     assert all(math.isclose(float(s), 1.0, rel_tol=1e-6) for im in images for s in np.asarray(im).sum(0))
 
 
+@pytest.mark.slow
 def test_report_cli_writes_learning_curves(tmp_path, capsys):
     run = write_run(tmp_path / "run", "jointmlp", 0)
     assert main(["report", str(run), "--out", str(tmp_path / "figs")]) == 0

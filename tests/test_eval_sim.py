@@ -27,6 +27,8 @@ from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import morphology_from_string
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 PROTOCOL = EvalProtocol(num_worlds=2, num_steps=12)
 
 

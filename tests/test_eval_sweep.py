@@ -87,6 +87,8 @@ def test_a_yaw_rate_command_holds_its_rate_whatever_the_heading():
         torch.testing.assert_close(c.command, torch.tensor([[0.6, 0.0, 0.3]]).expand(4, 3))
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_a_yaw_rate_command_is_the_target_of_every_env_step(flat_scene):
     protocol = dataclasses.replace(PROTOCOL, command=FixedCommand(0.0, 0.0, -0.5, "yaw_rate"))
     env = evaluation_env(flat_scene, wheel_policy(), protocol)
@@ -96,6 +98,8 @@ def test_a_yaw_rate_command_is_the_target_of_every_env_step(flat_scene):
         env.step(torch.zeros(env.num_robots, env.max_modules, 9))
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_the_sweep_runs_every_command_and_measures_the_speed_it_asks_for(flat_scene, tmp_path):
     entries = [parse_command(c) for c in ("0.2", "0.6", "0.6,0,w0.3,push")]
     results = run_sweep(flat_scene, [wheel_policy()], PROTOCOL, entries)
@@ -124,6 +128,7 @@ def test_the_sweep_runs_every_command_and_measures_the_speed_it_asks_for(flat_sc
     assert md.name.startswith("sweep_flat_minimal+dragon+tricycle_wheels_") and md.stem.endswith("0.6-0-w0.3-push")
 
 
+@pytest.mark.sim
 def test_eval_cli_sweeps_the_shipped_policy(tmp_path, capsys):
     argv = ["eval", str(SHIPPED), "--backend", "mujoco", "--morphs", "minimal", "--envs", "2", "--steps", "10"]
     code = main([*argv, "--device", "cpu", "--out", str(tmp_path), "--commands", "0.4", "--commands=-0.8,0,w0.2"])

@@ -30,6 +30,8 @@ from m2oe.core.learn.policies import build_actor_critic
 from m2oe.core.task.config import ActionsConfig, TaskConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
+pytestmark = [pytest.mark.slow, pytest.mark.subprocess]
+
 DIMS = {"max_modules": 3, "module_obs_dim": 33, "general_obs_dim": 12, "action_dim": 9, "critic_obs_dim": 13}
 TASK = TaskConfig(actions=ActionsConfig(arm_scale=0.2, wheel_scale=8.0))
 

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.subprocess
+
 PACKAGE = Path(__file__).resolve().parents[1] / "m2oe"
 SIMULATORS = ("newton", "warp", "mujoco", "mujoco_warp")
 PXR_ALLOWED_IN_CORE = {"m2oe/core/eval/recording.py"}  # USD is recording's output format
@@ -106,6 +108,7 @@ def test_the_rules_catch_a_forbidden_import(tmp_path, monkeypatch):
     assert _violations("core/learn", ("m2oe.core.eval",)) == ["m2oe/core/learn/runner.py: m2oe.core.eval"]
 
 
+@pytest.mark.slow
 def test_importing_the_package_leaves_the_environment_unchanged():
     """``import m2oe`` and every room's package: no ``MUJOCO_GL`` or other variable is set on import
     (the OpenGL choice is made when a renderer is first made, by :mod:`m2oe.viz.gl`)."""
@@ -120,6 +123,7 @@ def test_importing_the_package_leaves_the_environment_unchanged():
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.slow
 def test_importing_the_package_and_help_build_no_usd_stage():
     """Presets are composed on first use: ``import m2oe``, ``import m2oe.backends`` and ``m2oe
     --help`` create no USD stage."""

@@ -13,6 +13,7 @@ and seed 0 leaves Minimal flat (0.153 -> 0.143); with the earlier draws, seed 0 
 seed 1 did not.
 """
 
+import pytest
 import torch
 
 from m2oe.backends import LUNAR_GRAVITY
@@ -20,6 +21,8 @@ from m2oe.cli.train import build_env
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import CommandsConfig, TaskConfig
+
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 ITERATIONS, WORLDS, WINDOW = 40, 8, 8
 COMMAND = (0.5, 0.0, 0.0)  # v_x (m/s), v_y, heading

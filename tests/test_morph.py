@@ -14,6 +14,8 @@ from m2oe.core.task.observations import obs_dim
 from m2oe.morph import DRAGON, MAX_MODULES, MINIMAL, PRESETS, TRICYCLE, compose, morphology_from_string
 from m2oe.morph.arm import ASSET_PATH, JOINT_NAMES, arm_asset_text
 
+pytestmark = pytest.mark.subprocess
+
 
 def _world(stage, path):
     return UsdGeom.Xformable(stage.GetPrimAtPath(path)).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
@@ -165,6 +167,7 @@ def test_every_input_composes_or_is_refused_clearly(names, topology):
     check_stage(m)
 
 
+@pytest.mark.slow
 def test_cli_writes_a_stage_and_lists(tmp_path):
     out = tmp_path / "t.usda"
     run = subprocess.run(

@@ -15,6 +15,8 @@ from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.morph import PRESETS
 from m2oe.morph.arm import ARM_EFFORT_LIMIT_REAL, ARM_JOINTS
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 SPACING = 4.0
 SECONDS, DT = 5.0, 0.005
 

@@ -14,6 +14,8 @@ from pxr import Sdf, Usd, UsdPhysics
 from m2oe.morph import DRAGON, MINIMAL, MODULE_TYPES, TRICYCLE, compose
 from m2oe.morph.usd_file import write_stage
 
+pytestmark = pytest.mark.subprocess
+
 
 def test_a_composed_morphology_equals_its_preset():
     assert compose(["arm"] * 3) == TRICYCLE
@@ -128,6 +130,7 @@ def test_bad_targets_are_refused_before_writing(tmp_path, name, fragment):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir.usda", "readonly.usda"]  # no temp file left
 
 
+@pytest.mark.slow
 def test_cli_flattens_and_refuses_a_bad_output_in_one_line(tmp_path):
     def compose_cli(*args):
         return subprocess.run(

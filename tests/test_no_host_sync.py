@@ -26,6 +26,8 @@ from m2oe.core.task.config import CommandsConfig, PushConfig, TaskConfig, Termin
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import MINIMAL, TRICYCLE
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 STEPS = 24
 DEVICE = "cuda:0" if torch.cuda.is_available() else "cpu"
 HOST_READS = {"__bool__", "__int__", "__float__", "__index__", "__format__", "__array__", "item", "tolist", "numpy"}

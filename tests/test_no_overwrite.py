@@ -18,6 +18,8 @@ from m2oe.cli import main
 from m2oe.cli.rundir import LOCK_NAME, RunLock
 from m2oe.core.learn.checkpoint import checkpoint_path, remove_interrupted_writes
 
+pytestmark = pytest.mark.sim
+
 
 def test_force_onto_a_run_in_progress_is_refused_and_moves_nothing(tmp_path, small_env, capsys):  # noqa: F811
     run = tmp_path / "run"

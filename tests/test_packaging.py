@@ -9,7 +9,11 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import pytest
+
 from m2oe.morph.arm import ASSET_PATH
+
+pytestmark = [pytest.mark.slow, pytest.mark.subprocess]
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE_ASSET = ROOT / "m2oe" / "morph" / "arm.usda"

@@ -166,6 +166,7 @@ def test_adaptive_learning_rate_follows_rsl_rl_rule() -> None:
     assert ppo.learning_rate == pytest.approx(1e-5)  # floor
 
 
+@pytest.mark.slow
 def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> None:
     """From the floor, an update whose steps barely move the policy (KL far below the target)
     raises the rate by 1.5, and repeated updates keep raising it: the rate follows the KL up, not

@@ -60,6 +60,7 @@ def _fields(cls: type) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 
 
+@pytest.mark.slow
 @FAST
 @given(data=st.data())
 def test_ppo_config_accepts_or_names_the_field(data):

@@ -92,6 +92,8 @@ def run_dir_of(policy: str) -> str:
     return str(run)
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_every_other_command_runs_at_cpu_size(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     Path("run.toml").write_text("[ppo]\nentropy_coef = 0.002\n")

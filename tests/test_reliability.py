@@ -28,6 +28,8 @@ from m2oe.cli.rundir import LOCK_NAME, RunLock
 from m2oe.core.io import atomic_write_text
 from m2oe.core.learn.checkpoint import checkpoint_path, checkpoints, load_checkpoint
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim, pytest.mark.subprocess]
+
 TESTS = Path(__file__).parent
 SMALL = ["--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu", "--save-every", "1"]
 

@@ -28,6 +28,8 @@ from m2oe.core.learn.runner import NONFINITE_STOP, Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.morph import morphology_from_string
 
+pytestmark = pytest.mark.slow
+
 
 @dataclass
 class Observations:

@@ -12,6 +12,8 @@ import torch
 from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate
 from m2oe.core.eval.inference import load_trained_policy
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 POLICIES = Path(__file__).resolve().parents[1] / "assets" / "policies"
 PRESETS = ["minimal", "dragon", "tricycle"]
 # Mean |v_x − 0.8| over 2 worlds × 300 steps (6 s from standing, the start-up included) measured

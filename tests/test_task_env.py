@@ -20,6 +20,8 @@ from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.morph.arm import ARM as ARM_SPEC
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 N = 2  # envs per morphology
 DETERMINISTIC = ResetsConfig(
     yaw_range=(0.0, 0.0),

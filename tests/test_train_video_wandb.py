@@ -13,6 +13,8 @@ from PIL import Image
 from m2oe.cli import main
 from m2oe.viz.gl import choose_gl
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 TINY = ["--backend", "mujoco", "--envs", "1", "--device", "cpu", "--set", "runner.num_steps_per_env=4"]
 
 

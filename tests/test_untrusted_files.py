@@ -25,6 +25,8 @@ import m2oe.cli.train as train_cli
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 
+pytestmark = pytest.mark.sim
+
 
 class Payload:
     """Unpickling this runs ``touch MARKER``: what a malicious checkpoint would do."""

@@ -20,6 +20,8 @@ from m2oe.morph.shapes import world_matrix
 from m2oe.viz.gl import choose_gl
 from m2oe.viz.video import StickFigures, VideoRecording, check_video_path, write_video
 
+pytestmark = [pytest.mark.slow, pytest.mark.subprocess]
+
 needs_opengl = pytest.mark.skipif(choose_gl() is not None, reason=f"no OpenGL: {choose_gl()}")
 
 

@@ -30,6 +30,8 @@ from m2oe.cli.train import build_env
 from m2oe.core.task.config import ResetsConfig, TaskConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 MORPHOLOGIES = (MINIMAL, DRAGON, TRICYCLE)
 SECONDS = 2.0
 WHEEL_SPEED, SWING, SWING_HZ = 2.0, 0.2, 0.5

@@ -13,6 +13,8 @@ from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
 from m2oe_mujoco.terrain import env_origins
 
+pytestmark = pytest.mark.sim
+
 
 @pytest.fixture(scope="module", params=list(PRESETS))
 def built(request):

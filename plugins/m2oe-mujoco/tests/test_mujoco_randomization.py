@@ -11,6 +11,8 @@ from m2oe.morph import DRAGON, MINIMAL
 from m2oe_mujoco import MujocoBackend
 from m2oe_mujoco.randomize import randomized_models
 
+pytestmark = pytest.mark.sim
+
 E = 3
 RANGES = PhysicsRandomization(wheel_friction=(0.5, 0.7), base_mass_scale=(1.5, 2.0))  # away from the authored
 

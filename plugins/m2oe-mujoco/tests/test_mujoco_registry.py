@@ -20,6 +20,8 @@ import m2oe
 from m2oe.backends import available, load
 from m2oe_mujoco import MujocoBackend
 
+pytestmark = pytest.mark.subprocess
+
 PLUGIN_MARK = "m2oe_mujoco"  # in the names of every file the plugin's installation puts into site-packages
 
 _PROBE = """

@@ -12,6 +12,8 @@ from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe_mujoco import MujocoBackend
 from m2oe_mujoco.scene import MujocoScene
 
+pytestmark = pytest.mark.sim
+
 E = 3
 
 
