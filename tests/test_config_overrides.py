@@ -76,13 +76,13 @@ def test_toml_and_yaml_files_and_set_over_them(tmp_path: Path):
     toml = tmp_path / "run.toml"
     toml.write_text(
         "[ppo]\nentropy_coef = 0.003\nlearning_rate = 5e-4\n\n"
-        "[task.actions]\narm_scale = 0.15\n\n[task.rewards.weights]\ninitial_pose = 2.5\n"
+        "[task.actions]\narm_scale = 0.15\n\n[task.rewards.initial_pose]\nweight = 2.5\n"
     )
     c = configs_of("--config", str(toml), "--set", "ppo.learning_rate=2e-4")
     assert c["ppo"].entropy_coef == 0.003
     assert c["ppo"].learning_rate == 2e-4  # --set is applied after the file
     assert c["task"].actions.arm_scale == 0.15
-    assert c["task"].rewards.weights.initial_pose == 2.5
+    assert c["task"].rewards["initial_pose"].weight == 2.5
     yml = tmp_path / "run.yaml"
     yml.write_text("runner:\n  num_steps_per_env: 12\ntask:\n  pushes:\n    enabled: false\n")
     c = configs_of("--config", str(yml))

@@ -18,16 +18,15 @@ from m2oe.core.task.config import (
     CommandsConfig,
     FixedCommand,
     ObservationNoiseConfig,
-    RewardsConfig,
-    RewardWeights,
     TaskConfig,
     TerminationsConfig,
 )
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import compute_terminations
+from m2oe.core.task.terms import RewardTerm
 
-CFG = RewardsConfig()
+VEL = "m2oe.core.task.rewards:joint_vel"
 
 
 def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: torch.Tensor) -> TaskState:
@@ -81,24 +80,24 @@ def test_lin_vel_tracking_is_one_at_the_command_and_falls_monotonically_with_err
     s.command[:, 0], s.command[:, 1] = 0.8, -0.2
     s.robot.root_lin_vel_b[:, 0] = 0.8 + errors  # along x
     s.robot.root_lin_vel_b[:, 1] = -0.2
-    r = rw.track_lin_vel_xy(s, CFG)
+    r = rw.track_lin_vel_xy(s)
     assert r[0] == pytest.approx(1.0)
     assert strictly_decreasing(r)
-    torch.testing.assert_close(r, torch.exp(-(errors**2) / CFG.lin_vel_sigma**2))
+    torch.testing.assert_close(r, torch.exp(-(errors**2) / 0.5**2))
     s.robot.root_lin_vel_b[:, 0], s.robot.root_lin_vel_b[:, 1] = 0.8, -0.2 - errors  # same errors along y
-    torch.testing.assert_close(rw.track_lin_vel_xy(s, CFG), r)
+    torch.testing.assert_close(rw.track_lin_vel_xy(s), r)
     s.robot.root_lin_vel_b[:, 2] = 5.0  # vertical velocity is not tracked
-    torch.testing.assert_close(rw.track_lin_vel_xy(s, CFG), r)
+    torch.testing.assert_close(rw.track_lin_vel_xy(s), r)
 
 
 def test_yaw_tracking_is_one_at_the_command_and_falls_monotonically_with_error() -> None:
     s = make_state(E=5, modules=(2,) * 5)
     s.command[:, 2] = -0.5
     s.robot.root_ang_vel_b[:, 2] = -0.5 - torch.tensor([0.0, 0.2, 0.5, 1.0, 3.0])
-    r = rw.track_ang_vel_z(s, CFG)
+    r = rw.track_ang_vel_z(s)
     assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
     s.robot.root_ang_vel_b[:, :2] = 3.0  # roll and pitch rates are not its business
-    torch.testing.assert_close(rw.track_ang_vel_z(s, CFG), r)
+    torch.testing.assert_close(rw.track_ang_vel_z(s), r)
 
 
 # --- pose and wheels ------------------------------------------------------------------------------
@@ -107,12 +106,12 @@ def test_initial_pose_is_one_at_the_standing_pose_and_ignores_wheels_and_padding
     offsets = torch.tensor([0.0, 0.05, 0.1, 0.3])
     signs = torch.tensor([1.0, -1, 1, -1, 1, -1, 1])  # offsets of both signs must not cancel
     s.robot.joint_pos[:, 0, :7] += offsets.unsqueeze(-1) * signs
-    r = rw.initial_pose(s, CFG)
+    r = rw.initial_pose(s)
     assert r[0] == pytest.approx(1.0) and strictly_decreasing(r)
     torch.testing.assert_close(r, torch.exp(-((offsets / 0.25) ** 2)))
     s.robot.joint_pos[:, 0, 7:] += 100.0  # wheels turn freely
     s.robot.joint_pos[:, 1:] = 7.0  # padding holds garbage
-    torch.testing.assert_close(rw.initial_pose(s, CFG), r)
+    torch.testing.assert_close(rw.initial_pose(s), r)
 
 
 def test_initial_pose_leaves_each_modules_entry_joint_free_unless_configured() -> None:
@@ -122,8 +121,8 @@ def test_initial_pose_leaves_each_modules_entry_joint_free_unless_configured() -
     s.robot.joint_pos[:, :, 0] += 0.5
     s.robot.joint_pos[1, 1, 6] += 0.5
     s.robot.joint_pos[1, 1, 0] -= 0.5
-    torch.testing.assert_close(rw.initial_pose(s, CFG), torch.ones(2))
-    strict = rw.initial_pose(s, RewardsConfig(pose_frees_entry_joint=False))
+    torch.testing.assert_close(rw.initial_pose(s), torch.ones(2))
+    strict = rw.initial_pose(s, frees_entry_joint=False)
     torch.testing.assert_close(strict, torch.full((2,), math.exp(-(((1.0 / 14) / 0.25) ** 2))))
 
 
@@ -132,9 +131,9 @@ def test_wheel_rolling_is_zero_when_rim_speed_matches_the_commanded_speed() -> N
     s.command[:, 0], s.command[:, 1] = 0.6, 0.8  # speed 1.0 m/s
     omega = torch.tensor([4.0, -4.0, 6.0, 0.0])  # rad/s, r = 0.25 → rim 1.0, 1.0 (backwards), 1.5, 0
     s.robot.joint_vel[..., 7:] = omega.view(-1, 1, 1)
-    r = rw.wheel_rolling(s, CFG)
+    r = rw.wheel_rolling(s)
     torch.testing.assert_close(r, torch.tensor([0.0, 0.0, 0.5, 1.0]))
-    table = rw.wheel_rolling(s, dataclasses.replace(CFG, rolling_mode="table"))
+    table = rw.wheel_rolling(s, mode="table")
     torch.testing.assert_close(table, torch.tensor([0.0, -2.0, 0.5, -1.0]))
 
 
@@ -142,20 +141,20 @@ def test_wheel_rolling_averages_over_real_wheels_only() -> None:
     s = make_state(E=2, modules=(1, 2))
     s.robot.joint_vel[0, 0, 7:] = 4.0
     s.robot.joint_vel[1, 0, 7:] = 4.0  # second env: module 1's wheels still → mean rim 0.5
-    torch.testing.assert_close(rw.wheel_rolling(s, CFG), torch.tensor([1.0, 0.5]))
+    torch.testing.assert_close(rw.wheel_rolling(s), torch.tensor([1.0, 0.5]))
 
 
 # --- body motion ----------------------------------------------------------------------------------
 def test_projected_gravity_penalty_grows_with_tilt_and_is_zero_level() -> None:
     tilt = torch.tensor([0.0, 0.1, 0.3, 0.7, 1.2])
     g = torch.stack([torch.sin(tilt), torch.zeros(5), -torch.cos(tilt)], dim=-1)
-    r = rw.projected_gravity(make_state(E=5, modules=(1,) * 5, projected_gravity_b=g), CFG)
+    r = rw.projected_gravity(make_state(E=5, modules=(1,) * 5, projected_gravity_b=g))
     assert r[0] == 0.0 and strictly_increasing(r)
 
 
 def test_undesired_contact_counts_bodies_above_the_threshold() -> None:
     force = torch.tensor([[0.0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0], [2.0, 0, 0, 30, 0], [5.0, 5, 5, 5, 5]])
-    r = rw.undesired_contact(make_state(undesired_contact_force=force), CFG)
+    r = rw.undesired_contact(make_state(undesired_contact_force=force))
     torch.testing.assert_close(r, torch.tensor([0.0, 0.0, 2.0, 5.0]))
 
 
@@ -163,8 +162,8 @@ def test_lin_vel_z_and_ang_vel_xy_see_only_their_components() -> None:
     s = make_state(E=2, modules=(1, 1))
     s.robot.root_lin_vel_b[:] = torch.tensor([[3.0, 3.0, 0.0], [0.0, 0.0, 0.5]])
     s.robot.root_ang_vel_b[:] = torch.tensor([[0.0, 0.0, 3.0], [0.3, 0.4, 0.0]])
-    torch.testing.assert_close(rw.lin_vel_z(s, CFG), torch.tensor([0.0, 0.25]))
-    torch.testing.assert_close(rw.ang_vel_xy(s, CFG), torch.tensor([0.0, 0.25]))
+    torch.testing.assert_close(rw.lin_vel_z(s), torch.tensor([0.0, 0.25]))
+    torch.testing.assert_close(rw.ang_vel_xy(s), torch.tensor([0.0, 0.25]))
 
 
 # --- joints and actions ---------------------------------------------------------------------------
@@ -175,8 +174,8 @@ def test_joint_velocity_and_acceleration_penalize_leg_joints_only() -> None:
     s.robot.joint_vel[1, 1, 3] = 2.0  # a steady leg joint: velocity, no acceleration
     s.last_joint_vel[1, 1, 3] = 2.0
     s.robot.joint_vel[2, 0, 0] = 1.0  # a leg joint speeding up by 1 rad/s in one step
-    torch.testing.assert_close(rw.joint_vel(s, CFG), torch.tensor([0.0, 4.0, 1.0]))
-    torch.testing.assert_close(rw.joint_acc(s, CFG), torch.tensor([0.0, 0.0, (1.0 / 0.02) ** 2]))
+    torch.testing.assert_close(rw.joint_vel(s), torch.tensor([0.0, 4.0, 1.0]))
+    torch.testing.assert_close(rw.joint_acc(s), torch.tensor([0.0, 0.0, (1.0 / 0.02) ** 2]))
 
 
 def test_joint_power_is_the_absolute_mechanical_power_of_leg_joints() -> None:
@@ -184,9 +183,8 @@ def test_joint_power_is_the_absolute_mechanical_power_of_leg_joints() -> None:
     s.robot.joint_vel[:, 0, 1] = torch.tensor([0.0, 2.0, 2.0, 0.0])
     s.robot.joint_torque[:, 0, 1] = torch.tensor([50.0, 3.0, -3.0, 0.0])  # driving and braking
     s.robot.joint_vel[3, 0, 7], s.robot.joint_torque[3, 0, 7] = 10.0, 100.0  # wheel power is free
-    torch.testing.assert_close(rw.joint_power(s, CFG), torch.tensor([0.0, 6.0, 6.0, 0.0]))
-    signed = dataclasses.replace(CFG, joint_power_abs=False)
-    torch.testing.assert_close(rw.joint_power(s, signed), torch.tensor([0.0, 6.0, -6.0, 0.0]))
+    torch.testing.assert_close(rw.joint_power(s), torch.tensor([0.0, 6.0, 6.0, 0.0]))
+    torch.testing.assert_close(rw.joint_power(s, absolute=False), torch.tensor([0.0, 6.0, -6.0, 0.0]))
 
 
 def test_action_rate_responds_only_to_action_change() -> None:
@@ -195,22 +193,24 @@ def test_action_rate_responds_only_to_action_change() -> None:
     s.action[1, 2, 4], s.last_action[1, 2, 4] = 0.5, 0.2
     s.action[2, 0, 8] = 1.0  # a wheel action changes: not a leg joint
     s.robot.joint_vel[:] = 3.0  # motion is not action change
-    torch.testing.assert_close(rw.action_rate(s, CFG), torch.tensor([0.0, 0.09, 0.0]))
+    torch.testing.assert_close(rw.action_rate(s), torch.tensor([0.0, 0.09, 0.0]))
 
 
 # --- the weighted sum -----------------------------------------------------------------------------
 def test_default_weights_are_table_ii() -> None:
     table_ii = (6.0, 3.0, 5.0, -1.0, -5.0, -0.5, -2.0, -0.1, -2e-5, -0.02, -5e-4, -0.01)
-    assert dataclasses.astuple(RewardWeights()) == table_ii
-    assert list(rw.REWARD_TERMS) == [f.name for f in dataclasses.fields(RewardWeights)]
+    terms = TaskConfig().rewards
+    assert tuple(t.weight for t in terms.values()) == table_ii
+    assert [t.func for t in terms.values()] == [f"m2oe.core.task.rewards:{name}" for name in terms]
 
 
 def test_compute_rewards_weights_each_term_by_its_weight_and_the_control_dt() -> None:
     s = make_state()
     s.robot.projected_gravity_b[:, 0] = 0.3
-    weights = RewardWeights(joint_acc=0.0)
-    out = rw.compute_rewards(s, RewardsConfig(weights=weights))
-    assert "joint_acc" not in out and len(out) == len(rw.REWARD_TERMS) - 1
+    terms = rw.table_ii()
+    terms["joint_acc"] = dataclasses.replace(terms["joint_acc"], weight=0.0)
+    out = rw.compute_rewards(s, terms)
+    assert "joint_acc" not in out and len(out) == len(rw.TABLE_II) - 1
     torch.testing.assert_close(out["projected_gravity"], torch.full((4,), -5.0 * 0.09 * 0.02))
     torch.testing.assert_close(out["track_lin_vel_xy"], torch.full((4,), 6.0 * 0.02))
 
@@ -357,9 +357,13 @@ def test_a_fixed_command_fixes_every_env() -> None:
     [
         (lambda: CommandsConfig(lin_vel_x=(1.0, -1.0)), "CommandsConfig.lin_vel_x"),
         (lambda: CommandsConfig(rel_standing_envs=1.5), "rel_standing_envs"),
-        (lambda: RewardsConfig(leg_joints=(0, 9)), "leg_joints"),
-        (lambda: RewardsConfig(rolling_mode="signed"), "rolling_mode"),
-        (lambda: RewardWeights(joint_vel=float("nan")), "joint_vel"),
+        (lambda: TaskConfig(rewards={"v": {"func": VEL, "params": {"leg_joints": (0, 9)}}}), r"v: .*leg_joints"),
+        (lambda: RewardTerm(rw.wheel_rolling, params={"mode": "signed"}), r"params.mode = 'signed'.*'speed'"),
+        (lambda: RewardTerm(VEL, weight=float("nan")), "weight = nan"),
+        (lambda: RewardTerm(VEL, params={"legs": (0,)}), r"no parameter\(s\) \['legs'\].*\['leg_joints'\]"),
+        (lambda: RewardTerm("m2oe.core.task.rewards:nothing"), "cannot be imported"),
+        (lambda: RewardTerm(lambda s: s.command[:, 0]), "importable"),
+        (lambda: TaskConfig(rewards={"lin_vel_zz": {"weight": 1.0}}), r"lin_vel_zz names no func"),
         (lambda: TerminationsConfig(max_tilt=4.0), "max_tilt"),
         (lambda: TaskConfig(rewards={"lin_vel_sigma": -1.0}), "lin_vel_sigma"),
     ],
@@ -372,7 +376,6 @@ def test_bad_config_values_are_named(build, fragment: str) -> None:
 def test_task_config_round_trips_through_a_dict() -> None:
     cfg = TaskConfig(commands=CommandsConfig(fixed_command=(0.8, 0.0, 0.0)), seed=3)
     as_json = dataclasses.asdict(cfg)
-    as_json["rewards"]["leg_joints"] = list(as_json["rewards"]["leg_joints"])
     assert TaskConfig(**as_json) == cfg
 
 

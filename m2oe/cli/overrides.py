@@ -1,7 +1,7 @@
 """Config overrides without editing code: dotted ``--set`` overrides and ``--config`` files.
 
 Isaac Lab users set any field with Hydra (``env.rewards.x.weight=…``), mjlab users with tyro; here
-OmegaConf does the same over the config dataclasses (``PolicyConfig``, ``PPOConfig``,
+OmegaConf does the same over the config dataclasses (the policy kind's own config, ``PPOConfig``,
 ``RunnerConfig``, ``TaskConfig``).  The dataclasses stay the schema and the validators: a section
 is the dataclass's fields as a struct-mode OmegaConf tree (so a key it lacks is refused, naming the
 keys it has), OmegaConf parses values (``0.1``, ``true``, ``null``, ``[64, 64]``, ``${ppo.gamma}``)
@@ -19,6 +19,11 @@ Config files are TOML (``.toml``) or YAML (``.yaml``/``.yml``), one table per se
     arm_scale = 0.1
 
 TOML has no null: switch physics randomization off with ``--set task.randomization=null``.
+
+``task.rewards`` is a mapping of named terms (:mod:`m2oe.core.task.terms`): ``--set
+task.rewards.lin_vel_z.weight=0`` switches a term off, ``task.rewards.track_lin_vel_xy.params.sigma=0.3``
+changes a parameter, and ``task.rewards.NAME.func=package.module:function`` (with ``.weight`` and
+``.params.…``) adds a term.
 """
 
 from __future__ import annotations
@@ -109,6 +114,8 @@ def _check_sections(cls: type, data: Any, path: str) -> None:
         )
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
+        if typing.get_origin(hints[f.name]) is dict:  # a mapping of named terms: its owner checks each
+            continue
         options = typing.get_args(hints[f.name]) or (hints[f.name],)
         sub = next((t for t in options if dataclasses.is_dataclass(t)), None)
         if sub is None or (data[f.name] is None and type(None) in options):
@@ -116,11 +123,26 @@ def _check_sections(cls: type, data: Any, path: str) -> None:
         _check_sections(sub, data[f.name], f"{path}.{f.name}")
 
 
+def _open_mappings(cfg: Any, node: DictConfig) -> None:
+    """Let the mappings of named terms (``task.rewards``) take new names, while each term keeps
+    its own keys: ``task.rewards.mine.func=…`` adds a term, ``task.rewards.lin_vel_z.wieght`` is refused."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if isinstance(value, dict) and value and all(dataclasses.is_dataclass(v) for v in value.values()):
+            OmegaConf.set_struct(node[f.name], False)
+            for key in value:
+                OmegaConf.set_struct(node[f.name][key], True)
+        elif dataclasses.is_dataclass(value):
+            _open_mappings(value, node[f.name])
+
+
 def apply(configs: dict[str, Any], layers: Sequence[Layer]) -> dict[str, Any]:
     """``configs`` (``{section: dataclass instance}``) with every layer merged over it in order,
     rebuilt (and so validated) by the dataclasses.  Every refusal is one ``ValueError`` line."""
     merged = _tree(configs)
     OmegaConf.set_struct(merged, True)  # a key the dataclass lacks is an error, not a new field
+    for name, cfg in configs.items():
+        _open_mappings(cfg, merged[name])
     for source, layer in layers:
         try:
             merged = OmegaConf.merge(merged, layer)

@@ -17,14 +17,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from m2oe.backends.base import ARM, PhysicsRandomization
+from m2oe.backends.base import PhysicsRandomization
+from m2oe.core.task.legacy import reward_terms_from_old_layout
+from m2oe.core.task.rewards import table_ii
+from m2oe.core.task.terms import RewardTerm, named_terms
 from m2oe.core.validation import check, finite, from_fields, non_negative, positive, unit_interval, valid_seed
-from m2oe.morph import JOINTS_PER_MODULE
-
-ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
-"""Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
-
-ROLLING_MODES: tuple[str, ...] = ("speed", "table")
 
 
 COMMAND_MODES: tuple[str, ...] = ("heading", "yaw_rate")
@@ -184,90 +181,6 @@ class ObservationsConfig:
 
 
 @dataclass
-class RewardWeights:
-    """Table II's weights, one per term of :data:`m2oe.core.task.rewards.REWARD_TERMS`.  A zero weight
-    switches its term off (it is then neither computed nor reported)."""
-
-    track_lin_vel_xy: float = 6.0
-    track_ang_vel_z: float = 3.0
-    initial_pose: float = 5.0
-    wheel_rolling: float = -1.0
-    projected_gravity: float = -5.0
-    undesired_contact: float = -0.5
-    lin_vel_z: float = -2.0
-    ang_vel_xy: float = -0.1
-    joint_acc: float = -2e-5
-    joint_vel: float = -0.02
-    joint_power: float = -5e-4
-    action_rate: float = -0.01
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-            check("RewardWeights", f.name, value, ok, "a finite number")
-
-
-@dataclass
-class RewardsConfig:
-    """Table II's weights and the parameters the table leaves open (each documented at its term in
-    :mod:`m2oe.core.task.rewards`).  Every term is multiplied by the control dt, as Isaac Lab's reward
-    manager does, so weights mean "per second" and returns do not depend on the control rate.
-
-    * ``lin_vel_sigma``/``ang_vel_sigma``: σ of the tracking kernels; Isaac Lab's σ² = 0.25.
-    * ``pose_scale``: 0.25 rad, from Table II.
-    * ``leg_joints``: which of a module's nine joints are "leg" joints: the seven arm joints; the
-      wheels must spin to drive, so their velocity, acceleration and power are not penalized.
-    * ``pose_frees_entry_joint``: the pose reward leaves out each module's entry joint — the arm
-      joint nearest the robot's root (``arm_joint1`` of a module whose wheel body is the root,
-      ``arm_joint7`` of a module docked by its limb end), as the original code drops the first
-      joint of each module's list; that joint can then steer its module freely.
-    * ``rolling_mode``: ``"speed"`` (default) penalizes ``|mean_i |ω_i| r_i − ‖v_cmd^xy‖|``;
-      ``"table"`` is Table II's signed ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
-    * ``contact_threshold``: τ of the undesired-contact count, N (Isaac Lab's 1 N).
-    * ``joint_power_abs``: sum ``|q̇ τ|`` (default: braking costs energy as driving does) or the
-      signed ``q̇ τ`` as printed.
-    """
-
-    weights: RewardWeights = field(default_factory=RewardWeights)
-    lin_vel_sigma: float = 0.5
-    ang_vel_sigma: float = 0.5
-    pose_scale: float = 0.25
-    leg_joints: tuple[int, ...] = ARM_JOINTS
-    pose_frees_entry_joint: bool = True
-    rolling_mode: str = "speed"
-    contact_threshold: float = 1.0
-    joint_power_abs: bool = True
-
-    def __post_init__(self) -> None:
-        o = "RewardsConfig"
-        self.weights = _sub(RewardWeights, self.weights)
-        for name in ("lin_vel_sigma", "ang_vel_sigma", "pose_scale"):
-            positive(o, name, getattr(self, name))
-        non_negative(o, "contact_threshold", self.contact_threshold)
-        if isinstance(self.leg_joints, list):
-            self.leg_joints = tuple(self.leg_joints)
-        ok = (
-            isinstance(self.leg_joints, tuple)
-            and len(self.leg_joints) > 0
-            and len(set(self.leg_joints)) == len(self.leg_joints)
-            and all(
-                isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE for j in self.leg_joints
-            )
-        )
-        check(
-            o,
-            "leg_joints",
-            self.leg_joints,
-            ok,
-            f"a non-empty tuple of distinct joint indices in [0, {JOINTS_PER_MODULE})",
-        )
-        check(o, "rolling_mode", self.rolling_mode, self.rolling_mode in ROLLING_MODES, f"one of {ROLLING_MODES}")
-        _bool(o, "joint_power_abs", self.joint_power_abs)
-        _bool(o, "pose_frees_entry_joint", self.pose_frees_entry_joint)
-
-
-@dataclass
 class TerminationsConfig:
     """When an episode ends.
 
@@ -369,7 +282,10 @@ class PushConfig:
 
 @dataclass
 class TaskConfig:
-    """The whole locomotion task.  ``randomize_module_order`` shuffles the module order of every
+    """The whole locomotion task.  ``rewards`` maps a name to a
+    :class:`~m2oe.core.task.terms.RewardTerm` (function, weight, parameters; Table II's twelve by
+    default, :func:`m2oe.core.task.rewards.table_ii`); every term is multiplied by the control dt, as
+    Isaac Lab's reward manager does, so weights mean "per second".  ``randomize_module_order`` shuffles the module order of every
     env at every reset (Sec. III: "module ordering is randomized"); ``randomization`` is the
     physics drawn per world when the training scene is built (None: none; evaluation builds its
     scene without it); ``seed`` seeds the task's own random streams (commands, resets, noise,
@@ -377,7 +293,7 @@ class TaskConfig:
 
     commands: CommandsConfig = field(default_factory=CommandsConfig)
     observations: ObservationsConfig = field(default_factory=ObservationsConfig)
-    rewards: RewardsConfig = field(default_factory=RewardsConfig)
+    rewards: dict[str, RewardTerm] = field(default_factory=table_ii)
     terminations: TerminationsConfig = field(default_factory=TerminationsConfig)
     resets: ResetsConfig = field(default_factory=ResetsConfig)
     actions: ActionsConfig = field(default_factory=ActionsConfig)
@@ -390,13 +306,13 @@ class TaskConfig:
         for name, cls in (
             ("commands", CommandsConfig),
             ("observations", ObservationsConfig),
-            ("rewards", RewardsConfig),
             ("terminations", TerminationsConfig),
             ("resets", ResetsConfig),
             ("actions", ActionsConfig),
             ("pushes", PushConfig),
         ):
             setattr(self, name, _sub(cls, getattr(self, name)))
+        self.rewards = named_terms("TaskConfig.rewards", RewardTerm, reward_terms_from_old_layout(self.rewards))
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)

@@ -94,6 +94,7 @@ class MultiMorphEnv:
         self.morph_ids = torch.arange(len(self.groups), device=self.device).repeat_interleave(per_group)
         self.robot_blocks = tuple((per_group, g.num_modules) for g in self.groups)  # (robots, modules), row order
         self._rows = [slice(i * per_group, (i + 1) * per_group) for i in range(len(self.groups))]
+        self._group_rows = tuple(zip(self.groups, self._rows))
         self._num_contact_bodies = max(len(g.morphology.undesired_contact_bodies) for g in self.groups)
         self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)
 
@@ -216,7 +217,16 @@ class MultiMorphEnv:
         self.episode_length += 1
 
         robot = self._gather()
-        state = TaskState(robot, self.morph, self.commands.command, action, self.action, self.last_joint_vel, self.dt)
+        state = TaskState(
+            robot,
+            self.morph,
+            self.commands.command,
+            action,
+            self.action,
+            self.last_joint_vel,
+            self.dt,
+            self._group_rows,
+        )
         healthy = (~robot.nonfinite).to(torch.float32)
         terms = {name: value * healthy for name, value in compute_rewards(state, self.cfg.rewards).items()}
         rewards = torch.stack(list(terms.values())).sum(dim=0) if terms else torch.zeros_like(healthy)
@@ -328,7 +338,7 @@ class MultiMorphEnv:
     def _task_state(self, robot: RobotState) -> TaskState:
         """The state at decision time: the last applied action is both ``action`` and ``last_action``."""
         command, action = self.commands.command, self.action
-        return TaskState(robot, self.morph, command, action, action, self.last_joint_vel, self.dt)
+        return TaskState(robot, self.morph, command, action, action, self.last_joint_vel, self.dt, self._group_rows)
 
     def _observe(self, robot: RobotState) -> Observations:
         s = self._task_state(robot)

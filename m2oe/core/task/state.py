@@ -10,8 +10,12 @@ padded modules hold zeros.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
+
+if TYPE_CHECKING:
+    from m2oe.backends.base import RobotGroup
 
 
 @dataclass
@@ -51,7 +55,12 @@ class MorphologyBatch:
 
 @dataclass
 class TaskState:
-    """Everything a term may read at one control step."""
+    """Everything a term may read at one control step.
+
+    ``groups`` are the scene's robot groups with their rows of this batch, for a term that needs a
+    reading the batch does not gather (``body_pose_w``, ``root_lin_vel_w``, a plugin backend's own):
+    :meth:`reading` concatenates one of equal shape in every group; otherwise iterate the groups.
+    """
 
     robot: RobotState
     morph: MorphologyBatch
@@ -60,3 +69,9 @@ class TaskState:
     last_action: torch.Tensor  # [E, M, 9] the action of the step before (zero after a reset)
     last_joint_vel: torch.Tensor  # [E, M, 9] joint velocities one control step ago
     dt: float  # control step, s
+    groups: tuple[tuple[RobotGroup, slice], ...] = ()
+
+    def reading(self, name: str) -> torch.Tensor:
+        """The groups' reading ``name`` as one ``[E, …]`` tensor, rows in batch order (the groups hold
+        consecutive rows); a group without it is an ``AttributeError`` naming it."""
+        return torch.cat([getattr(group, name) for group, _ in self.groups])

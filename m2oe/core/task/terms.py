@@ -1,0 +1,163 @@
+"""Named task terms as config, as Isaac Lab's ``RewardTermCfg(func, weight, params)``: a function
+named by reference, a weight and the keyword parameters it is called with.
+
+A term function takes the :class:`~m2oe.core.task.state.TaskState` and its parameters as keywords
+and returns an ``[E]`` tensor::
+
+    def upright_bonus(s: TaskState, threshold: float = 0.9) -> torch.Tensor:
+        return (-s.robot.projected_gravity_b[:, 2] > threshold).float()
+
+A reading the state does not gather comes from the scene's robot groups:
+``s.reading("root_lin_vel_w")`` (:class:`~m2oe.core.task.state.TaskState`).
+
+The config holds the function as ``"package.module:function"``, so a term can be named from a TOML
+or YAML file or ``--set`` and is recorded in ``config.json``; a Python config may pass the function
+itself (it must be importable by that name: defined at a module's top level).  Parameters the config
+leaves out take the function's defaults, so the resolved config lists every one.  Each parameter is
+checked against the function's annotation (``float``, ``int``, ``bool``, ``str``, ``tuple``,
+``Literal[...]``), and ``Annotated[T, validator]`` adds a validator ``(owner, name, value)`` of
+:mod:`m2oe.core.validation`'s kind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import typing
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Callable
+
+from m2oe.core.validation import check, finite, from_fields
+
+
+@lru_cache(maxsize=None)
+def _import(ref: str) -> Any:
+    module, _, name = ref.partition(":")
+    target: Any = importlib.import_module(module)
+    for part in name.split("."):
+        target = getattr(target, part)
+    return target
+
+
+def resolve(owner: str, ref: str) -> Callable[..., Any]:
+    """The function ``ref`` (``"package.module:function"``) names; one ``ValueError`` line if none."""
+    expected = "'package.module:function', an importable function"
+    check(owner, "func", ref, isinstance(ref, str) and ref.count(":") == 1 and all(ref.split(":")), expected)
+    try:
+        fn = _import(ref)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(
+            f"{owner}.func = {ref!r} cannot be imported ({type(exc).__name__}: {exc}); expected {expected}"
+        ) from None
+    check(owner, "func", ref, callable(fn), expected)
+    return fn
+
+
+def reference(owner: str, func: Callable[..., Any] | str) -> str:
+    """``func`` as the ``"module:function"`` string that resolves back to it."""
+    if isinstance(func, str):
+        resolve(owner, func)
+        return func
+    ref = f"{getattr(func, '__module__', '?')}:{getattr(func, '__qualname__', '?')}"
+    try:
+        same = _import(ref) is func
+    except (ImportError, AttributeError):
+        same = False
+    check(owner, "func", func, same, "a function importable by its module and name (defined at a module's top level)")
+    return ref
+
+
+def _checked(owner: str, name: str, value: Any, hint: Any) -> Any:
+    """``value`` checked against the annotation ``hint`` (lists become tuples)."""
+    validators: tuple[Any, ...] = ()
+    if typing.get_origin(hint) is typing.Annotated:
+        hint, *extra = typing.get_args(hint)
+        validators = tuple(extra)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        check(owner, name, value, value in args, f"one of {args}")
+    elif hint is bool:
+        check(owner, name, value, isinstance(value, bool), "True or False")
+    elif hint is int:
+        check(owner, name, value, isinstance(value, int) and not isinstance(value, bool), "an integer")
+    elif hint is float:
+        check(owner, name, value, finite(value), "a finite number")
+        value = float(value)
+    elif hint is str:
+        check(owner, name, value, isinstance(value, str), "a string")
+    elif hint is tuple or origin is tuple:
+        value = tuple(value) if isinstance(value, list) else value
+        check(owner, name, value, isinstance(value, tuple), "a list")
+    for validate in validators:
+        validate(owner, name, value)
+    return value
+
+
+def term_params(owner: str, fn: Callable[..., Any], params: Any) -> dict[str, Any]:
+    """``params`` for ``fn``: every keyword parameter after the state, the function's default where
+    not given, each checked against its annotation; unknown or missing ones refused in one line."""
+    check(owner, "params", params, isinstance(params, dict), "a mapping of parameter names to values")
+    signature = inspect.signature(fn)
+    names = list(signature.parameters)[1:]
+    unknown = sorted(set(params) - set(names))
+    if unknown:
+        raise ValueError(f"{owner}.params has no parameter(s) {unknown}; the function's parameters are {names}")
+    hints = typing.get_type_hints(fn, include_extras=True)
+    out = {}
+    for name in names:
+        default = signature.parameters[name].default
+        if name not in params and default is inspect.Parameter.empty:
+            raise ValueError(f"{owner}.params lacks {name!r}, which the function requires; its parameters are {names}")
+        out[name] = _checked(f"{owner}.params", name, params.get(name, default), hints.get(name, Any))
+    return out
+
+
+@dataclass
+class RewardTerm:
+    """One reward term: ``weight · func(state, **params) · dt``.  A zero weight switches it off (it is
+    then neither computed nor reported)."""
+
+    func: str | Callable[..., Any]
+    weight: float = 1.0
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        o = "RewardTerm"
+        self.func = reference(o, self.func)
+        check(o, "weight", self.weight, finite(self.weight), "a finite number")
+        self.weight = float(self.weight)
+        self.params = term_params(o, resolve(o, self.func), self.params)
+
+    def __call__(self, state: Any) -> Any:
+        """The unweighted term for ``state``."""
+        return _import(self.func)(state, **self.params)
+
+
+def named_terms(owner: str, cls: type, value: Any) -> dict[str, Any]:
+    """A ``{name: term}`` mapping from terms or dicts of their fields, a bad one refused in one line
+    naming it (``TaskConfig.rewards.lin_vel_z: RewardTerm.weight = 'x' is invalid; …``)."""
+    if not isinstance(value, dict):
+        raise ValueError(f"{owner} = {value!r} is invalid; expected a mapping of term names to {cls.__name__}s")
+    known = [f.name for f in dataclasses.fields(cls)]
+    terms = {}
+    for name, term in value.items():
+        where = f"{owner}.{name}"
+        if isinstance(term, dict):
+            if "func" not in term:
+                others = [str(n) for n in value if n != name]
+                raise ValueError(
+                    f"{where} names no func: it is none of the terms {others}, and a new term needs "
+                    "func='package.module:function'"
+                )
+            try:
+                term = from_fields(cls, term)
+            except ValueError as exc:
+                raise ValueError(f"{where}: {exc}") from None
+        elif not isinstance(term, cls):
+            raise ValueError(
+                f"{where} = {term!r} is invalid; expected a {cls.__name__} or a dict of its fields {known}"
+            )
+        terms[str(name)] = term
+    return terms
