@@ -40,7 +40,8 @@ def untrained_checkpoint(config: dict, out: Path) -> Path:
     import torch
 
     from m2oe.cli.train import build_env
-    from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig, from_dict
+    from m2oe.core.learn.config import PPOConfig, RunnerConfig, from_dict
+    from m2oe.core.learn.policies import policy_config_from_dict
     from m2oe.core.learn.runner import Runner
     from m2oe.core.task.config import TaskConfig
 
@@ -50,7 +51,7 @@ def untrained_checkpoint(config: dict, out: Path) -> Path:
     try:
         runner = Runner(
             env,
-            from_dict(PolicyConfig, config["policy"]),
+            policy_config_from_dict(config["policy"]),
             from_dict(PPOConfig, config["ppo"]),
             from_dict(RunnerConfig, config["runner"]),
         )

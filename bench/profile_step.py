@@ -21,7 +21,8 @@ import torch
 from conftest import WORLDS, build_scene, synchronize
 from torch.profiler import ProfilerActivity, profile
 
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import policy_config
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.env import MultiMorphEnv
 
@@ -113,7 +114,7 @@ def main(steps: int) -> None:
     profile_ops(scene.step, steps, "raw scene.step")
     prof = profile_ops(env_step, steps, "env.step")
     # A short rollout: the profile of 24 steps with Python stacks outgrew 23 GB of memory.
-    runner = Runner(env, PolicyConfig(), PPOConfig(), RunnerConfig(num_steps_per_env=4))
+    runner = Runner(env, policy_config(), PPOConfig(), RunnerConfig(num_steps_per_env=4))
 
     def rollout() -> None:
         runner.collect()

@@ -15,8 +15,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
-from m2oe.core.learn.policies import build_actor_critic
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import POLICIES, build_actor_critic, policy_config
 from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
 from m2oe.core.task.env import Observations
@@ -44,10 +44,10 @@ def observations(batch: int, device: str) -> Observations:
 
 
 def policy(kind: str, device: str):
-    return build_actor_critic(PolicyConfig(kind=kind), max_modules=MODULES).to(device)
+    return build_actor_critic(policy_config(kind), max_modules=MODULES).to(device)
 
 
-@pytest.mark.parametrize("kind", POLICY_KINDS)
+@pytest.mark.parametrize("kind", list(POLICIES))
 def test_policy_act(benchmark, measure, kind, worlds, device) -> None:
     batch = len(COUNTS) * worlds
     model, obs = policy(kind, device), observations(batch, device)
@@ -56,7 +56,7 @@ def test_policy_act(benchmark, measure, kind, worlds, device) -> None:
     benchmark.extra_info.update(policy=kind, worlds=worlds, batch=batch)
 
 
-@pytest.mark.parametrize("kind", POLICY_KINDS)
+@pytest.mark.parametrize("kind", list(POLICIES))
 def test_policy_update(benchmark, measure, kind, worlds, device) -> None:
     batch = RunnerConfig().num_steps_per_env * len(COUNTS) * worlds // PPOConfig().num_mini_batches
     model, obs = policy(kind, device), observations(batch, device)

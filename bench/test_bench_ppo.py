@@ -11,15 +11,16 @@ import statistics
 
 import pytest
 
-from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import POLICIES, policy_config
 from m2oe.core.learn.runner import Runner
 
 ROUNDS = 3
 
 
-@pytest.mark.parametrize("kind", POLICY_KINDS)
+@pytest.mark.parametrize("kind", list(POLICIES))
 def test_ppo_iteration(benchmark, measure, scene, env, kind) -> None:
-    runner = Runner(env, PolicyConfig(kind=kind), PPOConfig(), RunnerConfig())
+    runner = Runner(env, policy_config(kind), PPOConfig(), RunnerConfig())
     metrics, steps = [], runner.cfg.num_steps_per_env
     counts = dict(env_steps=steps * scene.num_worlds, robot_steps=steps * env.num_robots)
     measure(lambda: metrics.append(runner.iterate()), ROUNDS, **counts)

@@ -127,7 +127,14 @@ BAD = {
         ["--set", "runner.max_iterations=lots"],
         "runner: RunnerConfig.max_iterations = 'lots' is invalid; expected a positive integer",
     ),
-    "bad choice": (["--set", "policy.kind=mlp"], "PolicyConfig.kind = 'mlp' is invalid; expected one of ('m2oe'"),
+    "bad choice": (
+        ["--set", "policy.kind=mlp"],
+        "--set policy.kind=mlp: policy kind 'mlp' is unknown; expected one of ['m2oe', 'jointmlp', 'transformer']",
+    ),
+    "field of another kind": (
+        ["--set", "policy.transformer_dim=32"],
+        "unknown key 'policy.transformer_dim'; policy has the keys ['kind', 'init_noise_std', 'critic_hidden',",
+    ),
     "section as value": (["--set", "task.actions=3"], "task.actions is a section with the keys ['arm_scale'"),
     "no equals sign": (["--set", "ppo.gamma"], "--set 'ppo.gamma': expected KEY=VALUE"),
     "unparsable value": (["--set", "ppo.gamma=[1,"], "--set 'ppo.gamma=[1,': the value cannot be parsed"),

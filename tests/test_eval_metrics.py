@@ -23,9 +23,8 @@ from m2oe.core.eval.evaluation import (
 from m2oe.core.eval.inference import InferenceActor
 from m2oe.core.eval.plots import ema
 from m2oe.core.eval.tables import table_csv, table_markdown
-from m2oe.core.learn.config import PolicyConfig
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import ActorOutput, build_actor_critic
+from m2oe.core.learn.policies import ActorOutput, PolicyConfig, build_actor_critic, policy_config
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.env import Observations
 
@@ -147,22 +146,14 @@ def test_gate_statistics_are_per_module_whatever_the_token_order():
 
 
 def small_policy(kind: str) -> PolicyConfig:
-    return PolicyConfig(
-        kind=kind,
-        gate_dim=16,
-        gate_heads=2,
-        gate_ff_dim=32,
-        expert_hidden=(16,),
-        transformer_dim=16,
-        transformer_layers=1,
-        transformer_heads=2,
-        transformer_ff_dim=32,
-        mlp_hidden=(32,),
-        critic_dim=16,
-        critic_heads=2,
-        critic_ff_dim=32,
-        critic_hidden=(32,),
-    )
+    """A small config of ``kind``, for speed: every width of the paper's sizes cut down."""
+    own = {
+        "m2oe": dict(gate_dim=16, gate_heads=2, gate_ff_dim=32, expert_hidden=(16,)),
+        "transformer": dict(transformer_dim=16, transformer_layers=1, transformer_heads=2, transformer_ff_dim=32),
+        "jointmlp": dict(mlp_hidden=(32,)),
+    }[kind]
+    critic = {} if kind == "jointmlp" else dict(critic_dim=16, critic_heads=2, critic_ff_dim=32)
+    return policy_config(kind, **own, **critic, critic_hidden=(32,))
 
 
 def test_inference_actor_normalizes_and_pads_the_joint_mlp():

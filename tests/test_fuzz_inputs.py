@@ -16,7 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from m2oe.backends.spec import PhysicsRandomization
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import POLICIES
 from m2oe.core.task.config import TaskConfig
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "minimal_trajectory.npz"
@@ -37,7 +38,7 @@ def number_fields(cls: type, prefix: str = "") -> list[tuple[str, type, str]]:
 
 NUMBERS = [
     entry
-    for cls in (PolicyConfig, PPOConfig, RunnerConfig, TaskConfig, PhysicsRandomization)
+    for cls in (*(spec.config for spec in POLICIES.values()), PPOConfig, RunnerConfig, TaskConfig, PhysicsRandomization)
     for entry in number_fields(cls)
 ]
 

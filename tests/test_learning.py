@@ -17,7 +17,8 @@ import torch
 
 from m2oe.backends import LUNAR_GRAVITY
 from m2oe.cli.train import build_env
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import policy_config
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import CommandsConfig, TaskConfig
 
@@ -35,7 +36,7 @@ def test_ppo_on_newton_raises_the_reward_of_every_morphology(tmp_path):
     env = build_env(MORPHS, WORLDS, "newton", "cpu", task, LUNAR_GRAVITY)
     runner = Runner(
         env,
-        PolicyConfig(kind="m2oe", init_noise_std=0.3),
+        policy_config("m2oe", init_noise_std=0.3),
         PPOConfig(),
         RunnerConfig(max_iterations=ITERATIONS, seed=SEED),
         tmp_path,

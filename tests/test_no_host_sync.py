@@ -18,9 +18,8 @@ import torch
 from torch.overrides import TorchFunctionMode
 
 from m2oe.backends import SceneSpec, load
-from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import build_actor_critic
+from m2oe.core.learn.policies import POLICIES, build_actor_critic, policy_config
 from m2oe.core.learn.statistics import MorphologyStatistics
 from m2oe.core.task.config import CommandsConfig, PushConfig, TaskConfig, TerminationsConfig
 from m2oe.core.task.env import MultiMorphEnv
@@ -79,7 +78,7 @@ def scene():
     built.close()
 
 
-@pytest.mark.parametrize("kind", POLICY_KINDS)
+@pytest.mark.parametrize("kind", list(POLICIES))
 def test_a_rollout_with_resets_reads_nothing_back_to_the_host(scene, kind: str) -> None:
     """Episodes of 5 steps starting at random points, pushes and command resamples every few
     steps: robots reset at most steps, while others run on."""
@@ -92,7 +91,7 @@ def test_a_rollout_with_resets_reads_nothing_back_to_the_host(scene, kind: str) 
     env = MultiMorphEnv(scene, cfg)
     obs = env.reset()
     dims = dict(max_modules=env.max_modules, critic_obs_dim=obs.critic.shape[-1])
-    policy = build_actor_critic(PolicyConfig(kind=kind), **dims).to(env.device)
+    policy = build_actor_critic(policy_config(kind), **dims).to(env.device)
     normalizer = ObservationNormalizer(env.module_obs_dim, env.general_obs_dim, obs.critic.shape[-1]).to(env.device)
     stats = MorphologyStatistics(env.morph_names, env.morph_ids, window=100)
     dones = []

@@ -8,8 +8,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from m2oe.core.learn.config import PolicyConfig
-from m2oe.core.learn.policies import build_actor_critic, gate_entropy, load_balancing_loss
+from m2oe.core.learn.policies import PolicySpec, build_actor_critic, gate_entropy, load_balancing_loss, policy_config
+from m2oe.core.learn.policies.blocks import AttentionCritic
+from m2oe.core.learn.policies.jointmlp import JointMLPConfig
+from m2oe.core.learn.policies.transformer import TransformerActor, TransformerConfig
 
 KINDS = ("m2oe", "jointmlp", "transformer")
 
@@ -45,14 +47,14 @@ def random_obs(batch: int = 5, max_modules: int = 3, critic_dim: int = 0, seed: 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_actor_sizes_match_the_papers_100k(kind: str) -> None:
-    policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3)
+    policy = build_actor_critic(policy_config(kind), max_modules=3)
     assert 90_000 <= policy.actor_parameter_count() <= 110_000
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_padded_module_content_reaches_no_output(kind: str) -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3, critic_obs_dim=4)
+    policy = build_actor_critic(policy_config(kind), max_modules=3, critic_obs_dim=4)
     obs = random_obs(critic_dim=4)
     changed = Obs(obs.tokens.clone(), obs.general, obs.mask, obs.critic)
     changed.tokens[~obs.mask] = 1e3 * torch.randn(int((~obs.mask).sum()), 33)
@@ -74,7 +76,7 @@ def test_padded_module_content_reaches_no_output(kind: str) -> None:
 @pytest.mark.parametrize("kind", ("m2oe", "transformer"))
 def test_permuting_modules_permutes_outputs(kind: str) -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3)
+    policy = build_actor_critic(policy_config(kind), max_modules=3)
     obs = random_obs()
     obs.mask[:] = True
     perm = torch.tensor([2, 0, 1])
@@ -91,7 +93,7 @@ def test_permuting_modules_permutes_outputs(kind: str) -> None:
 def test_m2oe_mean_is_the_gate_weighted_sum_of_expert_means() -> None:
     """Eq. 7 against a plain loop: expert k is its own Linear/LayerNorm/ELU MLP."""
     torch.manual_seed(0)
-    actor = build_actor_critic(PolicyConfig(kind="m2oe"), max_modules=3).actor
+    actor = build_actor_critic(policy_config("m2oe"), max_modules=3).actor
     obs = random_obs()
     out = actor(obs.tokens, obs.general, obs.mask)
     x = torch.cat([obs.tokens, obs.general.unsqueeze(1).expand(-1, 3, -1)], -1)
@@ -123,34 +125,50 @@ def test_load_balancing_loss_spans_one_to_k_and_ignores_padding() -> None:
 
 
 def test_entropy_counts_only_real_modules() -> None:
-    policy = build_actor_critic(PolicyConfig(kind="jointmlp", init_noise_std=1.0), max_modules=3)
+    policy = build_actor_critic(policy_config("jointmlp", init_noise_std=1.0), max_modules=3)
     mask = torch.tensor([[True, False, False], [True, True, True]])
     per_module = 9 * 0.5 * (1 + torch.log(torch.tensor(2 * torch.pi)))
     torch.testing.assert_close(policy.entropy(mask), torch.stack([per_module, 3 * per_module]))
 
 
 def test_bad_policy_config_names_the_field() -> None:
-    with pytest.raises(ValueError, match=r"PolicyConfig.kind = 'mlp'.*expected one of"):
-        PolicyConfig(kind="mlp")
-    with pytest.raises(ValueError, match=r"PolicyConfig.gate_dim = 30.*multiple of gate_heads = 4"):
-        PolicyConfig(gate_dim=30)
-    with pytest.raises(ValueError, match=r"PolicyConfig.num_experts = 0"):
-        PolicyConfig(num_experts=0)
+    with pytest.raises(ValueError, match=r"policy kind 'mlp' is unknown; expected one of \['m2oe', 'jointmlp'"):
+        policy_config("mlp")
+    with pytest.raises(ValueError, match=r"M2oEConfig.gate_dim = 30.*multiple of gate_heads = 4"):
+        policy_config(gate_dim=30)
+    with pytest.raises(ValueError, match=r"M2oEConfig.num_experts = 0"):
+        policy_config(num_experts=0)
+    with pytest.raises(ValueError, match=r"TransformerConfig.critic_dim = 30.*multiple of critic_heads = 4"):
+        policy_config("transformer", critic_dim=30)
+    fields = r"\['kind', 'init_noise_std', 'critic_hidden', 'mlp_hidden'\]"
+    with pytest.raises(
+        ValueError, match=rf"policy kind 'jointmlp' has no field\(s\) \['gate_dim'\]; its fields are {fields}"
+    ):
+        policy_config("jointmlp", gate_dim=16)
+    with pytest.raises(ValueError, match=r"JointMLPConfig.kind = 'm2oe' is invalid; expected 'jointmlp'"):
+        JointMLPConfig(kind="m2oe")
+
+
+@dataclass
+class TinyConfig(TransformerConfig):
+    kind: str = "tiny"
+
+
+TINY = PolicySpec("tiny", actor=TransformerActor, critic=AttentionCritic, config=TinyConfig)
 
 
 def test_a_registered_kind_builds_and_declares_its_capabilities(monkeypatch):
-    """Adding a kind is its PolicySpec and one registry entry: config, builder and capabilities follow."""
-    from m2oe.core.learn.policies import POLICIES, PolicySpec, policy_spec
-    from m2oe.core.learn.policies.blocks import AttentionCritic
-    from m2oe.core.learn.policies.transformer import TransformerActor
+    """Adding a kind is its config, its PolicySpec and one registry entry: config, builder and
+    capabilities follow."""
+    from m2oe.core.learn.policies import POLICIES, policy_spec
 
     assert {k: (s.has_gates, s.fixed_module_count, s.exportable) for k, s in POLICIES.items()} == {
         "m2oe": (True, False, True),
         "jointmlp": (False, True, True),
         "transformer": (False, False, True),
     }
-    monkeypatch.setitem(POLICIES, "tiny", PolicySpec("tiny", actor=TransformerActor, critic=AttentionCritic))
-    policy = build_actor_critic(PolicyConfig(kind="tiny", transformer_layers=1), max_modules=3)
+    monkeypatch.setitem(POLICIES, "tiny", TINY)
+    policy = build_actor_critic(policy_config("tiny", transformer_layers=1), max_modules=3)
     assert policy.kind == "tiny" and not policy_spec("tiny").has_gates
     with pytest.raises(ValueError, match="unknown"):
         policy_spec("nope")

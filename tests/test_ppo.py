@@ -6,9 +6,9 @@ import pytest
 import torch
 from test_policies import Obs, random_obs, single_thread  # noqa: F401 (autouse fixture)
 
-from m2oe.core.learn.config import PolicyConfig, PPOConfig
+from m2oe.core.learn.config import PPOConfig
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import PolicyEvaluation, build_actor_critic
+from m2oe.core.learn.policies import PolicyEvaluation, build_actor_critic, policy_config
 from m2oe.core.learn.ppo import PPO, gaussian_kl
 from m2oe.core.learn.storage import Batch, RolloutStorage, generalized_advantages
 
@@ -52,7 +52,7 @@ def filled_storage(
 
 def test_minibatches_of_robot_blocks_take_every_block_in_equal_shares() -> None:
     torch.manual_seed(0)
-    storage = filled_storage(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=3), robot_blocks=BLOCKS)
+    storage = filled_storage(build_actor_critic(policy_config("jointmlp"), max_modules=3), robot_blocks=BLOCKS)
     for epoch in range(2):
         batches = list(storage.mini_batches(2, 1))
         # 4 steps x (2, 3, 1) robots = 8, 12, 4 transitions per block, half of each per minibatch
@@ -73,7 +73,7 @@ def test_robot_blocks_must_cover_the_robots() -> None:
 @pytest.mark.parametrize("kind", ("m2oe", "jointmlp", "transformer"))
 def test_evaluating_block_by_block_gives_the_numbers_and_gradients_of_the_padded_batch(kind: str) -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3, critic_obs_dim=4)
+    policy = build_actor_critic(policy_config(kind), max_modules=3, critic_obs_dim=4)
     assert policy.per_block == (kind != "jointmlp")  # the JointMLP reads a fixed M_max of slots
     batch = next(filled_storage(policy, critic_dim=4, robot_blocks=BLOCKS).mini_batches(2, 1))
     padded = policy.evaluate(batch, batch.actions)
@@ -94,7 +94,7 @@ def test_evaluating_block_by_block_gives_the_numbers_and_gradients_of_the_padded
 
 def test_ppo_loss_gradients_reach_keys_gate_and_every_expert() -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind="m2oe", gate_learn_temperature=True), max_modules=3)
+    policy = build_actor_critic(policy_config("m2oe", gate_learn_temperature=True), max_modules=3)
     ppo = PPO(policy, PPOConfig())
     batch = next(filled_storage(policy).mini_batches(1, 1))
     terms = ppo.losses(batch, policy.evaluate(batch, batch.actions))
@@ -114,7 +114,7 @@ def test_ppo_loss_gradients_reach_keys_gate_and_every_expert() -> None:
 def test_update_improves_the_surrogate_and_changes_every_actor_kind() -> None:
     for kind in ("m2oe", "jointmlp", "transformer"):
         torch.manual_seed(0)
-        policy = build_actor_critic(PolicyConfig(kind=kind), max_modules=3)
+        policy = build_actor_critic(policy_config(kind), max_modules=3)
         storage = filled_storage(policy)
         ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=2))
         before = [p.detach().clone() for p in policy.parameters()]
@@ -131,7 +131,7 @@ def test_update_improves_the_surrogate_and_changes_every_actor_kind() -> None:
 
 
 def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
-    ppo = PPO(build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1), PPOConfig(clip_param=0.2))
+    ppo = PPO(build_actor_critic(policy_config("jointmlp"), max_modules=1), PPOConfig(clip_param=0.2))
     zeros = torch.zeros(2)
     batch = Batch(
         tokens=torch.zeros(2, 1, 33),
@@ -152,7 +152,7 @@ def test_clipped_surrogate_stops_pushing_past_the_clip() -> None:
 
 
 def test_adaptive_learning_rate_follows_rsl_rl_rule() -> None:
-    policy = build_actor_critic(PolicyConfig(kind="jointmlp"), max_modules=1)
+    policy = build_actor_critic(policy_config("jointmlp"), max_modules=1)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-3, desired_kl=0.01))
     ppo.adapt_learning_rate(torch.tensor(0.05))
     assert ppo.learning_rate == pytest.approx(1e-3 / 1.5)
@@ -171,7 +171,7 @@ def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> Non
     raises the rate by 1.5, and repeated updates keep raising it: the rate follows the KL up, not
     only down (per minibatch, the KL measured after a few steps was the trough of every update)."""
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
+    policy = build_actor_critic(policy_config("m2oe", init_noise_std=0.3), max_modules=3)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-5, desired_kl=0.01))
     rates = []
     for _ in range(3):
@@ -184,7 +184,7 @@ def test_update_raises_the_learning_rate_when_the_policy_changes_little() -> Non
 def test_update_lowers_the_learning_rate_once_when_the_policy_moves_too_far() -> None:
     """An update that overshoots the target lowers the rate by 1.5, once: not to the floor."""
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind="m2oe", init_noise_std=0.3), max_modules=3)
+    policy = build_actor_critic(policy_config("m2oe", init_noise_std=0.3), max_modules=3)
     ppo = PPO(policy, PPOConfig(learning_rate=1e-2, max_learning_rate=1e-2, desired_kl=0.01))
     stats = ppo.update(filled_storage(policy, steps=8, envs=16))
     assert stats["kl"] > 0.02 and stats["learning_rate"] == pytest.approx(1e-2 / 1.5)
@@ -192,7 +192,7 @@ def test_update_lowers_the_learning_rate_once_when_the_policy_moves_too_far() ->
 
 def test_a_nonfinite_loss_skips_its_step_and_is_counted() -> None:
     torch.manual_seed(0)
-    policy = build_actor_critic(PolicyConfig(kind="m2oe"), max_modules=3)
+    policy = build_actor_critic(policy_config("m2oe"), max_modules=3)
     storage = filled_storage(policy)
     storage.advantages[0, 0] = float("nan")  # poisons every minibatch that holds this sample
     ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=2))

@@ -18,9 +18,10 @@ from test_policies import single_thread  # noqa: F401 (autouse fixture)
 import m2oe.cli.train as train_cli
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import atomic_torch_save, checkpoint_path, load_checkpoint
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report
+from m2oe.core.learn.policies import PolicyConfig, policy_config
 from m2oe.core.learn.ppo import noise_cap
 from m2oe.core.learn.runner import NONFINITE_STOP, Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
@@ -125,22 +126,14 @@ class ReachTargetsEnv:
 
 
 def small_policy(kind: str) -> PolicyConfig:
-    return PolicyConfig(
-        kind=kind,
-        expert_hidden=(32,),
-        gate_dim=16,
-        gate_heads=2,
-        gate_ff_dim=32,
-        transformer_dim=16,
-        transformer_layers=1,
-        transformer_heads=2,
-        transformer_ff_dim=32,
-        mlp_hidden=(64,),
-        critic_dim=16,
-        critic_heads=2,
-        critic_ff_dim=32,
-        critic_hidden=(64,),
-    )
+    """A small config of ``kind``, for speed: every width of the paper's sizes cut down."""
+    own = {
+        "m2oe": dict(gate_dim=16, gate_heads=2, gate_ff_dim=32, expert_hidden=(32,)),
+        "transformer": dict(transformer_dim=16, transformer_layers=1, transformer_heads=2, transformer_ff_dim=32),
+        "jointmlp": dict(mlp_hidden=(64,)),
+    }[kind]
+    critic = {} if kind == "jointmlp" else dict(critic_dim=16, critic_heads=2, critic_ff_dim=32)
+    return policy_config(kind, **own, **critic, critic_hidden=(64,))
 
 
 def make_runner(
@@ -263,7 +256,7 @@ def test_mismatched_checkpoints_are_refused(tmp_path: Path) -> None:
     other_morphs = ReachTargetsEnv(names=("one", "two", "tri"))
     with pytest.raises(ValueError, match=r"\['one', 'two', 'three'\].*\['one', 'two', 'tri'\]"):
         make_runner(None, env=other_morphs).load(path)
-    wider = Runner(ReachTargetsEnv(), PolicyConfig(kind="m2oe"), PPOConfig(), RunnerConfig())
+    wider = Runner(ReachTargetsEnv(), policy_config("m2oe"), PPOConfig(), RunnerConfig())
     with pytest.raises(ValueError, match=r"gate_dim: checkpoint 16 vs this run 64"):
         wider.load(path)
 

@@ -142,7 +142,10 @@ def test_a_checkpoint_of_an_earlier_version_still_resumes(trained, tmp_path, mon
 CONTENTS = {
     "morph_names=5": ({"morph_names": 5}, "its 'morph_names' is 5; expected a non-empty list"),
     "policy_config=None": ({"policy_config": None}, "its 'policy_config' is None; expected a dict"),
-    "unknown policy field": ({"policy_config": lambda c: {**c, "wings": 2}}, "PolicyConfig has no field(s) ['wings']"),
+    "unknown policy field": (
+        {"policy_config": lambda c: {**c, "wings": 2}},
+        "policy kind 'jointmlp' has no field(s) ['wings']",
+    ),
     "normalizer not tensors": ({"normalizer": {"tokens": 3}}, "its 'normalizer' is {'tokens': 3}"),
     "normalizer of other sizes": (
         {"normalizer": lambda n: {k: v[..., :1] if v.ndim else v for k, v in n.items()}},
@@ -162,7 +165,7 @@ def test_a_malformed_checkpoint_is_one_line(changes, expected, trained, tmp_path
     for argv in (["play", str(path), "--export-onnx", str(tmp_path / "p.onnx")], ["eval", str(path)]):
         status, line = status_and_line(argv, capsys)
         assert status == 2 and expected in line, line
-    if "weights do not fit" not in expected and "PolicyConfig" not in expected:  # what resume checks by itself
+    if "weights do not fit" not in expected and "policy kind" not in expected:  # what resume checks by itself
         status, line = status_and_line(["train", "--resume", str(tmp_path / "run"), "--device", "cpu"], capsys)
         assert status == 2 and expected in line, line
 

@@ -31,8 +31,9 @@ from m2oe.cli import overrides
 from m2oe.cli.checks import check_backend, check_morphs, check_training_memory, gravity_argument, policy_bytes
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
-from m2oe.core.learn.config import LOGGERS, POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
+from m2oe.core.learn.config import LOGGERS, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
+from m2oe.core.learn.policies import PolicyConfig, policy_config, policy_config_from_dict, policy_kinds
 from m2oe.core.validation import from_fields
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
@@ -63,7 +64,7 @@ CPU_NUM_ENVS, CPU_ITERATIONS, CPU_INIT_NOISE_STD, CPU_LEARNING_EPOCHS = 64, 120,
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="train a multi-morphology locomotion policy with PPO")
-    p.add_argument("--policy", choices=POLICY_KINDS, help="policy architecture (default: m2oe)")
+    p.add_argument("--policy", choices=policy_kinds(), help="policy architecture (default: m2oe)")
     p.add_argument(
         "--morphs",
         nargs="+",
@@ -203,7 +204,11 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     from m2oe.core.task.config import TaskConfig
 
     opts = _resolve(args, saved)
-    policy_cfg = replace(from_dict(PolicyConfig, saved["policy"]) if saved else PolicyConfig(), kind=opts["policy"])
+    layers = [overrides.read_config_file(args.config)] if args.config is not None else []
+    layers += overrides.parse_dotlist(args.set or [])
+    kind = _policy_kind(opts["policy"], layers)
+    same_kind = bool(saved) and isinstance(saved["policy"], dict) and saved["policy"].get("kind") == kind
+    policy_cfg = policy_config_from_dict(saved["policy"]) if same_kind else policy_config(kind)
     if on_cpu and not saved:
         policy_cfg = replace(policy_cfg, init_noise_std=CPU_INIT_NOISE_STD)
     # a run saved before the noise cap existed trained without one, and resumes so
@@ -231,14 +236,24 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     except ValueError as exc:
         raise ValueError(f"--resume {str(args.resume)!r}: config.json's train.task is invalid: {exc}") from exc
 
-    layers = [overrides.read_config_file(args.config)] if args.config is not None else []
-    layers += overrides.parse_dotlist(args.set or [])
     if saved and (policy_sources := [source for source, layer in layers if "policy" in layer]):
         raise ValueError(
             f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
             "override (other sections may change)"
         )
     return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+
+
+def _policy_kind(kind: str, layers: list[overrides.Layer]) -> str:
+    """The policy kind: ``--policy`` (or the resumed run's), unless a config layer sets
+    ``policy.kind``; the last one wins, and its kind's config is the one the layers then set."""
+    for source, layer in layers:
+        section = layer.get("policy")
+        if isinstance(section, dict) and "kind" in section:
+            kind = section["kind"]
+            if kind not in policy_kinds():
+                raise ValueError(f"{source}: policy kind {kind!r} is unknown; expected one of {list(policy_kinds())}")
+    return kind
 
 
 def _check_options(opts: dict[str, Any], resumed: Path | None) -> list[Any]:

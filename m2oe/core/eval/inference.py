@@ -18,9 +18,15 @@ from m2oe.core.learn.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
 )
-from m2oe.core.learn.config import PolicyConfig, from_dict
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import ActorCritic, ActorOutput, PolicySpec, build_actor_critic, policy_spec
+from m2oe.core.learn.policies import (
+    ActorCritic,
+    ActorOutput,
+    PolicySpec,
+    build_actor_critic,
+    policy_config_from_dict,
+    policy_spec,
+)
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.validation import finite, from_fields
 
@@ -188,7 +194,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         raise ValueError(f"checkpoint {str(path)!r} cannot be used: {problem}")
     dims = dict(ckpt["dims"])
     try:
-        cfg = from_dict(PolicyConfig, dict(ckpt["policy_config"]))
+        cfg = policy_config_from_dict(dict(ckpt["policy_config"]))
     except ValueError as exc:
         raise ValueError(f"checkpoint {str(path)!r}: its policy_config is invalid: {exc}") from exc
     if cfg.kind != ckpt["policy_kind"]:

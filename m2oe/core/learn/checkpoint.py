@@ -25,7 +25,7 @@ from typing import IO, Any, Callable
 import numpy as np
 import torch
 
-from m2oe.core.learn.config import PolicyConfig, from_dict
+from m2oe.core.learn.policies import PolicyConfig, policy_config_from_dict
 
 CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt$")
 # The temporary files atomic_write's mkstemp names for the files `m2oe train` writes into its run
@@ -134,7 +134,7 @@ DIM_KEYS = ("max_modules", "module_obs_dim", "general_obs_dim", "action_dim", "c
 FIELD_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "iteration": (_count, "an integer >= 0"),
     "policy_kind": (lambda v: isinstance(v, str), "a policy kind's name"),
-    "policy_config": (lambda v: isinstance(v, dict), "a dict of PolicyConfig fields"),
+    "policy_config": (lambda v: isinstance(v, dict), "a dict of a policy kind's config fields"),
     "morph_names": (
         lambda v: isinstance(v, list) and bool(v) and all(isinstance(m, str) for m in v),
         "a non-empty list of morphology names",
@@ -260,7 +260,7 @@ def check_compatible(checkpoint: dict[str, Any], policy_cfg: PolicyConfig, morph
             f"checkpoint {path} was trained on morphologies {list(checkpoint['morph_names'])}, "
             f"but this run has {list(morph_names)}"
         )
-    theirs = from_dict(PolicyConfig, dict(checkpoint["policy_config"]))
+    theirs = policy_config_from_dict(dict(checkpoint["policy_config"]))
     diff = {
         k: (getattr(theirs, k), getattr(policy_cfg, k))
         for k in vars(policy_cfg)

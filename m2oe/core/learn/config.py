@@ -1,8 +1,9 @@
-"""Learning configuration: the policy, PPO and the runner, as validated dataclasses.
+"""Learning configuration: PPO and the runner, as validated dataclasses.
 
-Defaults are the paper's where it gives them (K = 6 experts, ~100k parameters per actor) and
-rsl_rl's locomotion defaults otherwise (5 epochs, 4 minibatches, clip 0.2, γ 0.99, λ 0.95, lr 1e-3,
-adaptive schedule at a desired KL of 0.01, 24 steps per env).  A bad value raises ``ValueError``
+Each policy kind owns its config, beside its actor (:mod:`m2oe.core.learn.policies`).  Defaults
+are the paper's where it gives them and rsl_rl's locomotion defaults otherwise (5 epochs, 4
+minibatches, clip 0.2, γ 0.99, λ 0.95, lr 1e-3, adaptive schedule at a desired KL of 0.01, 24
+steps per env).  A bad value raises ``ValueError``
 at construction, naming the field, the value and what was expected, so a typo on the command line
 fails before a scene is built.
 
@@ -15,7 +16,6 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from m2oe.core.learn.policies import POLICIES
 from m2oe.core.validation import (
     check,
     finite,
@@ -28,109 +28,8 @@ from m2oe.core.validation import (
     valid_seed,
 )
 
-POLICY_KINDS: tuple[str, ...] = tuple(POLICIES)
 LOGGERS = ("tensorboard", "wandb")
 """Where training metrics go besides progress.csv: TensorBoard alone, or TensorBoard and Weights & Biases."""
-
-
-def _layer_sizes(owner: str, name: str, value: Any) -> None:
-    ok = (
-        isinstance(value, tuple)
-        and len(value) >= 1
-        and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
-    )
-    check(owner, name, value, ok, "a non-empty tuple of positive integers")
-
-
-def _divides(owner: str, dim_name: str, dim: int, heads_name: str, heads: int) -> None:
-    check(owner, dim_name, dim, dim % heads == 0, f"a multiple of {heads_name} = {heads}")
-
-
-@dataclass
-class PolicyConfig:
-    """Actor and critic architecture.
-
-    The three actors are sized to about 100k parameters each for three modules (the paper matches
-    them "by adjusting the number of layers and hidden dimensions"); ``m2oe train`` prints them.
-
-    * ``m2oe``: a ``gate_layers``-layer Transformer gate of width ``gate_dim`` and ``num_experts``
-      shared expert MLPs of ``expert_hidden`` (Sec. III-B).  The gate's softmax temperature is
-      *learned*, starting at ``gate_init_temperature``: Eq. 6 softmaxes cosine similarities in
-      [-1, 1] unscaled, so no gate can exceed e² times another (for K = 6 no expert gets more than
-      0.6 of a module) and experts cannot specialize fully; a learned scale (as in CLIP) lets the
-      gate sharpen when that helps.
-    * ``transformer``: a Body-Transformer-like encoder of ``transformer_layers`` layers over module
-      tokens with a per-token action head.
-    * ``jointmlp``: an MLP of ``mlp_hidden`` over the padded joint observation.
-
-    Critics: ``m2oe`` and ``transformer`` use an attention critic (an encoder of ``critic_layers``
-    layers of width ``critic_dim``, a masked mean over modules, an MLP head of ``critic_hidden``),
-    so they handle any module count as their actors do; ``jointmlp`` uses an MLP of
-    ``critic_hidden`` over the padded joint observation.
-    """
-
-    kind: str = "m2oe"
-    init_noise_std: float = 1.0
-    # M2oE
-    num_experts: int = 6
-    expert_hidden: tuple[int, ...] = (64, 64)
-    gate_dim: int = 64
-    gate_layers: int = 1
-    gate_heads: int = 4
-    gate_ff_dim: int = 256
-    gate_temperature: float = 1.0
-    gate_learn_temperature: bool = False
-    # Transformer baseline
-    transformer_dim: int = 64
-    transformer_layers: int = 3
-    transformer_heads: int = 4
-    transformer_ff_dim: int = 128
-    # JointMLP baseline
-    mlp_hidden: tuple[int, ...] = (256, 256)
-    # critics
-    critic_dim: int = 64
-    critic_layers: int = 1
-    critic_heads: int = 4
-    critic_ff_dim: int = 128
-    critic_hidden: tuple[int, ...] = (256, 128)
-
-    def __post_init__(self) -> None:
-        o = "PolicyConfig"
-        for name in ("expert_hidden", "mlp_hidden", "critic_hidden"):
-            value = getattr(self, name)
-            if isinstance(value, list):  # from JSON
-                value = tuple(value)
-                setattr(self, name, value)
-            _layer_sizes(o, name, value)
-        check(o, "kind", self.kind, self.kind in POLICIES, f"one of {tuple(POLICIES)}")
-        positive(o, "init_noise_std", self.init_noise_std)
-        positive(o, "gate_temperature", self.gate_temperature)
-        check(
-            o,
-            "gate_learn_temperature",
-            self.gate_learn_temperature,
-            isinstance(self.gate_learn_temperature, bool),
-            "True or False",
-        )
-        for name in (
-            "num_experts",
-            "gate_dim",
-            "gate_layers",
-            "gate_heads",
-            "gate_ff_dim",
-            "transformer_dim",
-            "transformer_layers",
-            "transformer_heads",
-            "transformer_ff_dim",
-            "critic_dim",
-            "critic_layers",
-            "critic_heads",
-            "critic_ff_dim",
-        ):
-            positive_int(o, name, getattr(self, name))
-        _divides(o, "gate_dim", self.gate_dim, "gate_heads", self.gate_heads)
-        _divides(o, "transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads)
-        _divides(o, "critic_dim", self.critic_dim, "critic_heads", self.critic_heads)
 
 
 @dataclass

@@ -41,11 +41,18 @@ from m2oe.core.learn.checkpoint import (
     prune_checkpoints,
     restore_rng_state,
 )
-from m2oe.core.learn.config import POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, to_dict
+from m2oe.core.learn.config import PPOConfig, RunnerConfig, to_dict
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import CsvLog, training_report
 from m2oe.core.learn.normalizer import ObservationNormalizer
-from m2oe.core.learn.policies import build_actor_critic, gate_entropy, policy_spec
+from m2oe.core.learn.policies import (
+    POLICIES,
+    PolicyConfig,
+    build_actor_critic,
+    gate_entropy,
+    policy_config,
+    policy_spec,
+)
 from m2oe.core.learn.ppo import PPO, noise_cap
 from m2oe.core.learn.statistics import ROLLOUT_COUNTS, ROLLOUT_MEANS, MorphologyStatistics, merged_episode_means
 from m2oe.core.learn.stop import StopSignals
@@ -285,11 +292,13 @@ class Runner:
 
     # --- logging ------------------------------------------------------------------------------
     def parameter_summary(self) -> str:
-        """The parameter counts of all three actors for this env's M_max (the paper matches them)."""
+        """The parameter counts of the built-in actors at their defaults and of this run's, for this
+        env's M_max (the paper matches them)."""
+        ours = self.policy_cfg
         with torch.random.fork_rng(devices=[]):  # building the models must not move the run's RNG
             actors = {
-                kind: build_actor_critic(dataclasses.replace(self.policy_cfg, kind=kind), **self.dims)
-                for kind in POLICY_KINDS
+                kind: build_actor_critic(ours if kind == ours.kind else policy_config(kind), **self.dims)
+                for kind in dict.fromkeys([*POLICIES, ours.kind])
             }
         counts = {kind: model.actor_parameter_count() for kind, model in actors.items()}
         listed = " | ".join(f"{k} {n:,}" for k, n in counts.items())

@@ -4,14 +4,12 @@ output and the two critics (attention over tokens, or an MLP over the padded joi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-if TYPE_CHECKING:  # the config module imports the policy registry, which imports this file
-    from m2oe.core.learn.config import PolicyConfig
+from m2oe.core.learn.policies.config import AttentionCriticConfig, PolicyConfig
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
@@ -96,7 +94,9 @@ class ActorOutput:
 class AttentionCritic(nn.Module):
     """Value of a state from module tokens: an encoder, a mean over real modules, an MLP head."""
 
-    def __init__(self, module_obs_dim: int, general_obs_dim: int, critic_obs_dim: int, cfg: PolicyConfig) -> None:
+    def __init__(
+        self, module_obs_dim: int, general_obs_dim: int, critic_obs_dim: int, cfg: AttentionCriticConfig
+    ) -> None:
         super().__init__()
         self.encoder = TokenEncoder(
             module_obs_dim + general_obs_dim, cfg.critic_dim, cfg.critic_layers, cfg.critic_heads, cfg.critic_ff_dim

@@ -3,23 +3,34 @@ trained JointMLP drives at most the module count it was built for."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from m2oe.core.learn.policies.blocks import ActorOutput, MLPCritic, joint_observation, mlp
+from m2oe.core.learn.policies.config import PolicyConfig, layer_sizes
 from m2oe.core.learn.policies.spec import PolicySpec
 
-if TYPE_CHECKING:
-    from m2oe.core.learn.config import PolicyConfig
+
+@dataclass
+class JointMLPConfig(PolicyConfig):
+    """An MLP of ``mlp_hidden`` over the padded joint observation (about 100k actor parameters for
+    three modules); its critic is an MLP of ``critic_hidden`` over the same input."""
+
+    kind: str = "jointmlp"
+    mlp_hidden: tuple[int, ...] = (256, 256)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.mlp_hidden = layer_sizes("JointMLPConfig", "mlp_hidden", self.mlp_hidden)
 
 
 class JointMLPActor(nn.Module):
     """Padding-based baseline: an MLP from the padded joint observation to padded actions."""
 
     def __init__(
-        self, module_obs_dim: int, general_obs_dim: int, action_dim: int, max_modules: int, cfg: PolicyConfig
+        self, module_obs_dim: int, general_obs_dim: int, action_dim: int, max_modules: int, cfg: JointMLPConfig
     ) -> None:
         super().__init__()
         self.max_modules = max_modules
@@ -31,4 +42,4 @@ class JointMLPActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype))
 
 
-SPEC = PolicySpec("jointmlp", actor=JointMLPActor, critic=MLPCritic, fixed_module_count=True)
+SPEC = PolicySpec("jointmlp", actor=JointMLPActor, critic=MLPCritic, config=JointMLPConfig, fixed_module_count=True)

@@ -3,17 +3,47 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from m2oe.core.learn.policies.blocks import ActorOutput, AttentionCritic, TokenEncoder, module_inputs
+from m2oe.core.learn.policies.config import AttentionCriticConfig, divides, layer_sizes
 from m2oe.core.learn.policies.spec import PolicySpec
+from m2oe.core.validation import check, positive, positive_int
 
-if TYPE_CHECKING:
-    from m2oe.core.learn.config import PolicyConfig
+
+@dataclass
+class M2oEConfig(AttentionCriticConfig):
+    """M2oE (Sec. III-B): a ``gate_layers``-layer Transformer gate of width ``gate_dim`` and
+    ``num_experts`` shared expert MLPs of ``expert_hidden``; K = 6 as the paper, about 100k actor
+    parameters for three modules.  The gate's softmax temperature is ``gate_temperature`` (the
+    paper's code: 1); ``gate_learn_temperature`` learns it from there: Eq. 6 softmaxes cosine
+    similarities in [-1, 1] unscaled, so no gate can exceed e² times another, and a learned scale
+    (as in CLIP) lets the gate sharpen when that helps."""
+
+    kind: str = "m2oe"
+    num_experts: int = 6
+    expert_hidden: tuple[int, ...] = (64, 64)
+    gate_dim: int = 64
+    gate_layers: int = 1
+    gate_heads: int = 4
+    gate_ff_dim: int = 256
+    gate_temperature: float = 1.0
+    gate_learn_temperature: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        o = "M2oEConfig"
+        self.expert_hidden = layer_sizes(o, "expert_hidden", self.expert_hidden)
+        for name in ("num_experts", "gate_dim", "gate_layers", "gate_heads", "gate_ff_dim"):
+            positive_int(o, name, getattr(self, name))
+        divides(o, "gate_dim", self.gate_dim, "gate_heads", self.gate_heads)
+        positive(o, "gate_temperature", self.gate_temperature)
+        learn = self.gate_learn_temperature
+        check(o, "gate_learn_temperature", learn, isinstance(learn, bool), "True or False")
 
 
 class StackedExperts(nn.Module):
@@ -67,7 +97,7 @@ class M2oEActor(nn.Module):
     and the module's mean is their gate-weighted sum (Eq. 7).
     """
 
-    def __init__(self, module_obs_dim: int, general_obs_dim: int, action_dim: int, cfg: PolicyConfig) -> None:
+    def __init__(self, module_obs_dim: int, general_obs_dim: int, action_dim: int, cfg: M2oEConfig) -> None:
         super().__init__()
         in_dim = module_obs_dim + general_obs_dim
         self.gate_encoder = TokenEncoder(in_dim, cfg.gate_dim, cfg.gate_layers, cfg.gate_heads, cfg.gate_ff_dim)
@@ -91,4 +121,4 @@ class M2oEActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype), gates, queries)
 
 
-SPEC = PolicySpec("m2oe", actor=M2oEActor, critic=AttentionCritic, has_gates=True)
+SPEC = PolicySpec("m2oe", actor=M2oEActor, critic=AttentionCritic, config=M2oEConfig, has_gates=True)

@@ -2,16 +2,34 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from m2oe.core.learn.policies.blocks import ActorOutput, AttentionCritic, TokenEncoder
+from m2oe.core.learn.policies.config import AttentionCriticConfig, divides
 from m2oe.core.learn.policies.spec import PolicySpec
+from m2oe.core.validation import positive_int
 
-if TYPE_CHECKING:
-    from m2oe.core.learn.config import PolicyConfig
+
+@dataclass
+class TransformerConfig(AttentionCriticConfig):
+    """An encoder of ``transformer_layers`` layers of width ``transformer_dim`` over module tokens
+    and a per-token action head; about 100k actor parameters, as the paper sizes its baselines."""
+
+    kind: str = "transformer"
+    transformer_dim: int = 64
+    transformer_layers: int = 3
+    transformer_heads: int = 4
+    transformer_ff_dim: int = 128
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        o = "TransformerConfig"
+        for name in ("transformer_dim", "transformer_layers", "transformer_heads", "transformer_ff_dim"):
+            positive_int(o, name, getattr(self, name))
+        divides(o, "transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads)
 
 
 class TransformerActor(nn.Module):
@@ -22,7 +40,7 @@ class TransformerActor(nn.Module):
     place in a graph because their order is randomized.
     """
 
-    def __init__(self, module_obs_dim: int, general_obs_dim: int, action_dim: int, cfg: PolicyConfig) -> None:
+    def __init__(self, module_obs_dim: int, general_obs_dim: int, action_dim: int, cfg: TransformerConfig) -> None:
         super().__init__()
         self.encoder = TokenEncoder(
             module_obs_dim + general_obs_dim,
@@ -38,4 +56,4 @@ class TransformerActor(nn.Module):
         return ActorOutput(mean * mask.unsqueeze(-1).to(mean.dtype))
 
 
-SPEC = PolicySpec("transformer", actor=TransformerActor, critic=AttentionCritic)
+SPEC = PolicySpec("transformer", actor=TransformerActor, critic=AttentionCritic, config=TransformerConfig)
