@@ -17,6 +17,8 @@ from m2oe.backends import SceneSpec, load
 from m2oe.core.task.config import ActionsConfig, CommandsConfig, ResetsConfig, TaskConfig, TerminationsConfig
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.core.task.math_utils import yaw_from_quat
+from m2oe.core.task.terminations import fallen
+from m2oe.core.task.terms import TerminationTerm
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.morph.arm import ARM as ARM_SPEC
 
@@ -215,7 +217,8 @@ def test_state_dict_restores_the_random_streams(scene) -> None:
 
 
 def test_a_robot_on_its_side_reports_the_undesired_contact_its_reward_term_counts(scene) -> None:
-    never_ends = TerminationsConfig(max_tilt=math.pi, min_height_fraction=0.0, terminate_on_base_contact=False)
+    falls_never = TerminationTerm(fallen, params={"max_tilt": math.pi, "min_height_fraction": 0.0})
+    never_ends = TerminationsConfig(terms={"fall": falls_never})  # and no base contact
     env = MultiMorphEnv(scene, TaskConfig(terminations=never_ends, resets=DETERMINISTIC))
     env.reset()
     on_its_side = torch.tensor([[math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]])

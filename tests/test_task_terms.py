@@ -23,10 +23,11 @@ from m2oe.core.task.config import (
 )
 from m2oe.core.task.math_utils import quat_from_yaw, quat_mul, wrap_to_pi, yaw_from_quat
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
-from m2oe.core.task.terminations import compute_terminations
-from m2oe.core.task.terms import RewardTerm
+from m2oe.core.task.terminations import compute_terminations, default_terminations, fallen, undesired_contact
+from m2oe.core.task.terms import RewardTerm, TerminationTerm
 
 VEL = "m2oe.core.task.rewards:joint_vel"
+BASE = "m2oe.core.task.terminations:base_contact"
 
 
 def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: torch.Tensor) -> TaskState:
@@ -268,19 +269,19 @@ def test_privileged_critic_observation_is_exact_general_plus_height() -> None:
 
 # --- terminations ---------------------------------------------------------------------------------
 def test_falls_by_tilt_or_height_and_time_outs_exclude_terminated_envs() -> None:
-    cfg = TerminationsConfig(max_tilt=1.0)
     tilt = torch.tensor([0.0, 0.9, 1.1, 0.0, 0.0, 0.0])
     g = torch.stack([torch.zeros(6), torch.sin(tilt), -torch.cos(tilt)], dim=-1)
     s = make_state(E=6, modules=(1,) * 6, projected_gravity_b=g)
     s.robot.root_pos_w[3, 2] = 0.2  # below half the standing height 0.5
     s.robot.nonfinite[4] = True
     length = torch.tensor([1000, 5, 1000, 5, 1000, 1000])
-    t = compute_terminations(s, cfg, length, 1000)
-    assert t.fall.tolist() == [False, False, True, True, False, False]
+    t = compute_terminations(s, default_terminations(), length, 1000)
+    assert t.reasons["fall"].tolist() == [False, False, True, True, False, False]
     assert t.nonfinite.tolist() == [False, False, False, False, True, False]
     assert t.time_out.tolist() == [True, False, False, False, False, True]
     assert t.done.tolist() == [True, False, True, True, True, True]
-    assert not t.undesired_contact.any()
+    assert not t.reasons["undesired_contact"].any()
+    assert list(t.as_dict()) == ["base_contact", "fall", "undesired_contact", "nonfinite", "time_out"]
 
 
 def test_base_contact_terminates_only_on_base_bodies_above_the_threshold() -> None:
@@ -288,10 +289,15 @@ def test_base_contact_terminates_only_on_base_bodies_above_the_threshold() -> No
     force[0, 0], force[1, 0], force[2, 3] = 0.5, 2.0, 50.0  # below the threshold, base, a limb link
     s = make_state(undesired_contact_force=force)
     length = torch.zeros(4, dtype=torch.long)
-    t = compute_terminations(s, TerminationsConfig(), length, 10)
-    assert t.base_contact.tolist() == [False, True, False, False] and t.done.tolist() == [False, True, False, False]
-    off = TerminationsConfig(terminate_on_base_contact=False)
-    assert not compute_terminations(s, off, length, 10).terminated.any()
+    t = compute_terminations(s, default_terminations(), length, 10)
+    assert t.reasons["base_contact"].tolist() == [False, True, False, False] and t.done.tolist() == [
+        False,
+        True,
+        False,
+        False,
+    ]
+    off = TaskConfig(terminations={"terms": {"base_contact": {"func": BASE, "enabled": False}}}).terminations
+    assert not compute_terminations(s, off.terms, length, 10).terminated.any()
 
 
 def test_undesired_contact_terminates_only_when_configured() -> None:
@@ -299,9 +305,9 @@ def test_undesired_contact_terminates_only_when_configured() -> None:
     force[2, 1] = 10.0
     s = make_state(undesired_contact_force=force)
     length = torch.zeros(4, dtype=torch.long)
-    assert not compute_terminations(s, TerminationsConfig(), length, 10).terminated.any()
-    on = TerminationsConfig(terminate_on_undesired_contact=True, undesired_contact_force=5.0)
-    assert compute_terminations(s, on, length, 10).undesired_contact.tolist() == [False, False, True, False]
+    assert not compute_terminations(s, default_terminations(), length, 10).terminated.any()
+    on = {"contact": TerminationTerm(undesired_contact, params={"force": 5.0})}
+    assert compute_terminations(s, on, length, 10).reasons["contact"].tolist() == [False, False, True, False]
 
 
 # --- commands -------------------------------------------------------------------------------------
@@ -364,7 +370,8 @@ def test_a_fixed_command_fixes_every_env() -> None:
         (lambda: RewardTerm("m2oe.core.task.rewards:nothing"), "cannot be imported"),
         (lambda: RewardTerm(lambda s: s.command[:, 0]), "importable"),
         (lambda: TaskConfig(rewards={"lin_vel_zz": {"weight": 1.0}}), r"lin_vel_zz names no func"),
-        (lambda: TerminationsConfig(max_tilt=4.0), "max_tilt"),
+        (lambda: TerminationTerm(fallen, params={"max_tilt": 4.0}), r"params.max_tilt = 4.0 .*\(0, π\]"),
+        (lambda: TerminationsConfig(terms={"fall": {"func": BASE, "enabled": 1}}), r"fall: .*enabled = 1"),
         (lambda: TaskConfig(rewards={"lin_vel_sigma": -1.0}), "lin_vel_sigma"),
     ],
 )

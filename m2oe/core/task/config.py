@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from m2oe.backends.base import PhysicsRandomization
-from m2oe.core.task.legacy import reward_terms_from_old_layout
+from m2oe.core.task.legacy import reward_terms_from_old_layout, terminations_from_old_layout
 from m2oe.core.task.rewards import table_ii
-from m2oe.core.task.terms import RewardTerm, named_terms
+from m2oe.core.task.terminations import default_terminations
+from m2oe.core.task.terms import RewardTerm, TerminationTerm, named_terms
 from m2oe.core.validation import check, finite, from_fields, non_negative, positive, unit_interval, valid_seed
-
 
 COMMAND_MODES: tuple[str, ...] = ("heading", "yaw_rate")
 
@@ -182,39 +182,19 @@ class ObservationsConfig:
 
 @dataclass
 class TerminationsConfig:
-    """When an episode ends.
-
-    * ``episode_length_s``: time-out (the trainer bootstraps these), 20 s.
-    * ``terminate_on_base_contact``: a base body touches the ground with more than
-      ``base_contact_force`` N (the original's ``illegal_contact``, 1 N): the root body or a limb's
-      middle links (``link3``, ``link4``), which touch only when the robot has collapsed.
-    * A fall: the root tilted more than ``max_tilt`` rad from upright, or its height (relative to
-      the env origin) below ``min_height_fraction`` of the morphology's standing height (not in
-      the original; a fallen robot usually ends by base contact first).
-    * ``terminate_on_undesired_contact``: also end the episode when a body that should not touch
-      the ground pushes with more than ``undesired_contact_force`` N (off: Table II penalizes it).
-    * A non-finite simulator state always ends the episode; it is counted, never raised.
+    """When an episode ends: after ``episode_length_s`` (a time-out, which the trainer bootstraps;
+    20 s), or when a term of ``terms`` fires (a name mapped to a
+    :class:`~m2oe.core.task.terms.TerminationTerm`; by default the original's base contact and a
+    fall, and an undesired contact switched off: :func:`m2oe.core.task.terminations.default_terminations`).
+    A non-finite simulator state always ends the episode; it is counted, never raised.
     """
 
     episode_length_s: float = 20.0
-    max_tilt: float = 1.0
-    min_height_fraction: float = 0.5
-    terminate_on_base_contact: bool = True
-    base_contact_force: float = 1.0
-    terminate_on_undesired_contact: bool = False
-    undesired_contact_force: float = 1.0
+    terms: dict[str, TerminationTerm] = field(default_factory=default_terminations)
 
     def __post_init__(self) -> None:
-        o = "TerminationsConfig"
-        positive(o, "episode_length_s", self.episode_length_s)
-        tilt = self.max_tilt
-        ok = isinstance(tilt, (int, float)) and not isinstance(tilt, bool) and 0 < tilt <= math.pi
-        check(o, "max_tilt", tilt, ok, "a number in (0, π] rad")
-        unit_interval(o, "min_height_fraction", self.min_height_fraction)
-        _bool(o, "terminate_on_undesired_contact", self.terminate_on_undesired_contact)
-        _bool(o, "terminate_on_base_contact", self.terminate_on_base_contact)
-        non_negative(o, "base_contact_force", self.base_contact_force)
-        non_negative(o, "undesired_contact_force", self.undesired_contact_force)
+        positive("TerminationsConfig", "episode_length_s", self.episode_length_s)
+        self.terms = named_terms("TerminationsConfig.terms", TerminationTerm, self.terms)
 
 
 @dataclass
@@ -303,6 +283,7 @@ class TaskConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        self.terminations = terminations_from_old_layout(self.terminations)
         for name, cls in (
             ("commands", CommandsConfig),
             ("observations", ObservationsConfig),

@@ -230,7 +230,9 @@ class MultiMorphEnv:
         healthy = (~robot.nonfinite).to(torch.float32)
         terms = {name: value * healthy for name, value in compute_rewards(state, self.cfg.rewards).items()}
         rewards = torch.stack(list(terms.values())).sum(dim=0) if terms else torch.zeros_like(healthy)
-        terminations = compute_terminations(state, self.cfg.terminations, self.episode_length, self.max_episode_length)
+        terminations = compute_terminations(
+            state, self.cfg.terminations.terms, self.episode_length, self.max_episode_length
+        )
         errors = self._tracking_errors(state)
         self._accumulate(rewards, terms, errors, healthy)
         self.action = action

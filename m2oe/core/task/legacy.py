@@ -2,15 +2,18 @@
 run directories and shipped policies (``config.json``, a policy file's ``train`` record) keep working.
 
 Rewards were ``{"weights": {term: weight}, "lin_vel_sigma": …, …}``: one weight per Table II term
-and the parameters in one flat section.  Each old parameter is now a parameter of the terms that
-read it.
+and the parameters in one flat section; terminations were flat too (``max_tilt``,
+``terminate_on_base_contact``, …).  Each old field is now a parameter (or the switch) of the terms
+that read it.
 """
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Any
 
 from m2oe.core.task.rewards import TABLE_II
+from m2oe.core.task.terminations import default_terminations
 
 OLD_REWARD_PARAMS: dict[str, tuple[tuple[str, str], ...]] = {
     "lin_vel_sigma": (("track_lin_vel_xy", "sigma"),),
@@ -54,3 +57,30 @@ def reward_terms_from_old_layout(value: Any) -> Any:
             for term, param in targets:
                 terms[term]["params"][param] = value[old]
     return terms
+
+
+OLD_TERMINATIONS: dict[str, tuple[str, str]] = {
+    "terminate_on_base_contact": ("base_contact", "enabled"),
+    "base_contact_force": ("base_contact", "force"),
+    "max_tilt": ("fall", "max_tilt"),
+    "min_height_fraction": ("fall", "min_height_fraction"),
+    "terminate_on_undesired_contact": ("undesired_contact", "enabled"),
+    "undesired_contact_force": ("undesired_contact", "force"),
+}
+"""Each field of the old flat terminations section: the ``(term, parameter or 'enabled')`` it sets."""
+
+
+def terminations_from_old_layout(value: Any) -> Any:
+    """``value`` as today's ``{"episode_length_s", "terms"}`` if it is a dict of the old flat
+    terminations layout (the old fields over the default terms), else unchanged."""
+    if not isinstance(value, dict) or "terms" in value or not set(value) & set(OLD_TERMINATIONS):
+        return value
+    terms = {name: asdict(term) for name, term in default_terminations().items()}
+    rest = {}
+    for key, setting in value.items():
+        if key in OLD_TERMINATIONS:
+            term, name = OLD_TERMINATIONS[key]
+            (terms[term] if name == "enabled" else terms[term]["params"])[name] = setting
+        else:
+            rest[key] = setting
+    return {**rest, "terms": terms}

@@ -1,8 +1,9 @@
-"""Named task terms as config, as Isaac Lab's ``RewardTermCfg(func, weight, params)``: a function
-named by reference, a weight and the keyword parameters it is called with.
+"""Named task terms as config, as Isaac Lab's ``RewardTermCfg(func, weight, params)`` and
+``DoneTermCfg``: a function named by reference, its weight (a reward) or whether it is on (a
+termination), and the keyword parameters it is called with.
 
 A term function takes the :class:`~m2oe.core.task.state.TaskState` and its parameters as keywords
-and returns an ``[E]`` tensor::
+and returns an ``[E]`` tensor (bool for a termination)::
 
     def upright_bonus(s: TaskState, threshold: float = 0.9) -> torch.Tensor:
         return (-s.robot.projected_gravity_b[:, 2] > threshold).float()
@@ -47,7 +48,7 @@ def resolve(owner: str, ref: str) -> Callable[..., Any]:
     check(owner, "func", ref, isinstance(ref, str) and ref.count(":") == 1 and all(ref.split(":")), expected)
     try:
         fn = _import(ref)
-    except (ImportError, AttributeError) as exc:
+    except Exception as exc:  # a module that fails to import, whatever it raises
         raise ValueError(
             f"{owner}.func = {ref!r} cannot be imported ({type(exc).__name__}: {exc}); expected {expected}"
         ) from None
@@ -63,7 +64,7 @@ def reference(owner: str, func: Callable[..., Any] | str) -> str:
     ref = f"{getattr(func, '__module__', '?')}:{getattr(func, '__qualname__', '?')}"
     try:
         same = _import(ref) is func
-    except (ImportError, AttributeError):
+    except Exception:  # not importable by its own name (a lambda, a closure, a module that fails)
         same = False
     check(owner, "func", func, same, "a function importable by its module and name (defined at a module's top level)")
     return ref
@@ -114,6 +115,11 @@ def term_params(owner: str, fn: Callable[..., Any], params: Any) -> dict[str, An
     return out
 
 
+def _function_and_params(owner: str, func: str | Callable[..., Any], params: Any) -> tuple[str, dict[str, Any]]:
+    ref = reference(owner, func)
+    return ref, term_params(owner, resolve(owner, ref), params)
+
+
 @dataclass
 class RewardTerm:
     """One reward term: ``weight · func(state, **params) · dt``.  A zero weight switches it off (it is
@@ -125,13 +131,30 @@ class RewardTerm:
 
     def __post_init__(self) -> None:
         o = "RewardTerm"
-        self.func = reference(o, self.func)
+        self.func, self.params = _function_and_params(o, self.func, self.params)
         check(o, "weight", self.weight, finite(self.weight), "a finite number")
         self.weight = float(self.weight)
-        self.params = term_params(o, resolve(o, self.func), self.params)
 
     def __call__(self, state: Any) -> Any:
         """The unweighted term for ``state``."""
+        return _import(self.func)(state, **self.params)
+
+
+@dataclass
+class TerminationTerm:
+    """One reason to end an episode: ``func(state, **params)``, ``[E]`` bool.  A term that is not
+    ``enabled`` ends nothing (and is reported as never having fired)."""
+
+    func: str | Callable[..., Any]
+    enabled: bool = True
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        o = "TerminationTerm"
+        self.func, self.params = _function_and_params(o, self.func, self.params)
+        check(o, "enabled", self.enabled, isinstance(self.enabled, bool), "True or False")
+
+    def __call__(self, state: Any) -> Any:
         return _import(self.func)(state, **self.params)
 
 

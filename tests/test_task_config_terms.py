@@ -1,11 +1,13 @@
-"""Rewards as named terms: Table II's terms give the rewards the earlier, fixed implementation gave on
-recorded states; old config layouts (committed runs, shipped policies) load to the same task; a user
-adds, changes and switches off terms by config, including terms that read the scene's groups.
+"""Rewards and terminations as named terms: Table II's terms give the rewards the earlier, fixed
+implementation gave on recorded states, the default terminations its terminations; old config
+layouts (committed runs, shipped policies) load to the same task; a user adds, changes and switches
+off terms by config, including terms that read the scene's groups.
 
 ``fixtures/task_terms_table_ii.pt`` holds 10 TaskStates of a short MuJoCo-plugin rollout (every
-other one with random undesired-contact forces) and each term's weighted value computed by the code
-before reward terms became config, under the default and under an all-parameters-changed config
-(both in the old layout)."""
+other one with random undesired-contact forces) and what the code before terms became config
+computed on them: each reward term's weighted value under the default and under an
+all-parameters-changed config, and the terminations under the default and another config (every
+config in the old layout)."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from m2oe.core.eval.inference import load_trained_policy
 from m2oe.core.task import rewards as rw
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.task.terminations import compute_terminations
 from m2oe.core.task.terms import RewardTerm
 from m2oe.core.validation import from_fields
 
@@ -66,6 +69,23 @@ def rw_legacy_fields() -> list[str]:
     return list(OLD_REWARD_PARAMS)
 
 
+@pytest.mark.parametrize("name", ["default", "other"])
+def test_termination_terms_give_the_recorded_terminations(name: str) -> None:
+    recorded = FIXTURE["terminations"][name]
+    terms = TaskConfig(terminations=recorded["config"]).terminations.terms  # the old flat layout
+    if name == "other":
+        assert not terms["base_contact"].enabled and terms["undesired_contact"].params == {"force": 0.5}
+    length = torch.arange(6) * 3
+    fired = 0
+    for s, before in zip(STATES, recorded["values"]):
+        after = compute_terminations(s, terms, length, 10).as_dict()
+        assert list(after) == list(before)
+        for reason, value in before.items():
+            assert torch.equal(after[reason], value), reason
+        fired += sum(int(v.sum()) for v in before.values())
+    assert fired > 0
+
+
 COMMITTED = sorted((ROOT / "results").rglob("config.json"))
 SHIPPED = sorted((ROOT / "assets" / "policies").glob("*.pt"))
 
@@ -74,11 +94,12 @@ SHIPPED = sorted((ROOT / "assets" / "policies").glob("*.pt"))
 def test_committed_runs_and_shipped_policies_load_to_the_same_task(path: Path) -> None:
     if path.suffix == ".json":
         record = json.loads(path.read_text())["train"]["task"]
-        assert "weights" in record["rewards"]  # the old layout
+        assert "weights" in record["rewards"] and "max_tilt" in record["terminations"]  # the old layouts
         task = from_fields(TaskConfig, record)
     else:
         task = load_trained_policy(path).task
     assert task is not None and task.rewards == TaskConfig().rewards
+    assert task.terminations == TaskConfig().terminations
     assert_rewards(task, FIXTURE["rewards"]["default"]["terms"])
 
 
@@ -100,10 +121,14 @@ def test_a_term_is_added_changed_and_switched_off_by_config() -> None:
             "task.rewards.upright.params.threshold=0.5",
             "task.rewards.track_lin_vel_xy.params.sigma=0.25",
             "task.rewards.lin_vel_z.weight=0",
+            "task.terminations.terms.undesired_contact.enabled=true",
+            "task.terminations.terms.fall.params.max_tilt=0.5",
         ]
     )
     cfg = overrides.apply({"task": TaskConfig()}, layers)["task"]
     assert cfg.rewards["upright"] == RewardTerm(upright, 2.0, {"threshold": 0.5})
+    assert cfg.terminations.terms["undesired_contact"].enabled
+    assert cfg.terminations.terms["fall"].params == {"max_tilt": 0.5, "min_height_fraction": 0.5}
     s = STATES[-1]
     out = rw.compute_rewards(s, cfg.rewards)
     assert "lin_vel_z" not in out
