@@ -76,13 +76,13 @@ def test_toml_and_yaml_files_and_set_over_them(tmp_path: Path):
     toml = tmp_path / "run.toml"
     toml.write_text(
         "[ppo]\nentropy_coef = 0.003\nlearning_rate = 5e-4\n\n"
-        "[task.actions]\narm_scale = 0.15\n\n[task.rewards.weights]\ninitial_pose = 2.5\n"
+        "[task.actions]\narm_scale = 0.15\n\n[task.rewards.initial_pose]\nweight = 2.5\n"
     )
     c = configs_of("--config", str(toml), "--set", "ppo.learning_rate=2e-4")
     assert c["ppo"].entropy_coef == 0.003
     assert c["ppo"].learning_rate == 2e-4  # --set is applied after the file
     assert c["task"].actions.arm_scale == 0.15
-    assert c["task"].rewards.weights.initial_pose == 2.5
+    assert c["task"].rewards["initial_pose"].weight == 2.5
     yml = tmp_path / "run.yaml"
     yml.write_text("runner:\n  num_steps_per_env: 12\ntask:\n  pushes:\n    enabled: false\n")
     c = configs_of("--config", str(yml))
@@ -127,7 +127,14 @@ BAD = {
         ["--set", "runner.max_iterations=lots"],
         "runner: RunnerConfig.max_iterations = 'lots' is invalid; expected a positive integer",
     ),
-    "bad choice": (["--set", "policy.kind=mlp"], "PolicyConfig.kind = 'mlp' is invalid; expected one of ('m2oe'"),
+    "bad choice": (
+        ["--set", "policy.kind=mlp"],
+        "--set policy.kind=mlp: policy kind 'mlp' is unknown; expected one of ['m2oe', 'jointmlp', 'transformer']",
+    ),
+    "field of another kind": (
+        ["--set", "policy.transformer_dim=32"],
+        "unknown key 'policy.transformer_dim'; policy has the keys ['kind', 'init_noise_std', 'critic_hidden',",
+    ),
     "section as value": (["--set", "task.actions=3"], "task.actions is a section with the keys ['arm_scale'"),
     "no equals sign": (["--set", "ppo.gamma"], "--set 'ppo.gamma': expected KEY=VALUE"),
     "unparsable value": (["--set", "ppo.gamma=[1,"], "--set 'ppo.gamma=[1,': the value cannot be parsed"),
