@@ -63,7 +63,7 @@ def main() -> int:
         [MINIMAL, DRAGON, TRICYCLE],
         num_worlds=args.num_worlds,
         device=args.device,
-        terrain=TerrainSpec(kind=args.terrain),
+        terrain=TerrainSpec(args.terrain),
     )
     scene = load("newton").build(spec)
     wp.synchronize_device(args.device)

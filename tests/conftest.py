@@ -35,9 +35,7 @@ def wave_scene(presets):
     Earth gravity as :func:`flat_scene`."""
     from m2oe.backends import EARTH_GRAVITY, SceneSpec, TerrainSpec, load
 
-    spec = SceneSpec(
-        presets[:1], num_worlds=NUM_ENVS, device="cpu", terrain=TerrainSpec(kind="wave"), gravity=EARTH_GRAVITY
-    )
+    spec = SceneSpec(presets[:1], num_worlds=NUM_ENVS, device="cpu", terrain=TerrainSpec("wave"), gravity=EARTH_GRAVITY)
     scene = load("newton").build(spec)
     yield scene
     scene.close()

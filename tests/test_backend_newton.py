@@ -253,7 +253,7 @@ def test_wave_terrain_changes_root_height(wave_scene):
         heights.append(g.root_pos_w[:, 2].clone())
         xs.append(g.root_pos_w[:, 0].clone())
     heights, xs = torch.stack(heights), torch.stack(xs)
-    amplitude = scene.spec.terrain.amplitude
+    amplitude = scene.spec.terrain.ground.amplitude
     assert torch.all(xs[-1] > MIN_DRIVE_DISTANCE)
     assert torch.all(heights.max(0).values - heights.min(0).values > amplitude), "root height did not follow the wave"
     # the wheel axle rides the analytic surface: the root height tracks h(x) at the robot's position

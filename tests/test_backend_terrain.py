@@ -7,6 +7,7 @@ import pytest
 
 from m2oe.backends.base import TerrainSpec
 from m2oe.backends.newton.terrain import TerrainLayers, layer_collision_group
+from m2oe.terrains import Wave
 
 
 def test_env_grid_is_centred_and_spaced():
@@ -29,12 +30,12 @@ def test_layers_are_stacked_and_grouped():
 
 
 def test_wave_samples_the_analytic_surface():
-    spec = TerrainSpec(kind="wave", amplitude=0.08, wavelength=3.0)
+    spec = TerrainSpec(Wave(amplitude=0.08, wavelength=3.0))
     t = TerrainLayers(spec, num_layers=1, num_worlds=4)
     hx, hy = t.half_extent
     hf = t._heightfield(hx, hy)
     z = hf.min_z + np.asarray(hf.data) * (hf.max_z - hf.min_z)
     xs, ys = np.linspace(-hx, hx, hf.ncol), np.linspace(-hy, hy, hf.nrow)
     assert np.allclose(z, t.spec.height(xs[None, :], ys[:, None]), atol=1e-6)
-    assert z.max() == pytest.approx(spec.amplitude, rel=0.03)
+    assert z.max() == pytest.approx(spec.ground.amplitude, rel=0.03)
     assert np.allclose(t.spec.height(t.env_xy[:, 0], t.env_xy[:, 1]), 0.0, atol=1e-12)  # origins on zero crossings

@@ -116,7 +116,7 @@ import warnings
 from m2oe.backends import SceneSpec, TerrainSpec, load
 from m2oe.morph import DRAGON, MINIMAL
 warnings.simplefilter("default")
-load("newton").build(SceneSpec([MINIMAL, DRAGON], num_worlds=1, device="cpu", terrain=TerrainSpec(kind="wave"))).close()
+load("newton").build(SceneSpec([MINIMAL, DRAGON], num_worlds=1, device="cpu", terrain=TerrainSpec("wave"))).close()
 """
 
 

@@ -148,6 +148,6 @@ def test_from_spec_builds_the_described_scene() -> None:
 
 
 def test_from_spec_names_what_does_not_fit() -> None:
-    spec = SceneSpec([MINIMAL], num_worlds=4, terrain=TerrainSpec(kind="wave"))
+    spec = SceneSpec([MINIMAL], num_worlds=4, terrain=TerrainSpec("wave"))
     with pytest.raises(ValueError, match=r"num_worlds 4 \(expected 1\); terrain kind 'wave' \(expected 'flat'\)"):
         DiffRollout.from_spec(spec, horizon=2)

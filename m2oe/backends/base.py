@@ -39,7 +39,6 @@ from m2oe.backends.spec import (
     LUNAR_GRAVITY,
     PhysicsRandomization,
     SceneSpec,
-    TerrainKind,
     TerrainSpec,
     parse_gravity,
 )
@@ -58,7 +57,6 @@ __all__ = [
     "RobotGroup",
     "Scene",
     "SceneSpec",
-    "TerrainKind",
     "TerrainSpec",
     "parse_gravity",
 ]

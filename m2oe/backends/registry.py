@@ -70,10 +70,11 @@ def _is_builtin(ep: metadata.EntryPoint) -> bool:
     return module == "m2oe" or module.startswith("m2oe.")
 
 
-def registrations() -> Registrations:
-    """Every registered name, with duplicates resolved (built-in wins) or refused."""
+def registrations(group: str = ENTRY_POINT_GROUP, what: str = "backend") -> Registrations:
+    """Every name registered in the entry-point ``group`` (of ``what``: backends, or terrains for
+    :mod:`m2oe.terrains.registry`), with duplicates resolved (built-in wins) or refused."""
     by_name: dict[str, dict[str, metadata.EntryPoint]] = {}
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+    for ep in metadata.entry_points(group=group):
         by_name.setdefault(ep.name, {}).setdefault(ep.value, ep)  # one package seen twice is not a clash
     found: dict[str, metadata.EntryPoint] = {}
     refused: dict[str, str] = {}
@@ -87,11 +88,11 @@ def registrations() -> Registrations:
             found[name] = builtin[0]
             others = sorted(v for v in eps if v != builtin[0].value)
             warnings.append(
-                f"backend name {name!r} is also registered by {others}; "
+                f"{what} name {name!r} is also registered by {others}; "
                 f"the built-in {builtin[0].value!r} is used (uninstall or rename the other)"
             )
         else:
-            refused[name] = f"backend name {name!r} is registered twice, by {sorted(eps)}; uninstall one of them"
+            refused[name] = f"{what} name {name!r} is registered twice, by {sorted(eps)}; uninstall one of them"
     return Registrations(found, refused, warnings)
 
 

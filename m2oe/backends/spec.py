@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from m2oe.morph import Morphology
-
-TerrainKind = Literal["flat", "wave"]
+from m2oe.terrains import Flat, Terrain
+from m2oe.terrains import parse as parse_terrain
 
 LUNAR_GRAVITY = 1.62
 """m/s², the paper's own code's gravity (Moonbot is a lunar robot)."""
@@ -37,14 +37,11 @@ def parse_gravity(value: str | float) -> float:
 
 @dataclass
 class TerrainSpec:
-    """One terrain layer per morphology, stacked along z.
+    """One terrain layer per morphology, stacked along z, each with the ground ``ground``: a
+    terrain kind of :mod:`m2oe.terrains` (``Wave(amplitude=0.1)``) or its text (``"wave"``,
+    ``"rough:amplitude=0.1,seed=3"``, read by :func:`m2oe.terrains.parse`)."""
 
-    ``wave`` is the paper's zero-shot test terrain: ``h(x, y) = amplitude * sin(2πx/λ) * cos(2πy/λ)``.
-    """
-
-    kind: TerrainKind = "flat"
-    amplitude: float = 0.08
-    wavelength: float = 3.0
+    ground: Terrain | str = field(default_factory=Flat)
     env_spacing: float = 6.0
     layer_spacing: float = 10.0
     border: float = 10.0
@@ -52,40 +49,38 @@ class TerrainSpec:
     friction: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("flat", "wave"):
-            raise ValueError(f"terrain kind {self.kind!r} is unknown; expected 'flat' or 'wave'")
-        for name in ("wavelength", "env_spacing", "layer_spacing", "border"):
+        if isinstance(self.ground, str):
+            self.ground = parse_terrain(self.ground)
+        if not isinstance(self.ground, Terrain):
+            raise ValueError(f"terrain ground {self.ground!r} is invalid; expected a Terrain or its text, e.g. 'wave'")
+        for name in ("env_spacing", "layer_spacing", "border"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"terrain {name} must be > 0, got {getattr(self, name)!r}")
-        if self.amplitude < 0:
-            raise ValueError(f"terrain amplitude must be >= 0, got {self.amplitude!r}")
         if self.friction < 0:
             raise ValueError(f"terrain friction must be >= 0, got {self.friction!r}")
+
+    @property
+    def kind(self) -> str:
+        """The ground's registered name (``"flat"``, ``"wave"``, …)."""
+        return self.ground.name
 
     @property
     def spawn_clearance(self) -> float:
         """How far above its standing height a robot starts by default (m), so that no wheel
         starts inside the terrain: env origins lie on the surface, but a robot's wheels a metre
-        away may stand up to the wave's peak-to-trough ``2·amplitude`` higher.  0 on flat ground."""
-        return 2.0 * self.amplitude if self.kind == "wave" else 0.0
-
-    SAMPLES_PER_WAVELENGTH = 16
-    """Heightfield samples per wavelength: the sampled wave's peak within 2 % of the analytic one
-    (cos(π/16) = 0.98), few enough that a 2048-world layer stays a few MiB."""
+        away may stand up to the ground's relief higher.  0 on flat ground."""
+        return self.ground.relief
 
     @property
     def heightfield_cell(self) -> float | None:
         """Heightfield sample spacing (m) every backend samples :meth:`height` at; ``None`` when flat."""
-        return self.wavelength / self.SAMPLES_PER_WAVELENGTH if self.kind == "wave" else None
+        return self.ground.cell
 
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Ground height at ``(x, y)`` (m) above the layer's base: the analytic field every backend
-        samples (written once here, so the backends' terrains cannot drift apart)."""
+        """Ground height at ``(x, y)`` (m) above the layer's base: the one field every backend
+        samples (written once, in the terrain kind, so the backends' terrains cannot drift apart)."""
         x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-        if self.kind == "flat":
-            return np.zeros(np.broadcast(x, y).shape)
-        k = 2.0 * math.pi / self.wavelength
-        return self.amplitude * np.sin(k * x) * np.cos(k * y)
+        return np.broadcast_to(self.ground.height(x, y), np.broadcast(x, y).shape).astype(np.float64)
 
     def grid_shape(self, num_worlds: int) -> tuple[int, int]:
         """``(rows, cols)`` of the grid of ``num_worlds`` env origins: as square as possible, filled row by row."""

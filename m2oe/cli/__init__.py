@@ -26,6 +26,7 @@ from m2oe.cli import checks
 SUBCOMMAND_MODULES = (
     "m2oe.cli.compose",
     "m2oe.cli.backends",
+    "m2oe.cli.terrains",
     "m2oe.cli.train",
     "m2oe.cli.eval",
     "m2oe.cli.report",

@@ -1,7 +1,8 @@
 """``m2oe eval CHECKPOINT [CHECKPOINT …]``: the paper's test protocol on trained policies, Table III
 as output, one row per checkpoint (all evaluated on one scene, each from the same initial state).
 
-``--terrain wave`` is the zero-shot wave-terrain test of Fig. 8; ``--morphs`` evaluates other
+``--terrain wave`` is the zero-shot wave-terrain test of Fig. 8 (any kind of ``m2oe terrains``
+runs the same way); ``--morphs`` evaluates other
 morphologies (an unseen module count, zero-shot).  On a GPU the protocol is the paper's (64 envs
 × 3000 steps); on a CPU, where that takes half an hour, it is 16 envs × 1000 steps (one full
 20 s episode each: 3 minutes on a shared 2-core CPU); ``--envs``/``--steps`` choose.  The table is printed and
@@ -43,9 +44,10 @@ def add_protocol_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--terrain",
-        choices=("flat", "wave"),
         default=DEFAULTS.terrain,
-        help="flat, or the unseen wave terrain of the zero-shot test (default: flat)",
+        metavar="KIND",
+        help="a terrain kind, see `m2oe terrains`: flat, the unseen wave of the zero-shot test, rough, or a "
+        "plugin's; parameters as KIND:NAME=VALUE,… e.g. rough:amplitude=0.1,seed=3 (default: flat)",
     )
     p.add_argument("--backend", default="newton", help="simulation backend, see `m2oe backends` (default: newton)")
     p.add_argument(

@@ -92,6 +92,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="simulation backend, see `m2oe backends` (default: the installed backend that declares the "
         "highest throughput on the device: mujoco on a CPU where the plugin is installed, newton on a GPU)",
     )
+    p.add_argument(
+        "--terrain",
+        metavar="KIND",
+        help="the ground, a terrain kind of `m2oe terrains` (flat, wave, rough, a plugin's), parameters as "
+        "KIND:NAME=VALUE,… e.g. rough:amplitude=0.1,seed=3; sets task.terrain (default: flat)",
+    )
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
     p.add_argument(
         "--gravity",
@@ -171,10 +177,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
-    """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology, under
-    ``gravity`` m/s²."""
+    """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology on the
+    task's terrain, under ``gravity`` m/s²."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
-    from m2oe.backends import SceneSpec, load
+    from m2oe.backends import SceneSpec, TerrainSpec, load
     from m2oe.core.task.env import MultiMorphEnv
     from m2oe.morph import morphology_from_string
 
@@ -182,6 +188,7 @@ def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, tas
     spec = SceneSpec(
         morphologies=morphologies,
         num_worlds=num_worlds,
+        terrain=TerrainSpec(task_cfg.terrain),
         device=device,
         seed=task_cfg.seed,
         gravity=gravity,
@@ -230,6 +237,8 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
         )
     except ValueError as exc:
         raise ValueError(f"--resume {str(args.resume)!r}: config.json's train.task is invalid: {exc}") from exc
+    if args.terrain is not None:
+        task_cfg = replace(task_cfg, terrain=args.terrain)
 
     layers = [overrides.read_config_file(args.config)] if args.config is not None else []
     layers += overrides.parse_dotlist(args.set or [])

@@ -3,7 +3,8 @@
 MuJoCo-Warp needs every world to hold the same bodies, so a world carries one robot of each
 morphology and the robots are kept apart by height: layer ``k`` lies at ``z = k * layer_spacing``
 and only robot ``k`` collides with it (collision group ``k + 1`` on both, see
-:func:`layer_collision_group`).  A layer is a finite solid (a box or a heightfield), never a plane:
+:func:`layer_collision_group`).  A layer is a finite solid, never a plane: a box on flat ground, else
+a heightfield sampling the terrain kind's height function (:mod:`m2oe.terrains`).  Not a plane:
 a MuJoCo plane is a half-space, and the robots of the lower layers would sit deep inside it.
 
 The terrain is global (Newton world ``-1``), so a single shape per layer serves all worlds; the
@@ -86,7 +87,7 @@ class TerrainLayers:
     def add_to(self, builder: newton.ModelBuilder) -> list[int]:
         """Add one static shape per layer to ``builder`` (outside any world) and return their indices."""
         hx, hy = self.half_extent
-        heightfield = self._heightfield(hx, hy) if self.spec.kind == "wave" else None
+        heightfield = self._heightfield(hx, hy) if self.spec.heightfield_cell is not None else None
         shapes = []
         for layer, z in enumerate(self.layer_z):
             cfg = newton.ModelBuilder.ShapeConfig(mu=self.spec.friction, collision_group=layer_collision_group(layer))
@@ -104,7 +105,7 @@ class TerrainLayers:
         return shapes
 
     def _heightfield(self, hx: float, hy: float) -> newton.Heightfield:
-        """Sample the wave on a regular grid; rows run along y and columns along x."""
+        """Sample the ground on a regular grid of ``heightfield_cell``; rows run along y and columns along x."""
         step = self.spec.heightfield_cell
         ncol = int(math.ceil(2.0 * hx / step)) + 1
         nrow = int(math.ceil(2.0 * hy / step)) + 1
@@ -112,5 +113,6 @@ class TerrainLayers:
         ys = np.linspace(-hy, hy, nrow)
         data = self.spec.height(xs[None, :], ys[:, None]).astype(np.float32)
         # No explicit min_z/max_z: Newton normalises the samples by their own range and maps that
-        # range back, so explicit +-amplitude would stretch a grid that misses the exact peaks.
+        # range back, so a bound such as the wave's +-amplitude would stretch a grid that misses the
+        # exact peaks.
         return newton.Heightfield(data=data, nrow=nrow, ncol=ncol, hx=hx, hy=hy)

@@ -38,6 +38,7 @@ import torch
 from m2oe.core.eval.inference import TrainedPolicy, check_drivable
 from m2oe.core.learn.policies import ActorOutput
 from m2oe.core.task.config import FixedCommand, PushConfig, TaskConfig
+from m2oe.terrains import parse as parse_terrain
 
 PAPER_COMMAND = FixedCommand(0.8, 0.0, 0.0, "heading")
 """0.8 m/s forward, heading along world X."""
@@ -60,6 +61,7 @@ class EvalProtocol:
     num_steps: int = 3000
     command: FixedCommand = PAPER_COMMAND
     terrain: str = "flat"
+    """A terrain kind of :mod:`m2oe.terrains` as text: ``flat``, ``wave``, ``rough:amplitude=0.1``, …"""
     seed: int = 0
     pushes: bool = False
     """Push the robots as in training (:class:`~m2oe.core.task.config.PushConfig`'s defaults): a
@@ -76,8 +78,10 @@ class EvalProtocol:
             raise ValueError(f"evaluation command: {exc}") from exc
         if not isinstance(self.pushes, bool):
             raise ValueError(f"evaluation pushes = {self.pushes!r} is invalid; expected True or False")
-        if self.terrain not in ("flat", "wave"):
-            raise ValueError(f"evaluation terrain {self.terrain!r} is unknown; expected 'flat' or 'wave'")
+        try:
+            parse_terrain(self.terrain)
+        except ValueError as exc:  # an unknown kind or a bad parameter: "terrain 'moon' is unknown; …"
+            raise ValueError(f"evaluation {exc}") from None
 
 
 # --- the trained policy ---------------------------------------------------------------------------
@@ -86,7 +90,7 @@ class EvalProtocol:
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
     """The training task with the protocol's changes: a fixed command, no observation noise, no
     randomization (standing pose facing world X; no pushes, or the default pushes if the protocol
-    asks for them), episodes starting at step 0, the protocol's seed."""
+    asks for them), episodes starting at step 0, the protocol's terrain and seed."""
     base = TaskConfig() if trained is None else trained
     resets = dataclasses.replace(
         base.resets,
@@ -103,6 +107,7 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
         resets=resets,
         pushes=PushConfig() if protocol.pushes else dataclasses.replace(base.pushes, enabled=False),
         randomization=None,
+        terrain=protocol.terrain,
         seed=protocol.seed,
     )
 
@@ -138,7 +143,7 @@ def evaluation_scene(
     spec = SceneSpec(
         morphologies,
         num_worlds=protocol.num_worlds,
-        terrain=TerrainSpec(kind=protocol.terrain, border=EVAL_TERRAIN_BORDER),
+        terrain=TerrainSpec(protocol.terrain, border=EVAL_TERRAIN_BORDER),
         device=device,
         seed=protocol.seed,
         gravity=evaluation_gravity(trained, gravity),

@@ -125,7 +125,7 @@ def output_stem(
     directory and file (``m2oe-20261213.model_000060``): two runs' checkpoints share file names."""
     names = [f"{p.parent.name}.{p.stem}" if p.parent.name else p.stem for p in map(Path, checkpoints)]
     stem = (
-        f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(sorted(set(kinds)), 'kinds')}"
+        f"{prefix}_{name_part([protocol.terrain], 'terrains')}_{name_part(morph_names, 'morphs')}_{name_part(sorted(set(kinds)), 'kinds')}"
         f"_{name_part(names, 'checkpoints')}_{protocol.num_worlds}x{protocol.num_steps}_g{gravity:g}"
         f"_{name_part([backend], 'backends')}"
     )

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 from m2oe.backends.base import ARM, PhysicsRandomization
 from m2oe.core.validation import check, finite, from_fields, non_negative, positive, unit_interval, valid_seed
 from m2oe.morph import JOINTS_PER_MODULE
+from m2oe.terrains import parse as parse_terrain
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
 """Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
@@ -372,8 +373,10 @@ class TaskConfig:
     """The whole locomotion task.  ``randomize_module_order`` shuffles the module order of every
     env at every reset (Sec. III: "module ordering is randomized"); ``randomization`` is the
     physics drawn per world when the training scene is built (None: none; evaluation builds its
-    scene without it); ``seed`` seeds the task's own random streams (commands, resets, noise,
-    module order, pushes)."""
+    scene without it); ``terrain`` is the training scene's ground, a terrain kind of
+    :mod:`m2oe.terrains` as text (``flat``, ``wave``, ``rough:amplitude=0.1``; evaluation builds
+    its scene on its own protocol's); ``seed`` seeds the task's own random streams (commands,
+    resets, noise, module order, pushes)."""
 
     commands: CommandsConfig = field(default_factory=CommandsConfig)
     observations: ObservationsConfig = field(default_factory=ObservationsConfig)
@@ -384,6 +387,7 @@ class TaskConfig:
     pushes: PushConfig = field(default_factory=PushConfig)
     randomization: PhysicsRandomization | None = field(default_factory=PhysicsRandomization)
     randomize_module_order: bool = True
+    terrain: str = "flat"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -400,4 +404,8 @@ class TaskConfig:
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
+        try:
+            parse_terrain(self.terrain)
+        except ValueError as exc:  # "terrain 'moon' is unknown; known terrains: …", one line
+            raise ValueError(f"TaskConfig.terrain = {self.terrain!r} is invalid: {exc}") from None
         valid_seed("TaskConfig", "seed", self.seed)

@@ -8,7 +8,7 @@ the compiler derived from the masses: :func:`mujoco.mj_setConst` recomputes all 
 the solver's tolerance), set here as the compiler does.  The tests check that the result equals a
 model compiled with the drawn mass.
 
-A model holds the whole terrain, so a wave heightfield is copied once per env.
+A model holds the whole terrain, so a heightfield (any terrain but flat ground) is copied once per env.
 """
 
 from __future__ import annotations

@@ -3,11 +3,12 @@
 Every env is its own ``MjData`` of one shared model, so envs never meet and the terrain needs no
 layers: one ground per model, at ``z = 0``.  Env origins lie on the same grid as the Newton
 backend's (square as possible, filled row by row, centred on the origin, ``env_spacing`` apart),
-so env ``i`` stands on the same patch of a wave in both simulators.
+so env ``i`` stands on the same patch of ground in both simulators.
 
-* ``flat``: a plane (a half-space in MuJoCo, harmless here since nothing lies under it).
-* ``wave``: a heightfield sampling :meth:`TerrainSpec.height` over the grid plus ``border`` at
-  :attr:`TerrainSpec.heightfield_cell` (as the Newton backend does).
+* flat ground (a terrain kind without a heightfield cell): a plane (a half-space in MuJoCo,
+  harmless here since nothing lies under it);
+* any other kind of :mod:`m2oe.terrains`: a heightfield sampling :meth:`TerrainSpec.height` over
+  the grid plus ``border`` at :attr:`TerrainSpec.heightfield_cell` (as the Newton backend does).
 """
 
 from __future__ import annotations
@@ -32,20 +33,22 @@ def env_origins(spec: TerrainSpec, num_worlds: int) -> np.ndarray:
 def add_terrain(mj: mujoco.MjSpec, spec: TerrainSpec, num_worlds: int) -> None:
     """Add the ground to ``mj``: it collides with robot geoms, which do not collide with each other."""
     common = dict(name="terrain", contype=0, conaffinity=ROBOT_CONTYPE, friction=[spec.friction, 0.005, 0.0001])
-    if spec.kind == "flat":
+    if spec.heightfield_cell is None:
         mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 1.0], **common)
         return
     xy = spec.env_xy(num_worlds)
     hx, hy = np.abs(xy).max(axis=0) + spec.border
     step = spec.heightfield_cell
     ncol, nrow = int(math.ceil(2.0 * hx / step)) + 1, int(math.ceil(2.0 * hy / step)) + 1
-    # MuJoCo heightfield rows run along y from -hy, columns along x from -hx; elevations are
-    # stored in [0, 1] and scaled by size[2] above the geom's z.
+    # MuJoCo heightfield rows run along y from -hy, columns along x from -hx; the compiler
+    # normalises elevations to [0, 1] by their own range, which size[2] scales above the geom's z,
+    # so the samples' range, not a bound of it, maps them back exactly (as on Newton).
     xs, ys = np.linspace(-hx, hx, ncol), np.linspace(-hy, hy, nrow)
-    a = spec.amplitude
-    span = max(2.0 * a, 1e-6)
-    data = (spec.height(xs[None, :], ys[:, None]) + a) / span
+    heights = spec.height(xs[None, :], ys[:, None])
+    low = float(heights.min())
+    span = max(float(heights.max()) - low, 1e-6)
+    data = (heights - low) / span
     mj.add_hfield(
         name="terrain", size=[hx, hy, span, _HFIELD_BASE], nrow=nrow, ncol=ncol, userdata=data.ravel().tolist()
     )
-    mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0.0, 0.0, -a], **common)
+    mj.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", pos=[0.0, 0.0, low], **common)

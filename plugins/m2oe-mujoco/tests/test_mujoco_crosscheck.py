@@ -72,7 +72,7 @@ def _yaw(quat_xyzw: np.ndarray) -> np.ndarray:
 def _run(backend: str, terrain: str) -> dict:
     # Earth gravity: the open-loop tolerances below were set on the six times larger wheel loads,
     # under which neither solver's contact slips at these wheel speeds
-    spec = SceneSpec(list(MORPHOLOGIES), num_worlds=2, terrain=TerrainSpec(kind=terrain), gravity=EARTH_GRAVITY)
+    spec = SceneSpec(list(MORPHOLOGIES), num_worlds=2, terrain=TerrainSpec(terrain), gravity=EARTH_GRAVITY)
     scene = load(backend).build(spec)
     if terrain == "wave":
         # The env origin sits on the wave but the wheels, a metre away, would start up to 6 cm

@@ -9,6 +9,7 @@ from pxr import Usd, UsdGeom, UsdPhysics
 
 from m2oe.backends.base import SceneSpec, TerrainSpec
 from m2oe.morph import JOINTS_PER_MODULE, PRESETS
+from m2oe.terrains import Wave
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
 from m2oe_mujoco.terrain import env_origins
@@ -102,12 +103,12 @@ def _ground_height(model: mujoco.MjModel, x: float, y: float) -> float:
 
 
 def test_wave_terrain_follows_the_formula_and_env_origins_lie_on_it():
-    terrain = TerrainSpec(kind="wave", amplitude=0.08, wavelength=3.0, env_spacing=6.0)
+    terrain = TerrainSpec(Wave(amplitude=0.08, wavelength=3.0), env_spacing=6.0)
     morphology = PRESETS["minimal"]
     model, _ = build_model(morphology, SceneSpec([morphology], num_worlds=4, terrain=terrain))
     rng = np.random.default_rng(0)
     # linear interpolation between samples a wavelength/16 apart is off by at most a(kh)²/8 ≈ 1.6 mm
-    tolerance = terrain.amplitude * (2 * math.pi / TerrainSpec.SAMPLES_PER_WAVELENGTH) ** 2 / 8 * 2
+    tolerance = terrain.ground.amplitude * (2 * math.pi / Wave.SAMPLES_PER_WAVELENGTH) ** 2 / 8 * 2
     for x, y in rng.uniform(-6.0, 6.0, size=(20, 2)):
         assert _ground_height(model, x, y) == pytest.approx(float(terrain.height(x, y)), abs=tolerance)
     for x, y, z in env_origins(terrain, 4):

@@ -9,6 +9,7 @@ import torch
 
 from m2oe.backends.base import ARM, EARTH_GRAVITY, WHEELS, SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+from m2oe.terrains import Wave
 from m2oe_mujoco import MujocoBackend
 from m2oe_mujoco.scene import MujocoScene
 
@@ -215,7 +216,7 @@ def test_undesired_contact_force_is_the_net_of_mj_contact_force(scene):
 
 
 def test_wave_terrain_scene_starts_each_env_on_its_patch():
-    terrain = TerrainSpec(kind="wave", amplitude=0.08)
+    terrain = TerrainSpec(Wave(amplitude=0.08))
     scene = MujocoBackend().build(SceneSpec([MINIMAL], num_worlds=4, terrain=terrain))
     g = scene.groups[0]
     for _ in range(25):
