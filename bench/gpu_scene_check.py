@@ -50,7 +50,7 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--terrain", choices=["flat", "wave"], default="flat")
+    parser.add_argument("--terrain", default="flat", help="a terrain kind of `m2oe terrains`, e.g. rough:amplitude=0.1")
     args = parser.parse_args()
 
     import warp as wp

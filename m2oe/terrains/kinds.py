@@ -25,9 +25,10 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Terrain(abc.ABC):
-    """A terrain kind: subclass it as a frozen dataclass whose fields (each with a default) are
-    the parameters, set ``name`` and ``summary``, and write :meth:`height`, :attr:`relief` and
-    :attr:`cell`.  ``__post_init__`` checks the parameters with :meth:`require`."""
+    """A terrain kind: subclass it as a frozen dataclass whose fields (each with a default, none
+    named as a member here, e.g. ``height``) are the parameters, set ``name`` and ``summary``, and
+    write :meth:`height`, :attr:`relief` and :attr:`cell`.  ``__post_init__`` checks the
+    parameters with :meth:`require` or :meth:`finite`."""
 
     name: ClassVar[str] = ""
     """The name the kind is registered under (``--terrain NAME``)."""
