@@ -27,7 +27,7 @@ COMMANDS = [
     for line in re.search(r"```bash\n(.*?)```", USING_IT, re.S).group(1).splitlines()
     if line.startswith("m2oe ")
 ]
-RUN_AS_WRITTEN = ("m2oe compose", "m2oe backends")
+RUN_AS_WRITTEN = ("m2oe compose", "m2oe backends", "m2oe terrains")
 
 
 def test_python_snippet_runs_and_its_comments_hold(tmp_path, monkeypatch):

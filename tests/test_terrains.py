@@ -163,6 +163,14 @@ def test_train_takes_any_terrain_from_the_option_or_a_config_key():
     assert configs_of("--set", "task.terrain=wave")["task"].terrain == "wave"
 
 
+def test_a_checkpoint_trained_on_an_uninstalled_kind_still_loads_its_task():
+    """Only training resolves the kind: evaluation builds its own protocol's terrain."""
+    task = from_fields(TaskConfig, {**dataclasses.asdict(TaskConfig()), "terrain": "ridges:height_m=0.2"})
+    assert task.terrain == "ridges:height_m=0.2"
+    with pytest.raises(ValueError, match=r"TaskConfig.terrain = '' is invalid; expected a terrain kind's text"):
+        TaskConfig(terrain="")
+
+
 def test_a_run_recorded_before_terrains_trains_on_flat_ground():
     saved = json.loads((REPO / "results/table3-cpu/m2oe/config.json").read_text())["train"]["task"]
     assert "terrain" not in saved

@@ -34,6 +34,7 @@ from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_c
 from m2oe.core.learn.config import LOGGERS, POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 from m2oe.core.validation import from_fields
+from m2oe.terrains import parse as parse_terrain
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -247,7 +248,12 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
             f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
             "override (other sections may change)"
         )
-    return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+    configs = overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+    try:  # an unknown kind or a bad parameter, refused before a scene is built
+        parse_terrain(configs["task"].terrain)
+    except ValueError as exc:
+        raise ValueError(f"task.terrain {configs['task'].terrain!r}: {exc}") from None
+    return configs
 
 
 def _check_options(opts: dict[str, Any], resumed: Path | None) -> list[Any]:

@@ -20,7 +20,6 @@ from typing import Any, NamedTuple
 from m2oe.backends.base import ARM, PhysicsRandomization
 from m2oe.core.validation import check, finite, from_fields, non_negative, positive, unit_interval, valid_seed
 from m2oe.morph import JOINTS_PER_MODULE
-from m2oe.terrains import parse as parse_terrain
 
 ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
 """Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
@@ -374,8 +373,9 @@ class TaskConfig:
     env at every reset (Sec. III: "module ordering is randomized"); ``randomization`` is the
     physics drawn per world when the training scene is built (None: none; evaluation builds its
     scene without it); ``terrain`` is the training scene's ground, a terrain kind of
-    :mod:`m2oe.terrains` as text (``flat``, ``wave``, ``rough:amplitude=0.1``; evaluation builds
-    its scene on its own protocol's); ``seed`` seeds the task's own random streams (commands,
+    :mod:`m2oe.terrains` as text (``flat``, ``wave``, ``rough:amplitude=0.1``; resolved when the
+    training scene is built, so that a checkpoint trained on a plugin's kind loads without it;
+    evaluation builds its scene on its own protocol's); ``seed`` seeds the task's own random streams (commands,
     resets, noise, module order, pushes)."""
 
     commands: CommandsConfig = field(default_factory=CommandsConfig)
@@ -404,8 +404,8 @@ class TaskConfig:
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
-        try:
-            parse_terrain(self.terrain)
-        except ValueError as exc:  # "terrain 'moon' is unknown; known terrains: …", one line
-            raise ValueError(f"TaskConfig.terrain = {self.terrain!r} is invalid: {exc}") from None
+        ok = isinstance(self.terrain, str) and bool(self.terrain.strip())
+        check(
+            "TaskConfig", "terrain", self.terrain, ok, "a terrain kind's text such as 'flat' or 'rough:amplitude=0.1'"
+        )
         valid_seed("TaskConfig", "seed", self.seed)
