@@ -200,6 +200,8 @@ def test_eval_takes_any_registered_kind_and_refuses_others():
         EvalProtocol(terrain="moon")
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_a_plugin_terrain_trains_two_iterations_and_a_resume_keeps_it(ridges, tmp_path, monkeypatch):
     pytest.importorskip("m2oe_mujoco")
     grounds = []

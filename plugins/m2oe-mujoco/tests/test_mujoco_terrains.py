@@ -21,6 +21,8 @@ from m2oe.morph.arm import ARM
 from m2oe.terrains import registry
 from m2oe_mujoco.build import build_model
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 KINDS = {
     "flat": "flat",
     "wave": "wave",
