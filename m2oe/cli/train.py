@@ -35,6 +35,7 @@ from m2oe.core.learn.config import LOGGERS, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 from m2oe.core.learn.policies import PolicyConfig, policy_config, policy_config_from_dict, policy_kinds
 from m2oe.core.validation import from_fields
+from m2oe.terrains import parse as parse_terrain
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -92,6 +93,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--backend",
         help="simulation backend, see `m2oe backends` (default: the installed backend that declares the "
         "highest throughput on the device: mujoco on a CPU where the plugin is installed, newton on a GPU)",
+    )
+    p.add_argument(
+        "--terrain",
+        metavar="KIND",
+        help="the ground, a terrain kind of `m2oe terrains` (flat, wave, rough, a plugin's), parameters as "
+        "KIND:NAME=VALUE,… e.g. rough:amplitude=0.1,seed=3; sets task.terrain (default: flat)",
     )
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
     p.add_argument(
@@ -172,10 +179,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
-    """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology, under
-    ``gravity`` m/s²."""
+    """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology on the
+    task's terrain, under ``gravity`` m/s²."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
-    from m2oe.backends import SceneSpec, load
+    from m2oe.backends import SceneSpec, TerrainSpec, load
     from m2oe.core.task.env import MultiMorphEnv
     from m2oe.morph import morphology_from_string
 
@@ -183,6 +190,7 @@ def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, tas
     spec = SceneSpec(
         morphologies=morphologies,
         num_worlds=num_worlds,
+        terrain=TerrainSpec(task_cfg.terrain),
         device=device,
         seed=task_cfg.seed,
         gravity=gravity,
@@ -235,13 +243,20 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
         )
     except ValueError as exc:
         raise ValueError(f"--resume {str(args.resume)!r}: config.json's train.task is invalid: {exc}") from exc
+    if args.terrain is not None:
+        task_cfg = replace(task_cfg, terrain=args.terrain)
 
     if saved and (policy_sources := [source for source, layer in layers if "policy" in layer]):
         raise ValueError(
             f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
             "override (other sections may change)"
         )
-    return overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+    configs = overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+    try:  # an unknown kind or a bad parameter, refused before a scene is built
+        parse_terrain(configs["task"].terrain)
+    except ValueError as exc:
+        raise ValueError(f"task.terrain {configs['task'].terrain!r}: {exc}") from None
+    return configs
 
 
 def _policy_kind(kind: str, layers: list[overrides.Layer]) -> str:

@@ -268,8 +268,11 @@ class TaskConfig:
     Isaac Lab's reward manager does, so weights mean "per second".  ``randomize_module_order`` shuffles the module order of every
     env at every reset (Sec. III: "module ordering is randomized"); ``randomization`` is the
     physics drawn per world when the training scene is built (None: none; evaluation builds its
-    scene without it); ``seed`` seeds the task's own random streams (commands, resets, noise,
-    module order, pushes)."""
+    scene without it); ``terrain`` is the training scene's ground, a terrain kind of
+    :mod:`m2oe.terrains` as text (``flat``, ``wave``, ``rough:amplitude=0.1``; resolved when the
+    training scene is built, so that a checkpoint trained on a plugin's kind loads without it;
+    evaluation builds its scene on its own protocol's); ``seed`` seeds the task's own random streams (commands,
+    resets, noise, module order, pushes)."""
 
     commands: CommandsConfig = field(default_factory=CommandsConfig)
     observations: ObservationsConfig = field(default_factory=ObservationsConfig)
@@ -280,6 +283,7 @@ class TaskConfig:
     pushes: PushConfig = field(default_factory=PushConfig)
     randomization: PhysicsRandomization | None = field(default_factory=PhysicsRandomization)
     randomize_module_order: bool = True
+    terrain: str = "flat"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -297,4 +301,8 @@ class TaskConfig:
         if self.randomization is not None:
             self.randomization = _sub(PhysicsRandomization, self.randomization)
         _bool("TaskConfig", "randomize_module_order", self.randomize_module_order)
+        ok = isinstance(self.terrain, str) and bool(self.terrain.strip())
+        check(
+            "TaskConfig", "terrain", self.terrain, ok, "a terrain kind's text such as 'flat' or 'rough:amplitude=0.1'"
+        )
         valid_seed("TaskConfig", "seed", self.seed)
