@@ -21,11 +21,13 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from m2oe.cli.checks import check_output_dir, gravity_argument
 from m2oe.core.eval.evaluation import EvalProtocol
+from m2oe.core.eval.suite import SUITE_BATCH
 from m2oe.core.eval.sweep import COMMAND_SYNTAX, DEFAULT_SWEEP, SweepCommand, parse_command
 
 DEFAULTS = EvalProtocol()
@@ -146,6 +148,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run the default command sweep: " + " ".join(e.spec() for e in DEFAULT_SWEEP),
     )
+    sweep.add_argument(
+        "--suite",
+        metavar="SUITE",
+        help="zeroshot: the held-out zero-shot suite (m2oe/morph/zeroshot.py) and the trained morphologies: Lin., Ang. and "
+        f"the fall share per morphology and a seen/unseen summary, in scenes of {SUITE_BATCH} morphologies",
+    )
     p.add_argument("--out", type=Path, help="directory for the tables (default: the first checkpoint's directory)")
     p.set_defaults(func=run)
 
@@ -169,6 +177,8 @@ def run(args: argparse.Namespace) -> int:
     first = args.checkpoints[0]
     out_dir = check_output_dir("--out", args.out or (first if first.is_dir() else first.parent))  # before the rollouts
     trained = [load_trained_policy(c, device) for c in args.checkpoints]
+    if args.suite is not None:
+        return run_suite(args, trained, protocol, device, out_dir)
     building_status(args.morphs, protocol, device)
     scene = evaluation_scene(trained, protocol, args.morphs, args.backend, device, args.gravity)
     gravity = evaluation_gravity(trained, args.gravity)
@@ -189,4 +199,30 @@ def run(args: argparse.Namespace) -> int:
         paths = write_tables(results, out_dir, gravity, args.backend)
     for path in paths:
         print(f"wrote {path}")
+    return 0
+
+
+def run_suite(args: argparse.Namespace, trained: list[Any], protocol: EvalProtocol, device: str, out_dir: Path) -> int:
+    """``--suite``: the suite's table and summary, printed and written to ``out_dir``."""
+    from m2oe.core.eval.evaluation import evaluation_scene
+    from m2oe.core.eval.suite import evaluate_suite, suite_markdown
+    from m2oe.core.learn.checkpoint import atomic_write_text
+    from m2oe.morph.zeroshot import SUITES
+
+    if args.suite not in SUITES:
+        raise ValueError(f"--suite {args.suite!r} is unknown; expected one of {sorted(SUITES)}")
+    if args.morphs is not None:
+        raise ValueError(f"--suite {args.suite} names its own morphologies; drop --morphs")
+    suite = list(SUITES[args.suite])
+    status(f"suite {args.suite}: {len(suite)} morphologies and the trained ones, {SUITE_BATCH} a scene; {COMPILE_NOTE}")
+
+    def build(policies: list[Any], morphs: list[str]) -> Any:
+        return evaluation_scene(policies, protocol, morphs, args.backend, device, args.gravity)
+
+    text = suite_markdown(evaluate_suite(trained, protocol, suite, build, progress=True), args.suite)
+    print(text, end="")
+    runs = "_".join(f"{Path(c).parent.name}.{Path(c).stem}" for c in args.checkpoints)
+    path = out_dir / f"suite_{args.suite}_{runs}_{protocol.num_worlds}x{protocol.num_steps}_{args.backend}.md"
+    atomic_write_text(path, text)
+    print(f"wrote {path}")
     return 0

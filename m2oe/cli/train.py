@@ -35,7 +35,11 @@ from m2oe.core.learn.config import LOGGERS, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 from m2oe.core.learn.policies import PolicyConfig, policy_config, policy_config_from_dict, policy_kinds
 from m2oe.core.validation import from_fields
+from m2oe.morph.compose import PRESET_MODULES
+from m2oe.morph.distribution import MorphDistribution, draw
 from m2oe.terrains import parse as parse_terrain
+
+RANDOM = "random:"
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -251,7 +255,10 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
             f"{policy_sources[0]}: a resumed run keeps its checkpoint's policy config; drop the policy "
             "override (other sections may change)"
         )
-    configs = overrides.apply({"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg}, layers)
+    saved_dist = saved.get("train", {}).get("distribution")
+    dist_cfg = from_fields(MorphDistribution, saved_dist) if saved_dist is not None else MorphDistribution()
+    sections = {"policy": policy_cfg, "ppo": ppo_cfg, "runner": runner_cfg, "task": task_cfg, "morphs": dist_cfg}
+    configs = overrides.apply(sections, layers)
     try:  # an unknown kind or a bad parameter, refused before a scene is built
         parse_terrain(configs["task"].terrain)
     except ValueError as exc:
@@ -269,6 +276,25 @@ def _policy_kind(kind: str, layers: list[overrides.Layer]) -> str:
             if kind not in policy_kinds():
                 raise ValueError(f"{source}: policy kind {kind!r} is unknown; expected one of {list(policy_kinds())}")
     return kind
+
+
+def drawn_morphs(morphs: Any, distribution: MorphDistribution, seed: int) -> Any:
+    """``["random:K"]`` replaced by K trees drawn from ``distribution`` with the run's ``seed``
+    (recorded in config.json, so a resumed run keeps them); any other list as it is."""
+    if not (isinstance(morphs, list) and any(isinstance(m, str) and m.startswith(RANDOM) for m in morphs)):
+        return morphs
+    count = morphs[0][len(RANDOM) :]
+    if len(morphs) > 1 or not count.isdigit():
+        raise ValueError(f"--morphs {' '.join(morphs)}: expected 'random:K' alone, K a number of morphologies")
+    return draw(distribution, int(count), seed)
+
+
+def known_good_names() -> list[str]:
+    """Morphologies whose spawn and standing checks the tests run: the presets and the zero-shot suite."""
+    from m2oe.morph.tree import parse, tree_name
+    from m2oe.morph.zeroshot import ZEROSHOT
+
+    return [*PRESET_MODULES, *(tree_name(parse(t)) for t in ZEROSHOT)]
 
 
 def _check_options(opts: dict[str, Any], resumed: Path | None) -> list[Any]:
@@ -363,6 +389,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
+    from m2oe.backends.standing import check_morphologies
     from m2oe.core.learn.runner import Runner
 
     if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
@@ -390,17 +417,20 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         print(overrides.to_yaml(configs), end="")
         return 0
     policy_cfg, ppo_cfg, runner_cfg, task_cfg = (configs[k] for k in ("policy", "ppo", "runner", "task"))
+    distribution = configs.pop("morphs")
     if runner_cfg.logger == "wandb":
         from m2oe.core.learn.wandb_log import check_wandb_installed
 
         check_wandb_installed()  # before a scene is built
     opts = {**_resolve(args, saved), "policy": policy_cfg.kind, "seed": runner_cfg.seed}  # --set may name them
+    opts["morphs"] = drawn_morphs(opts["morphs"], distribution, opts["seed"])
     dist = from_environment(device)
     device = rank_device(device, dist)
 
     if opts["backend"] is None:
         opts["backend"] = _fastest_backend(device, dist)
     morphologies = _check_options(opts, args.resume)
+    check_morphologies(morphologies, device=device, gravity=opts["gravity"], known_good=known_good_names())
     policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations.privileged_critic)
     check_training_memory(opts["envs"], morphologies, device, runner_cfg.num_steps_per_env, policy_memory)
 
@@ -412,7 +442,7 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
     task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
     env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
-    train_record = {**opts, "device": device, "task": asdict(task_cfg)}
+    train_record = {**opts, "device": device, "task": asdict(task_cfg), "distribution": asdict(distribution)}
     try:
         callbacks = []
         if runner_cfg.video_interval > 0:

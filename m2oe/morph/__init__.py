@@ -15,10 +15,10 @@ from m2oe.morph.compose import (
     ModuleLayout,
     Morphology,
     compose,
-    morphology_from_string,
     preset,
 )
 from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
+from m2oe.morph.tree import Node, Tree, compose_tree, morphology_from_string
 
 __all__ = [
     "ARM",
@@ -29,6 +29,7 @@ __all__ = [
     "MAX_MODULES",
     "MINIMAL",
     "MODULE_TYPES",
+    "Node",
     "ModuleLayout",
     "ModuleType",
     "Morphology",
@@ -36,7 +37,9 @@ __all__ = [
     "PRESET_MODULES",
     "TOPOLOGIES",
     "TRICYCLE",
+    "Tree",
     "compose",
+    "compose_tree",
     "morphology_from_string",
     "preset",
     "register_module_type",

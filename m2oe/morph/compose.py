@@ -29,11 +29,8 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 from m2oe.morph.arm import (
-    BASE_TO_TIP,
     JOINT_NAMES,
     PORT_LIMB_END,
-    PORT_OUT,
-    TIP_TO_BASE,
     ArmSpec,
     collide,
     define_body,
@@ -56,7 +53,6 @@ REACH = 0.85  # shoulder (arm_joint2) to wrist (arm_joint6) distance of a docked
 TRIPOD_FOOT_X = -0.70  # where Minimal's limb end touches the ground, behind the axle, m
 HEAD_PITCH = (0.5, 1.0, 0.8)  # arm_joint2/4/6 of chain module 0's free, raised limb, rad
 
-_ROLE_DIRECTION = {"tripod": BASE_TO_TIP, "head": BASE_TO_TIP, "bridge": TIP_TO_BASE, "spoke": TIP_TO_BASE}
 _PRESET_NAMES = {("single", 1): "minimal", ("chain", 2): "dragon", ("star", 3): "tricycle"}
 
 
@@ -182,14 +178,14 @@ def _check(names: Sequence[str], topology: str | None) -> tuple[list[str], str]:
     return names, topology
 
 
-def _default_name(names: list[str], topology: str) -> str:
+def default_name(names: list[str], topology: str) -> str:
     preset = _PRESET_NAMES.get((topology, len(names)))
     if preset and all(n == "arm" for n in names):
         return preset
     return f"{topology}{len(names)}_" + "_".join(dict.fromkeys(names))
 
 
-def _limb_pitch(spec: ArmSpec, foot: tuple[float, float], tip_angle: float) -> tuple[float, float, float]:
+def limb_pitch(spec: ArmSpec, foot: tuple[float, float], tip_angle: float) -> tuple[float, float, float]:
     """arm_joint2/4/6 angles that put the limb end at ``foot`` (x, z in the module's limb plane,
     relative to the axle) pointing along ``tip_angle`` (from +z towards +x), elbow arched up."""
     links = spec.links
@@ -210,45 +206,14 @@ def _limb_pitch(spec: ArmSpec, foot: tuple[float, float], tip_angle: float) -> t
     return best[1:]
 
 
-def _arm_angles(spec: ArmSpec, yaw: float, pitch: tuple[float, float, float]) -> np.ndarray:
+def arm_angles(spec: ArmSpec, yaw: float, pitch: tuple[float, float, float]) -> np.ndarray:
     q = np.zeros(JOINTS_PER_MODULE)
     q[0], q[1], q[3], q[5] = yaw, *pitch
     return q
 
 
-def _wrap(angle: float) -> float:
+def wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _roles(topology: str, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, float]:
-    """Each module's role and default joint angles, and the root body's standing height."""
-    count = len(specs)
-    if topology == "single":
-        spec = specs[0]
-        pitch = _limb_pitch(spec, (TRIPOD_FOOT_X, -spec.wheel_radius), -math.pi)
-        return ["tripod"], _arm_angles(spec, 0.0, pitch)[None], spec.wheel_radius
-    if topology == "chain":
-        angles = [_arm_angles(specs[0], 0.0, HEAD_PITCH)]
-        for ahead, spec in zip(specs[:-1], specs[1:]):
-            shoulder_z = spec.mount_height + spec.links[0].length
-            hand = spec.links[5].length + spec.links[6].length
-            rise = ahead.wheel_radius - spec.wheel_radius - shoulder_z
-            gap = math.sqrt(REACH * REACH - rise * rise) + hand  # shoulder to the port, along x
-            pitch = _limb_pitch(spec, (gap, ahead.wheel_radius - spec.wheel_radius), math.pi / 2)
-            angles.append(_arm_angles(spec, 0.0, pitch))
-        return ["head"] + ["bridge"] * (count - 1), np.stack(angles), specs[0].wheel_radius
-    hub_z = max(s.wheel_radius for s in specs) + STAR_PORT_HEIGHT
-    angles = []
-    for i, spec in enumerate(specs):
-        port_z = hub_z - spec.wheel_radius
-        shoulder_z = spec.mount_height + spec.links[0].length
-        hand = spec.links[5].length + spec.links[6].length
-        gap = math.sqrt(REACH * REACH - (port_z - shoulder_z) ** 2) + hand
-        pitch = _limb_pitch(spec, (gap, port_z), math.pi / 2)
-        limb_yaw = 2 * math.pi * i / count + math.pi  # the limb points from the module to the hub
-        yaw = min((_wrap(limb_yaw - heading) for heading in (0.0, math.pi)), key=abs)  # wheels roll along x
-        angles.append(_arm_angles(spec, yaw, pitch))
-    return ["spoke"] * count, np.stack(angles), hub_z
 
 
 def _define_hub(stage: Usd.Stage, path: str, count: int, material: Sdf.Path) -> list[str]:
@@ -301,16 +266,32 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
 
     ``names`` lists module type names (``"arm"``), 1 to 8 of them.  ``topology`` is ``"single"``,
     ``"chain"`` or ``"star"`` (default: 1 → single, 2 → chain, 3+ → star).  Bad input raises a
-    ``ValueError`` naming the bad value and what was expected.
+    ``ValueError`` naming the bad value and what was expected.  Any other tree of modules:
+    :func:`m2oe.morph.tree.compose_tree`, which this calls.
     """
+    from m2oe.morph.tree import compose_tree, of_topology  # tree builds on this module's blocks
+
     names, topology = _check(names, topology)
-    name = _default_name(names, topology) if name is None else name
+    return compose_tree(of_topology(names, topology), default_name(names, topology) if name is None else name)
+
+
+def build_morphology(
+    name: str,
+    names: list[str],
+    topology: str,
+    directions: list[str],
+    angles: np.ndarray,
+    root_z: float,
+    docks: list[tuple[int, int | None, str]],
+    hub_ports: int = 0,
+) -> Morphology:
+    """The stage and layout of modules ``names`` (entered ``directions``: the asset's joint
+    variants) at default joint ``angles`` ``[M, 9]``, the root body ``root_z`` above the ground.
+    ``docks`` lists ``(module, parent, port)``: the module's limb end held on ``port`` of module
+    ``parent``, or, with ``parent`` None, on the next of the ``hub_ports`` hub ports."""
     if not isinstance(name, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", name):
         raise ValueError(f"morphology name {name!r} must be lower-case letters, digits and '_', starting with a letter")
     types = [module_type(n) for n in names]
-    specs = [t.spec for t in types]
-    roles, angles, root_z = _roles(topology, specs)
-
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -321,11 +302,11 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
     UsdPhysics.ArticulationRootAPI.Apply(root)
 
     modules = []
-    for i, (mtype, role) in enumerate(zip(types, roles)):
+    for i, (mtype, direction) in enumerate(zip(types, directions)):
         path = f"{root_prim}/module_{i}"
         prim = stage.DefinePrim(path, "Xform")
         prim.GetReferences().AddReference(str(mtype.asset_path))
-        prim.GetVariantSets().GetVariantSet("jointDirection").SetVariantSelection(_ROLE_DIRECTION[role])
+        prim.GetVariantSets().GetVariantSet("jointDirection").SetVariantSelection(direction)
         links = tuple(f"{path}/{link.name}" for link in mtype.spec.links)
         modules.append(
             ModuleLayout(
@@ -342,23 +323,18 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
         )
 
     hub = None
-    docks = f"{root_prim}/docks"
-    if topology == "chain":
-        UsdGeom.Scope.Define(stage, docks)
-        for ahead, follower in zip(modules[:-1], modules[1:]):
-            _dock(
-                stage,
-                f"{docks}/dock_{follower.index}",
-                f"{ahead.base_body}/{PORT_OUT}",
-                f"{follower.ee_body}/{PORT_LIMB_END}",
-            )
-    elif topology == "star":
+    hub_port_paths: list[str] = []
+    if hub_ports:
         hub = f"{root_prim}/hub"
         material = stage.GetPrimAtPath(f"{modules[0].prim_path}/rubber").GetPath()
-        ports = _define_hub(stage, hub, len(modules), material)
-        UsdGeom.Scope.Define(stage, docks)
-        for module, port in zip(modules, ports):
-            _dock(stage, f"{docks}/dock_{module.index}", port, f"{module.ee_body}/{PORT_LIMB_END}")
+        hub_port_paths = _define_hub(stage, hub, hub_ports, material)
+    docks_scope = f"{root_prim}/docks"
+    if docks:
+        UsdGeom.Scope.Define(stage, docks_scope)
+    free_hub_ports = iter(hub_port_paths)
+    for child, parent, port in docks:
+        port_path = next(free_hub_ports) if parent is None else f"{modules[parent].base_body}/{port}"
+        _dock(stage, f"{docks_scope}/dock_{child}", port_path, f"{modules[child].ee_body}/{PORT_LIMB_END}")
 
     root_body = hub or modules[0].base_body
     joint_angles = {p: float(q) for m, qs in zip(modules, angles) for p, q in zip(m.joint_paths, qs)}
@@ -416,16 +392,3 @@ def __getattr__(attr: str) -> object:
     if attr == "PRESETS":
         return {name: preset(name) for name in PRESET_MODULES}
     raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")
-
-
-def morphology_from_string(text: str) -> Morphology:
-    """A preset name (``tricycle``) or a comma-separated module list, optionally with a topology
-    after a colon (``arm,arm,arm,arm:chain``) — the form the command line takes."""
-    if text in PRESET_MODULES:
-        return preset(text)
-    modules, _, topology = text.partition(":")
-    if not modules or any(not m for m in modules.split(",")):
-        raise ValueError(
-            f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)} nor a module list like 'arm,arm'"
-        )
-    return compose(modules.split(","), topology or None)

@@ -1,0 +1,117 @@
+"""A zero-shot suite evaluation: Table III's protocol on a checkpoint's trained ("seen")
+morphologies and on a held-out suite ("unseen"), in scenes of at most ``batch`` morphologies
+(every world holds one robot of each, on its own terrain layer), with a seen/unseen summary.
+
+Morphologies a policy cannot drive (more modules than a fixed-module-count kind was trained on)
+are left out of its rows with one line saying why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from m2oe.core.eval.evaluation import EvalProtocol, MorphologyResult, evaluate, evaluation_env
+from m2oe.core.eval.inference import TrainedPolicy
+
+SUITE_BATCH = 8
+"""Morphologies per evaluation scene: each is a terrain layer of every world."""
+
+
+@dataclass
+class SuiteResult:
+    """One policy's rows: each morphology's result, and which of them it was trained on."""
+
+    policy_kind: str
+    checkpoint: str
+    protocol: EvalProtocol
+    rows: list[MorphologyResult]
+    seen: set[str]
+    modules: dict[str, int]
+    refused: list[str]
+
+
+def suite_rows(trained: TrainedPolicy, morphs: list[str], max_modules: int | None) -> tuple[list[str], list[str]]:
+    """The morphologies of ``morphs`` the policy can drive, and a line for each it cannot."""
+    from m2oe.morph import morphology_from_string
+
+    keep, refused = [], []
+    for text in dict.fromkeys(morphs):
+        m = morphology_from_string(text)
+        if max_modules is not None and m.num_modules > max_modules:
+            refused.append(
+                f"{trained.kind} ({trained.path}): {m.name} refused, {m.num_modules} modules; "
+                f"this kind drives at most the {max_modules} it was trained on"
+            )
+        else:
+            keep.append(text)
+    return keep, refused
+
+
+def evaluate_suite(
+    trained: list[TrainedPolicy],
+    protocol: EvalProtocol,
+    suite: list[str],
+    build_scene: Callable[[list[TrainedPolicy], list[str]], Any],
+    batch: int = SUITE_BATCH,
+    progress: bool = False,
+) -> list[SuiteResult]:
+    """Each policy on its trained morphologies and on ``suite``, in scenes of ``batch`` morphologies
+    built by ``build_scene(policies, morphs)``."""
+    from m2oe.morph import morphology_from_string
+
+    out = []
+    for t in trained:
+        limit = t.max_modules if t.spec.fixed_module_count else None
+        morphs, refused = suite_rows(t, list(t.train_morphs) + list(suite), limit)
+        rows: list[MorphologyResult] = []
+        for start in range(0, len(morphs), batch):
+            scene = build_scene([t], morphs[start : start + batch])
+            try:
+                rows += evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=progress).morphologies
+            finally:
+                scene.close()
+        seen = {morphology_from_string(m).name for m in t.train_morphs}
+        modules = {morphology_from_string(m).name: morphology_from_string(m).num_modules for m in morphs}
+        out.append(SuiteResult(t.kind, str(t.path), protocol, rows, seen, modules, refused))
+    return out
+
+
+def _mean(rows: list[MorphologyResult], key: str) -> float:
+    return float(np.mean([getattr(r, key) for r in rows])) if rows else float("nan")
+
+
+def suite_markdown(results: list[SuiteResult], suite_name: str) -> str:
+    """Per policy: Lin., Ang. and the fall share per morphology, then the seen/unseen averages."""
+    p = results[0].protocol
+    lines = [
+        f"# Zero-shot suite `{suite_name}`",
+        "",
+        f"{p.num_worlds} envs per morphology, {p.num_steps} control steps, command {p.command.describe()}, "
+        f"{p.terrain} terrain. Lin. = mean |v_x* − v_x| (m/s), Ang. = mean |ω_z* − ω_z| (rad/s); seen = trained on.",
+    ]
+    for r in results:
+        lines += ["", f"## {r.policy_kind}: `{r.checkpoint}`", ""]
+        lines += [
+            "| morphology | modules | seen | Lin. | Ang. | fall share (falls/episodes) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for m in r.rows:
+            lines.append(
+                f"| {m.name} | {r.modules[m.name]} | {'seen' if m.name in r.seen else 'unseen'} | {m.lin_vel_mae:.4f} | "
+                f"{m.ang_vel_mae:.4f} | {m.fall_rate:.4f} ({m.falls}/{m.episodes}) |"
+            )
+        seen = [m for m in r.rows if m.name in r.seen]
+        unseen = [m for m in r.rows if m.name not in r.seen]
+        lines += ["", "| summary | morphologies | Lin. | Ang. | fall share |", "|---|---|---|---|---|"]
+        for label, group in (("seen", seen), ("unseen", unseen)):
+            lines.append(
+                f"| {label} | {len(group)} | {_mean(group, 'lin_vel_mae'):.4f} | {_mean(group, 'ang_vel_mae'):.4f} | "
+                f"{_mean(group, 'fall_rate'):.4f} |"
+            )
+        if seen and unseen:
+            lines.append(f"\nunseen / seen Lin.: {_mean(unseen, 'lin_vel_mae') / _mean(seen, 'lin_vel_mae'):.2f}")
+        lines += [f"\n{line}" for line in r.refused]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,268 @@
+"""Trees of modules: which module docks to which port of which parent, at which yaw.
+
+A :class:`Tree` lists its modules (:class:`Node`) in learning order.  Each node docks its limb end
+to a port of its parent: the hub's (the hub gets one port per child, at equal angles in the
+children's order) or an earlier module's ``out_port`` (the back of its wheel module).  A tree
+without a hub is a chain from module 0.  A node's ``yaw`` (degrees) turns its wheel module about
+its first arm joint away from the default heading (a star's spokes roll along the hub's x, a
+follower rolls parallel to its parent).
+
+Text form (what ``--morphs``, ``--tree`` and the zero-shot suite take)::
+
+    arm                      one module (Minimal)
+    arm>arm>arm              a chain: each ``>`` docks the next module to the previous one's out_port
+    hub(arm,arm,arm)         a star (Tricycle)
+    hub(arm>arm,arm@90,arm)  a tree: a spoke with a follower, a spoke turned by 90°, a plain spoke
+
+:func:`canonical` is the text of a tree's structure with the hub's children in a fixed order among
+their rotations and mirror images (a mirror image negates every yaw): two trees with the same
+canonical text are one structure for held-out tests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from m2oe.morph.arm import BASE_TO_TIP, PORT_OUT, TIP_TO_BASE, ArmSpec
+from m2oe.morph.compose import (
+    HEAD_PITCH,
+    MAX_MODULES,
+    PRESET_MODULES,
+    REACH,
+    STAR_PORT_HEIGHT,
+    TRIPOD_FOOT_X,
+    Morphology,
+    arm_angles,
+    build_morphology,
+    default_name,
+    limb_pitch,
+    preset,
+    wrap,
+)
+from m2oe.morph.modules import module_type
+
+HUB = "hub"
+KINDS = ("single", "chain", "star", "tree")
+_MODULE = re.compile(r"([a-z][a-z0-9_]*)(?:@(-?\d+(?:\.\d+)?))?")
+
+
+@dataclass(frozen=True)
+class Node:
+    """One module of a tree: its type, the node it docks to (``None``: the hub, or the root of a
+    tree without a hub), that parent's port, and its yaw in degrees."""
+
+    module: str = "arm"
+    parent: int | None = None
+    port: str = PORT_OUT
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Tree:
+    """Modules in learning order, docked to a hub (``hub=True``) or, without one, a chain from node 0."""
+
+    nodes: tuple[Node, ...]
+    hub: bool = False
+
+    def __post_init__(self) -> None:
+        nodes = self.nodes
+        if not 1 <= len(nodes) <= MAX_MODULES:
+            raise ValueError(f"a tree of {len(nodes)} modules; expected 1 to {MAX_MODULES}")
+        used = set()
+        for i, node in enumerate(nodes):
+            module_type(node.module)
+            if not math.isfinite(node.yaw):
+                raise ValueError(f"module {i}: yaw {node.yaw!r} is not a finite number of degrees")
+            if node.parent is None:
+                if not self.hub and i > 0:
+                    raise ValueError(f"module {i} has no parent; only module 0 may, in a tree without a hub")
+                continue
+            if not (isinstance(node.parent, int) and 0 <= node.parent < i):
+                raise ValueError(f"module {i}: parent {node.parent!r} must be an earlier module's index (0 to {i - 1})")
+            if node.port != PORT_OUT:
+                raise ValueError(f"module {i}: port {node.port!r} is unknown; a module's port is {PORT_OUT!r}")
+            if (node.parent, node.port) in used:
+                raise ValueError(f"module {i}: port {node.port!r} of module {node.parent} is taken")
+            used.add((node.parent, node.port))
+        if self.hub and len(self.hub_children) < 2:
+            raise ValueError(f"a hub needs at least 2 modules docked to it, got {len(self.hub_children)}")
+
+    @property
+    def hub_children(self) -> list[int]:
+        return [i for i, n in enumerate(self.nodes) if n.parent is None] if self.hub else []
+
+    @property
+    def kind(self) -> str:
+        """``single``, ``chain``, ``star`` (every module on the hub) or ``tree``."""
+        if not self.hub:
+            return "single" if len(self.nodes) == 1 else "chain"
+        return "star" if len(self.hub_children) == len(self.nodes) else "tree"
+
+    def children(self, i: int) -> list[int]:
+        return [k for k, n in enumerate(self.nodes) if n.parent == i]
+
+    def text(self) -> str:
+        """The text form, which :func:`parse` reads back."""
+        if not self.hub:
+            return self._chain_text(0)
+        return f"{HUB}(" + ",".join(self._chain_text(i) for i in self.hub_children) + ")"
+
+    def _chain_text(self, i: int, sign: float = 1.0) -> str:
+        parts = []
+        while True:
+            node = self.nodes[i]
+            yaw = _degrees(sign * node.yaw)
+            parts.append(node.module + (f"@{yaw:g}" if yaw else ""))
+            nxt = self.children(i)
+            if not nxt:
+                return ">".join(parts)
+            i = nxt[0]
+
+
+def _degrees(yaw: float) -> float:
+    """``yaw`` in (-180, 180], rounded to a thousandth of a degree."""
+    turn = round(yaw % 360.0, 3) % 360.0
+    return (turn - 360.0 if turn > 180.0 else turn) + 0.0
+
+
+def parse(text: str) -> Tree:
+    """The tree written ``text`` (see the module docstring); a bad text raises a one-line ``ValueError``."""
+    if not isinstance(text, str):
+        raise ValueError(f"a tree is a text such as 'hub(arm>arm,arm,arm)', got {text!r}")
+    body = text.replace(" ", "")
+    hub = body.startswith(f"{HUB}(") and body.endswith(")")
+    chains = body[len(HUB) + 1 : -1].split(",") if hub else [body]
+    nodes: list[Node] = []
+    for chain in chains:
+        parent = None
+        for part in chain.split(">"):
+            match = _MODULE.fullmatch(part)
+            if match is None:
+                raise ValueError(
+                    f"tree {text!r}: {part!r} is not a module such as 'arm' or 'arm@90'; "
+                    "expected e.g. 'arm>arm' or 'hub(arm>arm,arm,arm)'"
+                )
+            nodes.append(Node(match[1], parent, PORT_OUT, float(match[2] or 0.0)))
+            parent = len(nodes) - 1
+    try:
+        return Tree(tuple(nodes), hub)
+    except ValueError as exc:
+        raise ValueError(f"tree {text!r}: {exc}") from None
+
+
+def of_topology(names: list[str], topology: str) -> Tree:
+    """The tree of ``compose(names, topology)``: ``single``, ``chain`` or ``star``."""
+    if topology == "star":
+        return Tree(tuple(Node(n) for n in names), hub=True)
+    return Tree(tuple(Node(n, None if i == 0 else i - 1) for i, n in enumerate(names)))
+
+
+def canonical(tree: Tree) -> str:
+    """The structure's text, the same for every order of the hub's children that is a rotation or
+    a mirror image of it (the smallest such text)."""
+    if not tree.hub:
+        return tree.text()
+    roots = tree.hub_children
+    forms = []
+    for sign, order in ((1.0, roots), (-1.0, roots[::-1])):
+        chains = [tree._chain_text(i, sign) for i in order]
+        forms += [chains[k:] + chains[:k] for k in range(len(chains))]
+    return f"{HUB}(" + ",".join(min(forms)) + ")"
+
+
+def _bridge_pitch(ahead: ArmSpec, spec: ArmSpec) -> tuple[float, float, float]:
+    """A follower's limb, from its wheels up to the out_port of the module ahead."""
+    shoulder_z = spec.mount_height + spec.links[0].length
+    hand = spec.links[5].length + spec.links[6].length
+    rise = ahead.wheel_radius - spec.wheel_radius - shoulder_z
+    gap = math.sqrt(REACH * REACH - rise * rise) + hand  # shoulder to the port, along x
+    return limb_pitch(spec, (gap, ahead.wheel_radius - spec.wheel_radius), math.pi / 2)
+
+
+def _poses(tree: Tree, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, float]:
+    """Each module's joint direction and default joint angles, and the root body's standing height."""
+    yaws = [math.radians(n.yaw) for n in tree.nodes]
+    angles: list[np.ndarray | None] = [None] * len(specs)
+    directions = [TIP_TO_BASE] * len(specs)
+    if tree.hub:
+        spokes = tree.hub_children
+        root_z = max(specs[i].wheel_radius for i in spokes) + STAR_PORT_HEIGHT
+        for j, i in enumerate(spokes):
+            spec = specs[i]
+            port_z = root_z - spec.wheel_radius
+            shoulder_z = spec.mount_height + spec.links[0].length
+            hand = spec.links[5].length + spec.links[6].length
+            gap = math.sqrt(REACH * REACH - (port_z - shoulder_z) ** 2) + hand
+            pitch = limb_pitch(spec, (gap, port_z), math.pi / 2)
+            limb_yaw = 2 * math.pi * j / len(spokes) + math.pi  # the limb points from the module to the hub
+            yaw = min((wrap(limb_yaw - heading) for heading in (0.0, math.pi)), key=abs)  # wheels roll along x
+            angles[i] = arm_angles(spec, wrap(yaw + yaws[i]), pitch)
+    else:
+        spec = specs[0]
+        directions[0] = BASE_TO_TIP
+        root_z = spec.wheel_radius
+        if len(specs) == 1:
+            pitch = limb_pitch(spec, (TRIPOD_FOOT_X, -spec.wheel_radius), -math.pi)
+        else:
+            pitch = HEAD_PITCH
+        angles[0] = arm_angles(spec, wrap(yaws[0]), pitch)
+    for i, node in enumerate(tree.nodes):
+        if node.parent is not None:
+            angles[i] = arm_angles(specs[i], wrap(yaws[i]), _bridge_pitch(specs[node.parent], specs[i]))
+    return directions, np.stack(angles), root_z
+
+
+def tree_name(tree: Tree) -> str:
+    """Today's names for plain single modules, chains and stars (``dragon``, ``chain4_arm``); any
+    other tree is named by its kind, size and a digest of its canonical text (``tree5_3f2a1c``)."""
+    names = [n.module for n in tree.nodes]
+    if tree.kind != "tree" and not any(n.yaw for n in tree.nodes) and len(set(names)) == 1:
+        return default_name(names, tree.kind)
+    digest = hashlib.sha1(canonical(tree).encode()).hexdigest()[:6]
+    return f"{tree.kind}{len(names)}_{digest}"
+
+
+def compose_tree(tree: Tree | str, name: str | None = None) -> Morphology:
+    """The morphology of ``tree`` (a :class:`Tree` or its text), named ``name`` or :func:`tree_name`."""
+    tree = parse(tree) if isinstance(tree, str) else tree
+    specs = [module_type(n.module).spec for n in tree.nodes]
+    directions, angles, root_z = _poses(tree, specs)
+    docks = [(i, n.parent, n.port) for i, n in enumerate(tree.nodes) if n.parent is not None or tree.hub]
+    return build_morphology(
+        tree_name(tree) if name is None else name,
+        [n.module for n in tree.nodes],
+        "tree" if tree.kind == "tree" else tree.kind,
+        directions,
+        angles,
+        root_z,
+        docks,
+        hub_ports=len(tree.hub_children),
+    )
+
+
+def is_tree_text(text: str) -> bool:
+    return ">" in text or "(" in text or "@" in text
+
+
+def morphology_from_string(text: str) -> Morphology:
+    """A preset name (``tricycle``), a tree's text (``hub(arm>arm,arm,arm)``) or a comma-separated
+    module list, optionally with a topology after a colon (``arm,arm,arm,arm:chain``) — the forms
+    the command line takes."""
+    from m2oe.morph.compose import compose
+
+    if text in PRESET_MODULES:
+        return preset(text)
+    if is_tree_text(text):
+        return compose_tree(text)
+    modules, _, topology = text.partition(":")
+    if not modules or any(not m for m in modules.split(",")):
+        raise ValueError(
+            f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)}, a tree like 'hub(arm>arm,arm,arm)' "
+            "nor a module list like 'arm,arm'"
+        )
+    return compose(modules.split(","), topology or None)

@@ -1,0 +1,31 @@
+"""The held-out zero-shot suite: morphologies no training distribution may draw.
+
+Sizes 1 to 6, chains, stars and trees, none of them a preset (the presets are what the shipped
+policies were trained on).  :func:`m2oe.morph.distribution.draw` excludes every structure here by
+its canonical form (:func:`m2oe.morph.tree.canonical`), and a test checks that each one passes
+the spawn and standing checks on both backends.
+"""
+
+from __future__ import annotations
+
+ZEROSHOT = (
+    "arm@90",
+    "arm>arm@180",
+    "hub(arm,arm)",
+    "arm>arm>arm",
+    "hub(arm,arm>arm)",
+    "hub(arm@90,arm,arm)",
+    "arm>arm>arm>arm",
+    "hub(arm,arm,arm,arm)",
+    "hub(arm>arm,arm,arm)",
+    "hub(arm>arm,arm>arm)",
+    "arm>arm>arm>arm>arm",
+    "hub(arm,arm,arm,arm,arm)",
+    "hub(arm>arm>arm,arm,arm)",
+    "arm>arm>arm>arm>arm>arm",
+    "hub(arm,arm,arm,arm,arm,arm)",
+    "hub(arm>arm,arm>arm,arm>arm)",
+)
+"""The suite, as tree texts (:mod:`m2oe.morph.tree`)."""
+
+SUITES = {"zeroshot": ZEROSHOT}
