@@ -308,7 +308,8 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     if values.get("video") is not None:  # its formats are the video writer's to check
         video = check_new_file(flag(parser, "video"), values["video"], force=bool(values.get("force")))
         _writable_directory(flag(parser, "video"), video, video.parent)
-    morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
+    drawn = any(m.startswith("random:") for m in values.get("morphs") or ())  # drawn, then checked, by train
+    morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") and not drawn else None
     if values.get("onnx_batch") is not None:  # its inputs alone, a lower bound: 10^9 robots once ran out of memory
         from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
 
