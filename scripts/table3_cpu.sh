@@ -9,7 +9,8 @@
 # events, which hold progress.csv's scalars again, are not (.gitignore).
 #
 # usage: scripts/table3_cpu.sh POLICY MINUTES [ITERATIONS]   (ITERATIONS: the run's end, default 3000)
-# One run a core: `taskset -c N` pins it (the simulator then steps on the calling thread).
+# One run a core: `taskset -c N` pins it, and --threads 1 keeps the simulator and torch on one thread
+# (the runs were trained so, and one seed and thread count give the same run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage="usage: scripts/table3_cpu.sh m2oe|transformer|jointmlp MINUTES [ITERATIONS]"
@@ -18,7 +19,8 @@ minutes=${2:?$usage}
 iterations=${3:-3000}
 run=results/table3-cpu/$policy
 if [ -f "$run/config.json" ]; then
-  exec .venv/bin/m2oe train --resume "$run" --iterations "$iterations" --max-minutes "$minutes" --keep-checkpoints 1
+  exec .venv/bin/m2oe train --resume "$run" --threads 1 --iterations "$iterations" --max-minutes "$minutes" \
+    --keep-checkpoints 1
 fi
-exec .venv/bin/m2oe train --policy "$policy" --envs 64 --seed 0 --iterations "$iterations" \
+exec .venv/bin/m2oe train --policy "$policy" --envs 64 --seed 0 --threads 1 --iterations "$iterations" \
   --max-minutes "$minutes" --out "$run" --keep-checkpoints 1 --set runner.save_interval=25

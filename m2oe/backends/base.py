@@ -41,6 +41,7 @@ from m2oe.backends.spec import (
     SceneSpec,
     TerrainSpec,
     parse_gravity,
+    usable_cores,
 )
 from m2oe.morph import Morphology
 from m2oe.morph.arm import ARM_JOINTS, JOINT_NAMES
@@ -59,6 +60,7 @@ __all__ = [
     "SceneSpec",
     "TerrainSpec",
     "parse_gravity",
+    "usable_cores",
 ]
 
 ARM = slice(0, len(ARM_JOINTS))

@@ -7,6 +7,7 @@ contract the built scene then follows is :mod:`m2oe.backends.base`, which re-exp
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -20,6 +21,11 @@ LUNAR_GRAVITY = 1.62
 """m/s², the paper's own code's gravity (Moonbot is a lunar robot)."""
 EARTH_GRAVITY = 9.81
 GRAVITY_NAMES = {"moon": LUNAR_GRAVITY, "earth": EARTH_GRAVITY}
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity: ``taskset`` narrows it), else every core."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def parse_gravity(value: str | float) -> float:
@@ -158,6 +164,7 @@ class SceneSpec:
     seed: int = 0
     gravity: float = LUNAR_GRAVITY
     randomization: PhysicsRandomization | None = None
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         if len(self.morphologies) == 0:
@@ -174,6 +181,10 @@ class SceneSpec:
         ok = isinstance(self.gravity, (int, float)) and not isinstance(self.gravity, bool)
         if not (ok and math.isfinite(self.gravity) and self.gravity > 0):
             raise ValueError(f"gravity must be a finite number of m/s² > 0 (along −z), got {self.gravity!r}")
+        if self.threads is not None and not (
+            isinstance(self.threads, int) and not isinstance(self.threads, bool) and self.threads >= 1
+        ):
+            raise ValueError(f"threads must be a positive integer or None (every core), got {self.threads!r}")
 
     @property
     def control_dt(self) -> float:

@@ -26,7 +26,7 @@ from typing import Any
 
 import torch
 
-from m2oe.backends.base import LUNAR_GRAVITY
+from m2oe.backends.base import LUNAR_GRAVITY, usable_cores
 from m2oe.cli import overrides
 from m2oe.cli.checks import check_backend, check_morphs, check_training_memory, gravity_argument, policy_bytes
 from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
@@ -106,6 +106,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, help="seed of the run: runner.seed and task.seed (default: 0)")
     p.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="CPU threads for the simulator and torch, runner.threads; one seed and thread count give "
+        "the same run (default: every core this process may use; a resumed run keeps its own, "
+        "1 for runs from before the setting)",
+    )
+    p.add_argument(
         "--gravity",
         type=gravity_argument,
         metavar="G",
@@ -182,9 +190,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, task_cfg: Any, gravity: float) -> Any:
+def build_env(
+    morphs: list[str],
+    num_worlds: int,
+    backend: str,
+    device: str,
+    task_cfg: Any,
+    gravity: float,
+    threads: int | None = None,
+) -> Any:
     """The multi-morphology env: one scene holding ``num_worlds`` copies of every morphology on the
-    task's terrain, under ``gravity`` m/s²."""
+    task's terrain, under ``gravity`` m/s², stepped on ``threads`` CPU threads (None: the backend's
+    choice)."""
     # Imported here: the backend and the USD morphologies are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, TerrainSpec, load
     from m2oe.core.task.env import MultiMorphEnv
@@ -199,6 +216,7 @@ def build_env(morphs: list[str], num_worlds: int, backend: str, device: str, tas
         seed=task_cfg.seed,
         gravity=gravity,
         randomization=task_cfg.randomization,
+        threads=threads,
     )
     return MultiMorphEnv(load(backend).build(spec), task_cfg)
 
@@ -228,7 +246,14 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
     if on_cpu and not saved:
         ppo_cfg = replace(ppo_cfg, num_learning_epochs=CPU_LEARNING_EPOCHS)
     runner_fields = dict(saved["runner"]) if saved else {}
+    if saved:
+        # A run from before runner.threads trained on one torch thread, and the simulator's results
+        # do not depend on its threads: one thread continues it as it was going.
+        runner_fields.setdefault("threads", 1)
     runner_fields["seed"] = opts["seed"]
+    if args.threads is not None:
+        check_threads("--threads", args.threads)
+        runner_fields["threads"] = args.threads
     if args.iterations is not None:
         runner_fields["max_iterations"] = args.iterations
     if args.save_every is not None:
@@ -263,7 +288,22 @@ def build_configs(args: argparse.Namespace, saved: dict[str, Any], on_cpu: bool)
         parse_terrain(configs["task"].terrain)
     except ValueError as exc:
         raise ValueError(f"task.terrain {configs['task'].terrain!r}: {exc}") from None
+    threads = configs["runner"].threads
+    if threads is None:  # recorded as a number, so that a resumed run keeps it
+        configs["runner"] = replace(configs["runner"], threads=usable_cores())
+    else:
+        where = "" if args.resume is None else f" (--set, --config or {str(args.resume / 'config.json')!r})"
+        check_threads("runner.threads", threads, where)
     return configs
+
+
+def check_threads(option: str, threads: int, where: str = "") -> None:
+    """Refuse a thread count this process cannot run: below 1 or above its usable cores."""
+    cores = usable_cores()
+    if not (isinstance(threads, int) and not isinstance(threads, bool) and 1 <= threads <= cores):
+        raise ValueError(
+            f"{option} {threads!r}{where} is invalid; expected 1 to {cores} (the CPU cores this process may use)"
+        )
 
 
 def _policy_kind(kind: str, layers: list[overrides.Layer]) -> str:
@@ -408,10 +448,6 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     if on_cpu and not saved:
         args.envs = CPU_NUM_ENVS if args.envs is None else args.envs
         args.iterations = CPU_ITERATIONS if args.iterations is None else args.iterations
-    if on_cpu:
-        # The simulator steps on one thread; torch's intra-op threads then fight it and each other
-        # (one thread updated the policy 5-10x faster than two on the 2-core CI machine).
-        torch.set_num_threads(1)
     configs = build_configs(args, saved, on_cpu)
     if args.print_config:
         print(overrides.to_yaml(configs), end="")
@@ -441,7 +477,11 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
         _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
     task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
-    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
+    if dist.is_main:
+        print(f"threads: {runner_cfg.threads} of {usable_cores()} usable cores; --threads N pins the run to N")
+    env = build_env(
+        opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"], threads=runner_cfg.threads
+    )
     train_record = {**opts, "device": device, "task": asdict(task_cfg), "distribution": asdict(distribution)}
     try:
         callbacks = []

@@ -115,6 +115,10 @@ class RunnerConfig:
     ``video_interval`` iterations (0: never) a clip of env 0's next ``video_steps`` control steps
     is rendered into ``videos/`` and logged: ``m2oe train`` then gives the runner the callback
     :class:`m2oe.viz.clips.TrainingClips`.
+
+    ``threads`` is how many CPU threads torch uses in this run (None: leave torch's setting);
+    ``m2oe train`` resolves None to every usable core, records the number and steps the simulator
+    on as many.  One seed and one thread count give the same run, bit for bit on a CPU.
     """
 
     num_steps_per_env: int = 24
@@ -128,6 +132,7 @@ class RunnerConfig:
     wandb_project: str = "m2oe"
     video_interval: int = 0
     video_steps: int = 100  # 2 s at the 50 Hz control rate
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         o = "RunnerConfig"
@@ -156,6 +161,8 @@ class RunnerConfig:
         integer(o, "video_interval", self.video_interval)
         check(o, "video_interval", self.video_interval, self.video_interval >= 0, "an integer >= 0 (0: no videos)")
         positive_int(o, "video_steps", self.video_steps)
+        if self.threads is not None:
+            positive_int(o, "threads", self.threads)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -99,6 +99,8 @@ class Runner:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.device = torch.device(env.device)
         self.morph_names = list(env.morph_names)
+        if runner_cfg.threads is not None:
+            torch.set_num_threads(runner_cfg.threads)
         seed_everything(runner_cfg.seed + self.dist.rank)
 
         self.obs = env.reset()

@@ -1,12 +1,12 @@
 """The MuJoCo scene: for each morphology one compiled model, and every env a row of a state array.
 
 Stepping is :func:`mujoco.rollout`: one call per morphology advances all its envs ``decimation``
-physics steps on a C++ thread pool with one thread per core.  Measured (``bench/stepping.py``, the
-plugin's README), it was the fastest way, 5–15 % less CPU per env step than a Python loop of
-``mj_step`` over one ``MjData`` per env, and each env's state is then a row of one array
-(``mjSTATE_FULLPHYSICS``), so reading, resetting and health checks are array operations; the
-pool's ``MjData`` are scratch.  Envs never meet: each is
-simulated alone on its own copy of the terrain.  Results do not depend on the thread count.
+physics steps on a C++ thread pool of ``SceneSpec.threads`` threads (default: one per core).
+Measured (``bench/stepping.py``, the plugin's README), it was the fastest way, 5–15 % less CPU per
+env step than a Python loop of ``mj_step`` over one ``MjData`` per env, and each env's state is
+then a row of one array (``mjSTATE_FULLPHYSICS``), so reading, resetting and health checks are
+array operations; the pool's ``MjData`` are scratch.  Envs never meet: each is simulated alone on
+its own copy of the terrain.  Results do not depend on the thread count.
 With physics randomization every env has its own copy of the model (:mod:`m2oe_mujoco.randomize`),
 which the rollout and every look at that env use; without, all envs share the compiled one.
 
@@ -18,14 +18,12 @@ one, as they do in any ``mj_step`` loop.  Joint torques are averaged over the co
 
 from __future__ import annotations
 
-import os
-
 import mujoco
 import numpy as np
 import torch
 from mujoco import rollout
 
-from m2oe.backends.base import ResetState, RobotGroup, Scene, SceneSpec
+from m2oe.backends.base import ResetState, RobotGroup, Scene, SceneSpec, usable_cores
 from m2oe.backends.readings import (
     quat_rotate,
     quat_rotate_inverse,
@@ -227,12 +225,12 @@ class MujocoRobotGroup(RobotGroup):
 class MujocoScene(Scene):
     """``num_worlds`` worlds of every morphology in ``spec``, simulated by MuJoCo on the CPU."""
 
-    def __init__(self, spec: SceneSpec, nthread: int | None = None):
+    def __init__(self, spec: SceneSpec):
+        """Steps on ``spec.threads`` threads (None: every usable core); one steps on the calling thread."""
         if torch.device(spec.device).type != "cpu":
             raise ValueError(f"the mujoco backend runs on the CPU only; got device {spec.device!r}, expected 'cpu'")
         self.spec = spec
-        if nthread is None:
-            nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        nthread = spec.threads if spec.threads is not None else usable_cores()
         nthread = min(nthread, spec.num_worlds) if nthread > 1 else 0  # 0: run on the calling thread
         self._pool = rollout.Rollout(nthread=nthread)
         self.groups = [MujocoRobotGroup(m, spec, self._pool, nthread, self, k) for k, m in enumerate(spec.morphologies)]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from m2oe.backends.base import ARM, EARTH_GRAVITY, WHEELS, SceneSpec, TerrainSpec
+from m2oe.backends.base import ARM, EARTH_GRAVITY, WHEELS, PhysicsRandomization, SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.terrains import Wave
 from m2oe_mujoco import MujocoBackend
@@ -272,19 +272,34 @@ def test_a_saturated_drive_on_a_light_link_stays_physical(scene):
 
 
 def test_results_do_not_depend_on_the_thread_count():
+    """Every world is stepped alone, so 1 thread (the calling one) and 2 give the same physics to the
+    last bit: the full float64 state and the sensors, randomized models (one per env) included."""
     finals = []
-    for nthread in (0, 2):
-        scene = MujocoScene(SceneSpec([MINIMAL, TRICYCLE], num_worlds=4), nthread=nthread)
+    for threads in (1, 2):
+        spec = SceneSpec([MINIMAL, TRICYCLE], num_worlds=4, randomization=PhysicsRandomization(), threads=threads)
+        scene = MujocoBackend().build(spec)
+        start = scene.groups[0]._state.copy()
         generator = torch.Generator().manual_seed(0)
         for _ in range(10):
             for g in scene.groups:
                 noise = 0.3 * torch.randn(4, g.num_modules, 9, generator=generator)
                 g.set_targets(torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32) + noise)
             scene.step()
-        finals.append([torch.cat([g.root_pos_w, g.joint_pos.flatten(1)], dim=1) for g in scene.groups])
+        assert not np.isclose(scene.groups[0]._state, start).all()  # the robots moved
+        finals.append([(g._state.copy(), g._sensordata.copy()) for g in scene.groups])
         scene.close()
-    for a, b in zip(*finals):
-        assert torch.equal(a, b)
+    one, two = finals
+    for (state_1, sensors_1), (state_2, sensors_2) in zip(one, two):
+        assert np.array_equal(state_1, state_2)
+        assert np.array_equal(sensors_1, sensors_2)
+
+
+def test_the_scene_steps_on_the_threads_its_spec_names():
+    assert MujocoScene(SceneSpec([MINIMAL], num_worlds=4, threads=1))._pool.nthread == 0  # the calling thread
+    assert MujocoScene(SceneSpec([MINIMAL], num_worlds=4, threads=2))._pool.nthread == 2
+    assert MujocoScene(SceneSpec([MINIMAL], num_worlds=2, threads=8))._pool.nthread == 2  # no more than worlds
+    with pytest.raises(ValueError, match="threads must be a positive integer"):
+        SceneSpec([MINIMAL], threads=0)
 
 
 def test_the_task_keeps_broken_actions_and_quaternions_out_of_the_plugin(monkeypatch):

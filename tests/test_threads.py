@@ -1,0 +1,107 @@
+"""How many CPU threads a run uses (``--threads``, ``runner.threads``): every usable core by
+default, recorded in ``config.json`` and kept on resume, refused where this process cannot run it;
+and one seed and one thread count give the same run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from test_reliability import SMALL, small_env_of
+from test_runner import read_csv
+
+import m2oe.cli.train as train_cli
+from m2oe.backends.base import usable_cores
+from m2oe.cli import main
+from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
+
+
+@pytest.fixture(autouse=True)
+def torch_threads():
+    """A run sets torch's thread count for the process; the tests after these keep theirs."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def _threads(run: Path) -> int:
+    return json.loads((run / "config.json").read_text())["runner"]["threads"]
+
+
+def test_threads_default_to_every_core_are_kept_on_resume_and_old_runs_resume_on_one(tmp_path, monkeypatch) -> None:
+    built = []
+
+    def env_on(*args, threads=None, **kwargs):
+        built.append(threads)
+        return small_env_of(*args, **kwargs)
+
+    monkeypatch.setattr(train_cli, "build_env", env_on)
+    every, one = tmp_path / "every", tmp_path / "one"
+    assert main(["train", *SMALL, "--iterations", "1", "--out", str(every)]) == 0
+    assert _threads(every) == built[-1] == torch.get_num_threads() == usable_cores()
+    assert main(["train", *SMALL, "--iterations", "1", "--threads", "1", "--out", str(one)]) == 0
+    assert _threads(one) == built[-1] == torch.get_num_threads() == 1
+
+    torch.set_num_threads(usable_cores())
+    assert main(["train", "--resume", str(one), "--iterations", "2"]) == 0
+    assert _threads(one) == built[-1] == torch.get_num_threads() == 1  # the run's own, not the default
+
+    config = json.loads((every / "config.json").read_text())
+    del config["runner"]["threads"]  # a run from before the setting
+    (every / "config.json").write_text(json.dumps(config))
+    assert main(["train", "--resume", str(every), "--iterations", "2"]) == 0
+    assert _threads(every) == built[-1] == torch.get_num_threads() == 1
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--threads", "0"], "--threads 0 is invalid; expected 1 to {cores}"),
+        (["--threads", "-2"], "--threads -2 is invalid; expected 1 to {cores}"),
+        (["--threads", "{more}"], "--threads {more} is invalid; expected 1 to {cores} (the CPU cores"),
+        (["--set", "runner.threads={more}"], "runner.threads {more} is invalid; expected 1 to {cores}"),
+        (["--set", "runner.threads=0"], "RunnerConfig.threads = 0 is invalid; expected a positive integer"),
+    ],
+)
+def test_a_thread_count_this_process_cannot_run_is_one_line(argv, expected, monkeypatch, capsys) -> None:
+    monkeypatch.setattr(train_cli, "build_env", lambda *a, **k: pytest.fail("a scene was built before the refusal"))
+    cores = usable_cores()
+    argv = [a.format(more=cores + 1) for a in argv]
+    assert main(["train", *SMALL, *argv]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and expected.format(cores=cores, more=cores + 1) in lines[0], lines
+
+
+def test_a_resumed_run_with_more_threads_than_cores_names_its_config(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.setattr(train_cli, "build_env", small_env_of)
+    run = tmp_path / "run"
+    assert main(["train", *SMALL, "--iterations", "1", "--out", str(run)]) == 0
+    config = json.loads((run / "config.json").read_text())
+    config["runner"]["threads"] = usable_cores() + 1  # trained on a larger machine
+    (run / "config.json").write_text(json.dumps(config))
+    assert main(["train", "--resume", str(run), "--iterations", "2"]) == 2
+    err = capsys.readouterr().err
+    assert f"runner.threads {usable_cores() + 1} (--set, --config or {str(run / 'config.json')!r}) is invalid" in err
+    assert main(["train", "--resume", str(run), "--iterations", "2", "--threads", "1"]) == 0
+
+
+@pytest.mark.skipif(usable_cores() < 2, reason="needs two usable cores")
+def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> None:
+    """On the MuJoCo plugin, its worlds and torch on two threads: progress rows and weights equal."""
+    pytest.importorskip("m2oe_mujoco")
+    args = ["train", "--backend", "mujoco", "--device", "cpu", "--envs", "8", "--iterations", "2", "--threads", "2"]
+    for name in ("a", "b"):
+        assert main([*args, "--seed", "5", "--out", str(tmp_path / name)]) == 0
+    assert "threads: 2 of " in capsys.readouterr().out
+    rows_a, rows_b = (read_csv(tmp_path / name / "progress.csv") for name in ("a", "b"))
+    assert len(rows_a) == len(rows_b) == 2
+    for a, b in zip(rows_a, rows_b):
+        assert {k: v for k, v in a.items() if not k.startswith("perf/")} == {
+            k: v for k, v in b.items() if not k.startswith("perf/")
+        }
+    model_a, model_b = (load_checkpoint(checkpoint_path(tmp_path / name, 2))["model"] for name in ("a", "b"))
+    for name, weight in model_a.items():
+        assert torch.equal(weight, model_b[name]), name
+    assert not torch.allclose(model_a["log_std"].exp(), torch.tensor(0.3))  # the updates moved it
