@@ -5,6 +5,9 @@ and one seed and one thread count give the same run."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -105,3 +108,16 @@ def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> N
     for name, weight in model_a.items():
         assert torch.equal(weight, model_b[name]), name
     assert not torch.allclose(model_a["log_std"].exp(), torch.tensor(0.3))  # the updates moved it
+
+
+def test_the_command_line_has_torch_threads_sleep_at_barriers_unless_the_user_chose() -> None:
+    """Set before torch (hence libgomp) loads, or it has no effect."""
+    code = "import os, sys, m2oe.cli; print(os.environ['OMP_WAIT_POLICY'], 'torch' in sys.modules)"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.split() == [
+        "PASSIVE",
+        "False",
+    ]
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    ran = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert ran.stdout.split()[0] == "ACTIVE"

@@ -22,6 +22,11 @@ from typing import NoReturn
 from m2oe import __version__
 from m2oe.cli import checks
 
+# torch's OpenMP threads, waiting at the end of a parallel region, sleep instead of spinning: the
+# simulator's threads and the other processes of a shared machine then get the cores between
+# regions.  libgomp reads it once, when torch is loaded, which no sub-command has done yet.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 # (module, ...) in the order ``m2oe --help`` lists them.
 SUBCOMMAND_MODULES = (
     "m2oe.cli.compose",
