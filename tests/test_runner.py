@@ -319,7 +319,7 @@ def test_train_command_writes_a_run_dir_and_resumes_it(tmp_path: Path, monkeypat
     """``m2oe train`` end to end, with the scene-building glue swapped for the small env."""
     built = []
 
-    def build_env(morphs, num_worlds, backend, device, task_cfg, gravity):
+    def build_env(morphs, num_worlds, backend, device, task_cfg, gravity, threads=None):
         built.append((morphs, num_worlds, backend, device, task_cfg.seed, gravity))
         names = tuple(morphology_from_string(m).name for m in morphs)  # the resume check compares names
         return ReachTargetsEnv(worlds=num_worlds, seed=task_cfg.seed, names=names)
