@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The three-seed CPU reproduction of Table III (docs/results.md): M2oE, Transformer and JointMLP,
 # seeds 0, 1 and 2, each `m2oe train --policy P --envs 64 --seed S --iterations 1500` with the CPU
-# training defaults on the fastest CPU backend, one thread, in results/table3-seeds/P-sS.
+# training defaults on the fastest CPU backend, one thread (--threads 1), in results/table3-seeds/P-sS.
 # The nine runs are split into two lanes of about equal CPU time, one lane a core: a lane trains
 # its runs in turn, each to its end, resuming a started run from its last checkpoint, until its
 # MINUTES are spent; the next sitting of the lane picks up where it stopped.  Every run keeps one
@@ -28,9 +28,9 @@ for name in $runs; do
   left=$(((end - SECONDS) / 60))
   [ "$left" -lt 2 ] && break
   if [ -f "$run/config.json" ]; then
-    .venv/bin/m2oe train --resume "$run" --iterations "$iterations" --max-minutes "$left"
+    .venv/bin/m2oe train --resume "$run" --threads 1 --iterations "$iterations" --max-minutes "$left"
   else
-    .venv/bin/m2oe train --policy "$policy" --envs 64 --seed "$seed" --iterations "$iterations" \
+    .venv/bin/m2oe train --policy "$policy" --envs 64 --seed "$seed" --threads 1 --iterations "$iterations" \
       --max-minutes "$left" --out "$run" --set runner.keep_checkpoints=1 runner.save_interval=25
   fi
 done
