@@ -20,6 +20,8 @@ from m2oe.backends.base import usable_cores
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 
+pytestmark = pytest.mark.slow  # most of them train
+
 
 @pytest.fixture(autouse=True)
 def torch_threads():
@@ -90,6 +92,7 @@ def test_a_resumed_run_with_more_threads_than_cores_names_its_config(tmp_path, m
     assert main(["train", "--resume", str(run), "--iterations", "2", "--threads", "1"]) == 0
 
 
+@pytest.mark.sim
 @pytest.mark.skipif(usable_cores() < 2, reason="needs two usable cores")
 def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> None:
     """On the MuJoCo plugin, its worlds and torch on two threads: progress rows and weights equal."""
@@ -110,6 +113,7 @@ def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> N
     assert not torch.allclose(model_a["log_std"].exp(), torch.tensor(0.3))  # the updates moved it
 
 
+@pytest.mark.subprocess
 def test_the_command_line_has_torch_threads_sleep_at_barriers_unless_the_user_chose() -> None:
     """Set before torch (hence libgomp) loads, or it has no effect."""
     code = "import os, sys, m2oe.cli; print(os.environ['OMP_WAIT_POLICY'], 'torch' in sys.modules)"
