@@ -50,19 +50,18 @@ SPEED_TOLERANCE = 0.02  # m/s
 
 
 def drive_targets(group: Any, step: int, dt: float) -> torch.Tensor:
-    """Open-loop targets ``[W, m, 9]``: the standing pose for ``STAND_STEPS`` steps, then arm joints
+    """Open-loop targets ``[W, m, J]``: the standing pose for ``STAND_STEPS`` steps, then limb joints
     swinging ±0.2 rad at 0.5 Hz around it and the wheels at +5 / −5 rad/s in turns of 2 s."""
-    from m2oe.backends.base import ARM, WHEELS
-
     W, m = group.num_worlds, group.morphology.num_modules
-    q0 = torch.as_tensor(group.morphology.default_joint_pos, dtype=torch.float32, device=group.device)
-    targets = q0.expand(W, m, q0.shape[-1]).clone()
-    targets[..., WHEELS] = 0.0
+    limb, wheel = (torch.as_tensor(k, device=group.device) for k in group.joint_masks())
+    q0 = torch.zeros(m, group.num_joints, device=group.device)
+    q0[:, : group.morphology.joints_per_module] = torch.as_tensor(group.morphology.default_joint_pos)
+    targets = torch.where(limb, q0, 0.0).expand(W, m, -1).clone()
     if step >= STAND_STEPS:
         t = (step - STAND_STEPS) * dt
-        phase = torch.arange(ARM.stop, device=group.device, dtype=torch.float32)
-        targets[..., ARM] += 0.2 * torch.sin(2 * math.pi * 0.5 * t + phase)
-        targets[..., WHEELS] = 5.0 if int(t / 2.0) % 2 == 0 else -5.0
+        phase = torch.arange(group.num_joints, device=group.device, dtype=torch.float32)
+        targets += torch.where(limb, 0.2 * torch.sin(2 * math.pi * 0.5 * t + phase), 0.0)
+        targets = torch.where(wheel, 5.0 if int(t / 2.0) % 2 == 0 else -5.0, targets)
     return targets
 
 

@@ -20,11 +20,13 @@ from m2oe.core.learn.policies import POLICIES, build_actor_critic, policy_config
 from m2oe.core.learn.ppo import PPO
 from m2oe.core.learn.storage import RolloutStorage
 from m2oe.core.task.env import Observations
-from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
-from m2oe.morph import JOINTS_PER_MODULE, PRESETS
+from m2oe.core.task.layout import token_layout
+from m2oe.core.task.observations import GENERAL_OBS_DIM
+from m2oe.morph import PRESETS
 
 ROUNDS = 20
 COUNTS = [m.num_modules for m in PRESETS.values()]  # modules of each preset: 1, 2, 3
+LAYOUT = token_layout(list(PRESETS.values()))  # 33-value tokens, 9 joint slots
 MODULES = max(COUNTS)
 
 
@@ -38,7 +40,7 @@ def observations(batch: int, device: str) -> Observations:
     generator = torch.Generator(device=device).manual_seed(0)
     modules = torch.cat([torch.full((rows,), c, device=device) for rows, c in robot_blocks(batch)])
     mask = torch.arange(MODULES, device=device) < modules[:, None]
-    tokens = torch.randn(batch, MODULES, MODULE_OBS_DIM, generator=generator, device=device) * mask[..., None]
+    tokens = torch.randn(batch, MODULES, LAYOUT.module_obs_dim, generator=generator, device=device) * mask[..., None]
     general = torch.randn(batch, GENERAL_OBS_DIM, generator=generator, device=device)
     return Observations(tokens=tokens, general=general, mask=mask, critic=None)
 
@@ -61,7 +63,7 @@ def test_policy_update(benchmark, measure, kind, worlds, device) -> None:
     batch = RunnerConfig().num_steps_per_env * len(COUNTS) * worlds // PPOConfig().num_mini_batches
     model, obs = policy(kind, device), observations(batch, device)
     storage = RolloutStorage(
-        1, batch, MODULES, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE, 0, device, robot_blocks(batch)
+        1, batch, MODULES, LAYOUT.module_obs_dim, GENERAL_OBS_DIM, LAYOUT.joints, 0, device, robot_blocks(batch)
     )
     with torch.no_grad():
         actions, log_prob, value, mean, _ = model.act(obs)

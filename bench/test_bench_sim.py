@@ -16,7 +16,6 @@ import itertools
 import torch
 
 from m2oe.core.task.config import ActionsConfig
-from m2oe.morph import JOINTS_PER_MODULE
 
 ROUNDS = 20
 BANK = 8  # distinct random actions, cycled through
@@ -41,9 +40,10 @@ def test_raw_step(benchmark, measure, scene) -> None:
     scale, worlds = ActionsConfig(), scene.num_worlds
     targets = []
     for g in scene.groups:
-        a = random_actions(worlds, g.num_modules, JOINTS_PER_MODULE, device=scene.device)
-        pose = torch.as_tensor(g.morphology.default_joint_pos[:, :7], dtype=torch.float32, device=scene.device)
-        targets.append(torch.cat([pose + scale.arm_scale * a[..., :7], scale.wheel_scale * a[..., 7:]], dim=-1))
+        a = random_actions(worlds, g.num_modules, g.num_joints, device=scene.device)
+        limb, wheel = (torch.as_tensor(k, device=scene.device) for k in g.joint_masks())
+        pose = torch.as_tensor(g.morphology.default_joint_pos, dtype=torch.float32, device=scene.device)
+        targets.append(torch.where(limb, pose + scale.arm_scale * a, torch.where(wheel, scale.wheel_scale * a, 0.0)))
     i = itertools.count()
 
     def step() -> None:

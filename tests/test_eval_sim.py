@@ -113,9 +113,10 @@ def test_joint_mlp_refuses_more_modules_than_it_was_trained_for(runs):
     trained = load_trained_policy(runs["jointmlp"])
     four = morphology_from_string("arm,arm,arm,arm")
     with pytest.raises(ValueError, match=r"at most 3 modules.*\(4 modules\)"):
-        check_drivable(trained, [four], 33, 12, 9)
-    with pytest.raises(ValueError, match="module_obs_dim = 33, but the env has 30"):
-        check_drivable(trained, [], 30, 12, 9)
+        check_drivable(trained, [four])
+    cart = morphology_from_string("wheel,wheel,limb:cart")
+    with pytest.raises(ValueError, match=r"has module types \['limb', 'wheel'\]; the policy knows \['arm'\]"):
+        check_drivable(trained, [cart])
     with pytest.raises(ValueError, match="at most 3 modules"):  # refused before any scene is built
         build_evaluation_env(trained, PROTOCOL, ["arm,arm,arm,arm"], "newton", "cpu")
 

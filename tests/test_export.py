@@ -137,7 +137,8 @@ def test_both_exports_run_without_m2oe_and_act_as_the_policy(kind, deployed):
         layout = found["observation_layout"]
         assert layout["tokens"]["joint_pos"] == [0, 9] and layout["tokens"]["last_action"] == [24, 33]
         assert layout["general"]["base_lin_vel"] == [0, 3] and layout["general"]["projected_gravity"] == [9, 12]
-        assert found["joint_names"][0] == "arm_joint1" and found["joint_names"][-1] == "wheel_right_joint"
+        assert found["module_types"] == ["arm"]
+        assert found["joint_names"]["arm"][0] == "arm_joint1" and found["joint_names"]["arm"][-1] == "wheel_right_joint"
     assert onnx_metadata["inputs"]["tokens"] == [4, 3, 33]
     free = 3 if kind == "jointmlp" else "modules"  # a JointMLP's input size is fixed
     assert metadata["jit"]["inputs"]["tokens"] == ["batch", free, 33]

@@ -12,7 +12,7 @@ from pxr import Usd, UsdGeom, UsdPhysics
 
 from m2oe.core.task.observations import obs_dim
 from m2oe.morph import DRAGON, MAX_MODULES, MINIMAL, PRESETS, TRICYCLE, compose, morphology_from_string
-from m2oe.morph.arm import ASSET_PATH, JOINT_NAMES, arm_asset_text
+from m2oe.morph.arm import BUILDERS, JOINT_NAMES, asset_path, asset_text
 
 pytestmark = pytest.mark.subprocess
 
@@ -115,15 +115,16 @@ def test_save_writes_a_stage_that_reopens(tmp_path):
     assert "@./tricycle_assets/arm.usda@" in path.read_text()  # modules stay references, to the asset's copy
 
 
-def test_asset_file_is_what_the_generator_writes():
-    assert ASSET_PATH.read_text() == arm_asset_text()
+@pytest.mark.parametrize("name", sorted(BUILDERS))
+def test_asset_file_is_what_the_generator_writes(name):
+    assert asset_path(name).read_text() == asset_text(name)
 
 
 @pytest.mark.parametrize(
     "names, topology, fragment",
     [
         (["arm", "leg"], None, "'leg'"),
-        (["leg"], None, "known module types: ['arm']"),
+        (["leg"], None, "known module types: ['arm', 'limb', 'wheel']"),
         ([], None, "empty"),
         (["arm"] * 9, None, "at most 8"),
         (["arm", "arm"], "ring", "'ring'"),

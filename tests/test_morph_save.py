@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from pxr import Sdf, Usd, UsdPhysics
 
-from m2oe.morph import DRAGON, MINIMAL, MODULE_TYPES, TRICYCLE, compose
+from m2oe.morph import DRAGON, MINIMAL, TRICYCLE, compose, module_type
 from m2oe.morph.usd_file import write_stage
 
 pytestmark = pytest.mark.subprocess
@@ -71,7 +71,7 @@ def test_saving_again_replaces_the_asset_copies_and_the_folder_must_be_free(tmp_
     MINIMAL.save(tmp_path / "m.usda")
     copy.write_text("#usda 1.0\n")  # a stale copy
     MINIMAL.save(tmp_path / "m.usda")
-    assert copy.read_bytes() == Path(MODULE_TYPES["arm"].asset_path).read_bytes()
+    assert copy.read_bytes() == Path(module_type("arm").asset_path).read_bytes()
     (tmp_path / "n_assets").write_text("in the way")
     with pytest.raises(ValueError, match="n_assets' is a file, but .*n.usda' needs it as the folder"):
         MINIMAL.save(tmp_path / "n.usda")

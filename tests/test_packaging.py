@@ -27,7 +27,7 @@ import m2oe, m2oe.morph as morph
 from pxr import Usd, UsdPhysics
 assert Path(m2oe.__file__).is_relative_to(sys.prefix), m2oe.__file__
 assert resources.files("m2oe").joinpath("py.typed").is_file()
-assert morph.ARM and Path(morph.MODULE_TYPES["arm"].asset_path).is_relative_to(sys.prefix)
+assert morph.ARM and Path(morph.module_type("arm").asset_path).is_relative_to(sys.prefix)
 tricycle = morph.compose(["arm"] * 3)
 assert tricycle == morph.TRICYCLE
 path = tricycle.save("tricycle.usda")

@@ -33,8 +33,13 @@ FIXTURE = torch.load(Path(__file__).parent / "fixtures" / "task_terms_table_ii.p
 
 
 def state(recorded: dict) -> TaskState:
+    """A recorded state; its morphologies are of ``arm`` modules (7 limb joints, then 2 wheels),
+    recorded before the batch named each joint's kind."""
     fields = {k: v for k, v in recorded.items() if k not in ("robot", "morph")}
-    return TaskState(RobotState(**recorded["robot"]), MorphologyBatch(**recorded["morph"]), **fields)
+    morph = dict(recorded["morph"])
+    real, slot = morph["mask"].unsqueeze(-1), torch.arange(morph["default_joint_pos"].shape[-1])
+    morph.update(limb_joint=real & (slot < 7), wheel_joint=real & (slot >= 7), module_type=real[..., :0].float())
+    return TaskState(RobotState(**recorded["robot"]), MorphologyBatch(**morph), **fields)
 
 
 STATES = [state(s) for s in FIXTURE["states"]]

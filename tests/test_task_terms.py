@@ -21,16 +21,19 @@ from m2oe.core.task.config import (
     TaskConfig,
     TerminationsConfig,
 )
+from m2oe.core.task.layout import TokenLayout
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import compute_terminations, default_terminations, fallen, undesired_contact
 from m2oe.core.task.terms import RewardTerm, TerminationTerm
 
 VEL = "m2oe.core.task.rewards:joint_vel"
 BASE = "m2oe.core.task.terminations:base_contact"
+ARM_LAYOUT = TokenLayout(("arm",), 9)
 
 
 def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: torch.Tensor) -> TaskState:
-    """A level robot at rest in its standing pose, modules padded to 3; ``robot`` overrides fields."""
+    """A level robot of ``arm`` modules (7 limb joints, 2 wheels) at rest in its standing pose,
+    modules padded to 3; ``robot`` overrides fields."""
     M = 3
     mask = torch.arange(M).expand(E, M) < torch.tensor(modules[:E]).unsqueeze(1)
     default_q = torch.linspace(-0.5, 0.5, 9).expand(E, M, 9) * mask.unsqueeze(-1)
@@ -53,8 +56,12 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
     entry[..., 0] = True  # every module hangs off the root through arm_joint1
     base = torch.zeros(E, fields["undesired_contact_force"].shape[1], dtype=torch.bool)
     base[:, 0] = True  # the first undesired-contact body is the base
+    slots = torch.arange(9)
     morph = MorphologyBatch(
         mask=mask,
+        limb_joint=mask.unsqueeze(-1) & (slots < 7),
+        wheel_joint=mask.unsqueeze(-1) & (slots >= 7),
+        module_type=torch.zeros(E, M, 0),
         default_joint_pos=default_q,
         default_root_height=torch.full((E,), 0.5),
         wheel_radius=0.25 * mask.float(),
@@ -222,9 +229,10 @@ def test_observation_layout_is_table_i_and_padding_is_zero() -> None:
     s.robot.ee_pos_b[:] = torch.tensor([1.0, 2.0, 3.0])
     s.action[:] = 0.5
     s.command[:] = torch.tensor([0.8, 0.0, 0.1])
-    tokens, general = obs.module_observation(s), obs.general_observation(s)
+    tokens, general = obs.module_observation(s, ARM_LAYOUT), obs.general_observation(s)
     assert tokens.shape == (2, 3, 33) and general.shape == (2, 12)
-    assert [t.name for t in obs.MODULE_TERMS] == ["joint_pos", "joint_vel", "module_base_pos", "ee_pos", "last_action"]
+    names = ["joint_pos", "joint_vel", "module_base_pos", "ee_pos", "last_action", "module_type"]
+    assert [t.name for t in obs.module_terms(ARM_LAYOUT)] == names
     general_names = ["base_lin_vel", "base_ang_vel", "velocity_command", "projected_gravity"]
     assert [t.name for t in obs.GENERAL_TERMS] == general_names
     torch.testing.assert_close(tokens[1, 2, 9:18], torch.arange(9.0))
@@ -248,8 +256,8 @@ def test_noise_touches_sensor_terms_but_not_command_or_last_action() -> None:
     s.action[:] = 0.2 * s.morph.mask.unsqueeze(-1)
     g = torch.Generator().manual_seed(0)
     noise = ObservationNoiseConfig()
-    noisy_t, noisy_g = obs.module_observation(s, noise, g), obs.general_observation(s, noise, g)
-    clean_t, clean_g = obs.module_observation(s), obs.general_observation(s)
+    noisy_t, noisy_g = obs.module_observation(s, ARM_LAYOUT, noise, g), obs.general_observation(s, noise, g)
+    clean_t, clean_g = obs.module_observation(s, ARM_LAYOUT), obs.general_observation(s)
     assert not torch.equal(noisy_t[..., :24], clean_t[..., :24])
     torch.testing.assert_close(noisy_t[..., 24:], clean_t[..., 24:])
     torch.testing.assert_close(noisy_g[:, 6:9], clean_g[:, 6:9])
@@ -362,7 +370,7 @@ def test_a_fixed_command_fixes_every_env() -> None:
     [
         (lambda: CommandsConfig(lin_vel_x=(1.0, -1.0)), "CommandsConfig.lin_vel_x"),
         (lambda: CommandsConfig(rel_standing_envs=1.5), "rel_standing_envs"),
-        (lambda: TaskConfig(rewards={"v": {"func": VEL, "params": {"leg_joints": (0, 9)}}}), r"v: .*leg_joints"),
+        (lambda: TaskConfig(rewards={"v": {"func": VEL, "params": {"leg_joints": (0, 0)}}}), r"v: .*leg_joints"),
         (lambda: RewardTerm(rw.wheel_rolling, params={"mode": "signed"}), r"params.mode = 'signed'.*'speed'"),
         (lambda: RewardTerm(VEL, weight=float("nan")), "weight = nan"),
         (lambda: RewardTerm(VEL, params={"legs": (0,)}), r"no parameter\(s\) \['legs'\].*\['leg_joints'\]"),
@@ -388,19 +396,21 @@ def test_task_config_round_trips_through_a_dict() -> None:
 # --- actions ----------------------------------------------------------------------------------------
 def test_drive_targets_scale_actions_and_stay_within_the_drive_limits() -> None:
     E, M = 2, 1
+    limb = (torch.arange(9) < 7).expand(E, M, 9)
     limits = DriveLimits(
-        arm_lower=torch.full((E, M, 7), -0.5),
-        arm_upper=torch.full((E, M, 7), 0.5),
-        arm_velocity=torch.full((E, M, 7), 1.0),
-        wheel_velocity=torch.full((E, M, 2), 5.0),
+        limb=limb,
+        wheel=~limb,
+        lower=torch.full((E, M, 9), -0.5),
+        upper=torch.full((E, M, 9), 0.5),
+        velocity=torch.where(limb, 1.0, 5.0),
     )
     default = torch.zeros(E, M, 9)
     default[1, :, :7] = 0.45
     action = torch.tensor([0.1, -0.1, 0.5, 1.0, 20.0, -20.0, 0.0, 0.3, -2.0]).expand(E, M, 9)
-    free, untouched = drive_targets(action, default, default[..., :7], limits, ActionsConfig(limit_targets=False), 0.02)
+    free, untouched = drive_targets(action, default, default, limits, ActionsConfig(limit_targets=False), 0.02)
     assert untouched.tolist() == [0, 0]
     torch.testing.assert_close(free[0, 0], torch.tensor([0.01, -0.01, 0.05, 0.1, 2.0, -2.0, 0.0, 3.0, -20.0]))
-    held, limited = drive_targets(action, default, default[..., :7], limits, ActionsConfig(), 0.02)
+    held, limited = drive_targets(action, default, default, limits, ActionsConfig(), 0.02)
     assert limited[0] == 5  # four arm targets moved too fast, one wheel target too fast
     # the arm target moves at most 1 rad/s · 0.02 s from the last one and stays in its range; wheels clip at 5 rad/s
     torch.testing.assert_close(held[0, 0], torch.tensor([0.01, -0.01, 0.02, 0.02, 0.02, -0.02, 0.0, 3.0, -5.0]))

@@ -12,11 +12,13 @@ Conventions (every backend follows them, so a policy moves between simulators un
 * ``*_w`` tensors are in the world frame, ``*_b`` tensors in the root body's frame.  Positions in the
   world frame are relative to the env's origin on its terrain layer (``env_origins``), so every env
   of every layer starts near ``(0, 0, standing height)``.
-* Per-module tensors are ``[E, M, ...]`` with modules in the morphology's order and each module's
-  nine joints in the order of :data:`m2oe.morph.JOINTS_PER_MODULE` (7 arm joints, then the left and
-  right wheel).
-* Actions: one ``[E, M, 9]`` tensor of targets; the first 7 entries of a module are arm joint
-  *position* targets in radians, the last 2 are wheel *velocity* targets in rad/s.
+* Per-module tensors are ``[E, M, ...]`` with modules in the morphology's order; joint tensors
+  are ``[E, M, J]``, ``J`` = :attr:`SceneSpec.joints_per_module` (the widest module type of the
+  scene), each module's joints in its type's order (``ModuleLayout.joint_paths``) and zeros after
+  them (padding).
+* Actions: one ``[E, M, J]`` tensor of targets: *position* targets (rad) for ``"limb"`` joints,
+  *velocity* targets (rad/s) for ``"wheel"`` joints (``ModuleLayout.joint_kinds``); padding
+  entries are ignored.
 * Resets belong to the scene: :meth:`Scene.reset` puts the robots a ``[G, W]`` mask selects (group
   ``g`` of ``Scene.groups``, world ``w``) into a given state, for every group at once and without a
   host sync, so the task can reset by mask at every step.  It is the one reset a backend writes;
@@ -43,14 +45,11 @@ from m2oe.backends.spec import (
     parse_gravity,
 )
 from m2oe.morph import Morphology
-from m2oe.morph.arm import ARM_JOINTS, JOINT_NAMES
 
 __all__ = [
-    "ARM",
     "EARTH_GRAVITY",
     "GRAVITY_NAMES",
     "LUNAR_GRAVITY",
-    "WHEELS",
     "Backend",
     "PhysicsRandomization",
     "ResetState",
@@ -61,17 +60,12 @@ __all__ = [
     "parse_gravity",
 ]
 
-ARM = slice(0, len(ARM_JOINTS))
-"""A module's seven arm joints (position drives) within its nine, in every ``[E, M, 9]`` tensor."""
-WHEELS = slice(len(ARM_JOINTS), len(JOINT_NAMES))
-"""A module's left and right wheel (velocity drives) within its nine."""
-
 
 @dataclass(frozen=True)
 class ResetState:
     """What :meth:`Scene.reset` puts robots into, full size for ``G`` groups and ``W`` worlds:
     root position relative to the env origin ``[G, W, 3]`` (m), root quaternion ``[G, W, 4]``
-    ``(x, y, z, w)``, joint positions and velocities ``[G, W, M_max, 9]`` (rad, rad/s; modules
+    ``(x, y, z, w)``, joint positions and velocities ``[G, W, M_max, J]`` (rad, rad/s; modules
     beyond a group's own are padding), root velocity ``[G, W, 6]``: linear (world frame, m/s),
     then angular (rad/s)."""
 
@@ -101,22 +95,34 @@ class RobotGroup(abc.ABC):
     def num_modules(self) -> int:
         return self.morphology.num_modules
 
-    # --- joints, [E, M, 9] -------------------------------------------------------------------
+    @property
+    def num_joints(self) -> int:
+        """``J`` of the joint tensors: the widest module type of the scene."""
+        return self.scene.spec.joints_per_module
+
+    def joint_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[M, J]`` bool masks of this group's limb joints and of its wheel joints."""
+        kinds = np.full((self.num_modules, self.num_joints), "", dtype=object)
+        for k, module in enumerate(self.morphology.modules):
+            kinds[k, : len(module.joint_kinds)] = module.joint_kinds
+        return kinds == "limb", kinds == "wheel"
+
+    # --- joints, [E, M, J] -------------------------------------------------------------------
     @property
     @abc.abstractmethod
     def joint_pos(self) -> torch.Tensor:
-        """Joint positions (rad), ``[E, M, 9]``."""
+        """Joint positions (rad), ``[E, M, J]``."""
 
     @property
     @abc.abstractmethod
     def joint_vel(self) -> torch.Tensor:
-        """Joint velocities (rad/s), ``[E, M, 9]``; entries 7 and 8 are the wheel spin rates."""
+        """Joint velocities (rad/s), ``[E, M, J]``; a wheel joint's is its spin rate."""
 
     @property
     @abc.abstractmethod
     def joint_torque(self) -> torch.Tensor:
         """Actuator torque applied at each joint in the last physics substep of the control step
-        (N·m), ``[E, M, 9]``: the drive law after effort clipping, as the simulator applied it."""
+        (N·m), ``[E, M, J]``: the drive law after effort clipping, as the simulator applied it."""
 
     # --- module bodies, root frame, [E, M, 3] ------------------------------------------------
     @property
@@ -188,8 +194,8 @@ class RobotGroup(abc.ABC):
     # --- control ------------------------------------------------------------------------------
     @abc.abstractmethod
     def set_targets(self, targets: torch.Tensor) -> None:
-        """Set drive targets, ``[E, M, 9]``: arm position targets (rad), then wheel velocity
-        targets (rad/s).  They hold until set again."""
+        """Set drive targets, ``[E, M, J]``: position targets (rad) of limb joints, velocity
+        targets (rad/s) of wheel joints; padding is ignored.  They hold until set again."""
 
     def reset(
         self,
@@ -203,7 +209,7 @@ class RobotGroup(abc.ABC):
         """Put the envs ``env_ids`` into the given state, at rest otherwise.
 
         ``root_pos`` ``[n, 3]`` is relative to the env origin; ``root_quat`` ``[n, 4]`` is
-        ``(x, y, z, w)`` (normalized here); ``joint_pos``/``joint_vel`` are ``[n, M, 9]``;
+        ``(x, y, z, w)`` (normalized here); ``joint_pos``/``joint_vel`` are ``[n, M, J]``;
         ``root_vel`` ``[n, 6]`` is the root's linear velocity (world frame, m/s) then its angular
         velocity (rad/s).  Anything left ``None`` takes the morphology's default standing state at
         rest, the root raised by ``TerrainSpec.spawn_clearance``.  Drive targets of these envs are
@@ -348,19 +354,19 @@ class Scene(abc.ABC):
         """Every robot's default standing state at rest, the root raised by
         ``TerrainSpec.spawn_clearance``: built once on the device, so that a reset copies nothing
         from the host."""
-        g, w, m = len(self.groups), self.num_worlds, self.max_modules
-        pos, quat, joints = np.zeros((g, 3)), np.zeros((g, 4)), np.zeros((g, m, 9))
+        g, w, m, j = len(self.groups), self.num_worlds, self.max_modules, self.spec.joints_per_module
+        pos, quat, joints = np.zeros((g, 3)), np.zeros((g, 4)), np.zeros((g, m, j))
         for k, group in enumerate(self.groups):
             morph = group.morphology
             pos[k] = morph.default_root_pos + [0.0, 0.0, self.spec.terrain.spawn_clearance]
             quat[k] = morph.default_root_quat
-            joints[k, : group.num_modules] = morph.default_joint_pos
+            joints[k, : group.num_modules, : morph.joints_per_module] = morph.default_joint_pos
 
         def per_world(a: np.ndarray) -> torch.Tensor:
             t = torch.as_tensor(a, dtype=torch.float32, device=self.device)
             return t[:, None].expand(g, w, *a.shape[1:])
 
-        zeros = per_world(np.zeros((g, m, 9)))
+        zeros = per_world(np.zeros((g, m, j)))
         return ResetState(per_world(pos), per_world(quat), per_world(joints), zeros, per_world(np.zeros((g, 6))))
 
     def close(self) -> None:

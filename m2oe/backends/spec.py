@@ -179,3 +179,8 @@ class SceneSpec:
     def control_dt(self) -> float:
         """Seconds between two policy actions."""
         return self.dt * self.decimation
+
+    @property
+    def joints_per_module(self) -> int:
+        """``J`` of every joint tensor of the scene: the most joints a module of it has."""
+        return max(m.joints_per_module for m in self.morphologies)

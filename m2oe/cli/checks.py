@@ -225,14 +225,15 @@ def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic
     import torch
 
     from m2oe.core.learn.policies import build_actor_critic
-    from m2oe.core.task.observations import CRITIC_OBS_DIM, GENERAL_OBS_DIM, MODULE_OBS_DIM
-    from m2oe.morph import JOINTS_PER_MODULE
+    from m2oe.core.task.layout import token_layout
+    from m2oe.core.task.observations import CRITIC_OBS_DIM, GENERAL_OBS_DIM
 
+    layout = token_layout(morphologies)
     dims = {
         "max_modules": max(m.num_modules for m in morphologies),
-        "module_obs_dim": MODULE_OBS_DIM,
+        "module_obs_dim": layout.module_obs_dim,
         "general_obs_dim": GENERAL_OBS_DIM,
-        "action_dim": JOINTS_PER_MODULE,
+        "action_dim": layout.joints,
         "critic_obs_dim": CRITIC_OBS_DIM if privileged_critic else 0,
     }
     with torch.device("meta"), torch.random.fork_rng(devices=[]):
@@ -310,9 +311,9 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
         _writable_directory(flag(parser, "video"), video, video.parent)
     morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
     if values.get("onnx_batch") is not None:  # its inputs alone, a lower bound: 10^9 robots once ran out of memory
-        from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
+        from m2oe.core.task.observations import GENERAL_OBS_DIM
 
-        floats = values["onnx_batch"] * (values.get("onnx_modules") or 1) * (MODULE_OBS_DIM + GENERAL_OBS_DIM + 1)
+        floats = values["onnx_batch"] * (values.get("onnx_modules") or 1) * (GENERAL_OBS_DIM + 1)
         check_bytes(flag(parser, "onnx_batch"), values["onnx_batch"], floats * BYTES_PER_FLOAT, "cpu")
     if values.get("envs") is not None and args.command != "train":  # train checks with its configured sizes
         from m2oe.morph import PRESETS

@@ -8,15 +8,19 @@ import os
 from m2oe.cli.checks import check_new_file
 from m2oe.core.task.observations import obs_dim
 from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, preset
-from m2oe.morph.modules import MODULE_TYPES
+from m2oe.morph.modules import discover, module_types, origin
 from m2oe.morph.usd_file import assets_folder, check_usd_output
 
 
 def _run(args: argparse.Namespace) -> int:
     if args.list:
         print("module types:")
-        for t in MODULE_TYPES.values():
-            print(f"  {t.name:10s} {t.description}  ({t.asset_path})")
+        for t in module_types().values():
+            kinds = [k for k in ("limb", "wheel") if k in t.joint_kinds]
+            joints = ", ".join(f"{t.joint_kinds.count(k)} {k}" for k in kinds)
+            print(f"  {t.name:10s} {len(t.joints)} joints ({joints}); {t.description}  [{origin(t.name)}]")
+        for problem in discover().problems:
+            print(f"  {problem}")
         print("presets:")
         for name, modules in PRESET_MODULES.items():
             m = preset(name)

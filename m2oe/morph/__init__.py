@@ -6,9 +6,8 @@ package builds no USD stage.
 """
 
 from m2oe.morph import compose as _compose  # the module; the name `compose` below is its function
-from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec
+from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec, LimbSpec, WheelSpec
 from m2oe.morph.compose import (
-    JOINTS_PER_MODULE,
     MAX_MODULES,
     PRESET_MODULES,
     TOPOLOGIES,
@@ -18,17 +17,17 @@ from m2oe.morph.compose import (
     morphology_from_string,
     preset,
 )
-from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
+from m2oe.morph.modules import JointSpec, ModuleType, module_type, module_types, register_module_type
 
 __all__ = [
     "ARM",
     "ArmSpec",
     "DRAGON",
-    "JOINTS_PER_MODULE",
     "JOINT_NAMES",
+    "JointSpec",
+    "LimbSpec",
     "MAX_MODULES",
     "MINIMAL",
-    "MODULE_TYPES",
     "ModuleLayout",
     "ModuleType",
     "Morphology",
@@ -36,7 +35,10 @@ __all__ = [
     "PRESET_MODULES",
     "TOPOLOGIES",
     "TRICYCLE",
+    "WheelSpec",
     "compose",
+    "module_type",
+    "module_types",
     "morphology_from_string",
     "preset",
     "register_module_type",

@@ -1,12 +1,14 @@
-"""The Moonbot HERO ``arm`` module: every number of the robot lives in :class:`ArmSpec`.
+"""The Moonbot modules: every number of the robot lives in :class:`WheelSpec` and :class:`LimbSpec`.
 
-A module is a 7-DoF limb standing on a two-wheel module.  At zero joint angles the limb points
+The HERO ``arm`` module (:class:`ArmSpec`, both at once) is a 7-DoF limb standing on a two-wheel
+module; the ``wheel`` module and the ``limb`` are the same two parts as assets of their own, which
+``compose`` mounts together (the limb's first joint binds to the wheel module's ``top_port``).  At zero joint angles the limb points
 straight up from the top of the wheel-module body; the module frame has its origin on the wheel
 axle, x forward, y along the axle (left wheel at +y), z up.  Pitch joints turn about y, roll/yaw
 joints about the limb's long axis z.  Each link's frame sits on its proximal joint, so forward
 kinematics is a chain of translations along z and joint rotations.
 
-``write_arm_asset`` turns the spec into ``assets/usd/arm.usda`` with UsdPhysics schemas.  The asset
+``write_assets`` turns the specs into ``assets/usd/{arm,wheel,limb}.usda`` with UsdPhysics schemas.  The asset
 carries a variant set ``jointDirection``: ``baseToTip`` (body0 is the link nearer the wheels) and
 ``tipToBase`` (body0 is the link nearer the limb end), because Newton's importer accepts no
 reversed joints and a module docked by its limb end (chain followers, star spokes) is entered
@@ -31,21 +33,35 @@ rate instead (:mod:`m2oe.core.task.actions`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
+from pxr import Gf, Sdf, Usd, UsdGeom
+
+from m2oe.morph.usd_build import (
+    box_inertia,
+    collide,
+    define_body,
+    define_material,
+    define_port,
+    drive,
+    new_stage,
+    port_rotation,
+    revolute,
+    rod_inertia,
+    velocity_limit,
+)
 
 ARM_JOINTS = tuple(f"arm_joint{i}" for i in range(1, 8))
 WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 JOINT_NAMES = ARM_JOINTS + WHEEL_JOINTS
-"""The nine actuated joints of a module, in action and observation order."""
+"""The nine actuated joints of an ``arm`` module, in action and observation order."""
 
 ARM_EFFORT_LIMIT_REAL = 36.0
 BASE_TO_TIP, TIP_TO_BASE = "baseToTip", "tipToBase"
-PORT_LIMB_END, PORT_OUT = "limb_end", "out_port"
+PORT_LIMB_END, PORT_OUT, PORT_FRONT, PORT_TOP = "limb_end", "out_port", "front_port", "top_port"
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,9 @@ class LinkSpec:
 
 
 @dataclass(frozen=True)
-class ArmSpec:
+class LimbSpec:
+    """The 7-DoF limb: its links and its position drives."""
+
     links: tuple[LinkSpec, ...] = (
         LinkSpec("link1", "Z", 0.12, 4.8, 0.06, math.pi),
         LinkSpec("link2", "Y", 0.07, 1.9, 0.05, 2.0),
@@ -71,16 +89,27 @@ class ArmSpec:
         LinkSpec("link6", "Y", 0.10, 2.5, 0.045, 2.0),
         LinkSpec("link7", "Z", 0.17, 2.9, 0.04, math.pi),
     )
+    arm_stiffness: float = 800.0  # N·m/rad, position drive (original's "arm"/"leg" actuator)
+    arm_damping: float = 80.0  # N·m·s/rad
+    arm_effort_limit: float = 150.0  # N·m (the real HERO's config: 36, enough under lunar gravity)
+    arm_velocity_limit: float = 1.0  # rad/s
+    friction: float = 1.0
+
+    def joint_offsets(self, base: float = 0.0) -> np.ndarray:
+        """z of each arm joint (7) and of the limb end (8th) at zero angles, the first at ``base``."""
+        return base + np.concatenate([[0.0], np.cumsum([link.length for link in self.links])])
+
+
+@dataclass(frozen=True)
+class WheelSpec:
+    """The two-wheel module: its body, its wheels and their velocity drives."""
+
     body_size: tuple[float, float, float] = (0.30, 0.40, 0.20)  # wheel-module body box, m
     body_mass: float = 10.6
     wheel_radius: float = 0.25
     wheel_width: float = 0.10
     wheel_mass: float = 5.7
     wheel_offset: float = 0.286  # |y| of each wheel centre
-    arm_stiffness: float = 800.0  # N·m/rad, position drive (original's "arm"/"leg" actuator)
-    arm_damping: float = 80.0  # N·m·s/rad
-    arm_effort_limit: float = 150.0  # N·m (the real HERO's config: 36, enough under lunar gravity)
-    arm_velocity_limit: float = 1.0  # rad/s
     wheel_damping: float = 100.0  # N·m·s/rad, velocity drive (original's "wheel" actuator, kp 0)
     wheel_effort_limit: float = 200.0  # N·m
     wheel_velocity_limit: float = 5.0  # rad/s
@@ -88,174 +117,75 @@ class ArmSpec:
 
     @property
     def mount_height(self) -> float:
-        """Height of the first arm joint above the axle: the top face of the body."""
+        """Height of the top face, where a limb mounts, above the axle."""
         return self.body_size[2] / 2
 
-    def joint_offsets(self) -> np.ndarray:
+
+@dataclass(frozen=True)
+class ArmSpec(WheelSpec, LimbSpec):
+    """The HERO ``arm``: a limb mounted on a wheel module, every number of both."""
+
+    def joint_offsets(self, base: float | None = None) -> np.ndarray:
         """z of each arm joint (7) and of the limb end (8th) above the axle at zero angles."""
-        return self.mount_height + np.concatenate([[0.0], np.cumsum([link.length for link in self.links])])
+        return LimbSpec.joint_offsets(self, self.mount_height if base is None else base)
+
+    @property
+    def wheel(self) -> WheelSpec:
+        return WheelSpec(**{f.name: getattr(self, f.name) for f in fields(WheelSpec)})
+
+    @property
+    def limb(self) -> LimbSpec:
+        return LimbSpec(**{f.name: getattr(self, f.name) for f in fields(LimbSpec)})
 
 
 ARM = ArmSpec()
+WHEEL, LIMB = ARM.wheel, ARM.limb
 
 
-def box_inertia(mass: float, size: tuple[float, float, float]) -> Gf.Vec3f:
-    x, y, z = size
-    return Gf.Vec3f(mass / 12 * (y * y + z * z), mass / 12 * (x * x + z * z), mass / 12 * (x * x + y * y))
-
-
-def _rod_inertia(mass: float, radius: float, length: float, axis: str) -> Gf.Vec3f:
-    """Solid cylinder about its centre, long axis ``axis``."""
-    along = 0.5 * mass * radius * radius
-    across = mass * (3 * radius * radius + length * length) / 12
-    return Gf.Vec3f(*(along if a == axis else across for a in "XYZ"))
-
-
-def define_body(
-    stage: Usd.Stage,
-    path: str,
-    pos: tuple[float, float, float],
-    mass: float,
-    inertia: Gf.Vec3f,
-    com: tuple[float, float, float],
-) -> Usd.Prim:
-    xform = UsdGeom.Xform.Define(stage, path)
-    xform.AddTranslateOp().Set(Gf.Vec3d(*pos))
-    xform.AddOrientOp().Set(Gf.Quatf(1.0))
-    prim = xform.GetPrim()
-    UsdPhysics.RigidBodyAPI.Apply(prim)
-    mass_api = UsdPhysics.MassAPI.Apply(prim)
-    mass_api.CreateMassAttr(float(mass))
-    mass_api.CreateDiagonalInertiaAttr(inertia)
-    mass_api.CreateCenterOfMassAttr(Gf.Vec3f(*com))
-    mass_api.CreatePrincipalAxesAttr(Gf.Quatf(1.0))
-    return prim
-
-
-def collide(gprim: UsdGeom.Gprim, friction_material: Sdf.Path) -> None:
-    prim = gprim.GetPrim()
-    UsdPhysics.CollisionAPI.Apply(prim)
-    from pxr import UsdShade
-
-    UsdShade.MaterialBindingAPI.Apply(prim).Bind(
-        UsdShade.Material(prim.GetStage().GetPrimAtPath(friction_material)),
-        UsdShade.Tokens.weakerThanDescendants,
-        "physics",
-    )
-
-
-def port_rotation(outward: tuple[float, float, float]) -> Gf.Quatf:
-    """Orientation of a horizontal docking frame: +z along ``outward``, +x down.
-
-    With this convention a limb end whose own +z points along the limb docks with zero roll: the
-    dock joint holds the limb end's frame turned half a revolution about x onto the port's.
-    """
-    z = Gf.Vec3d(*outward).GetNormalized()
-    x = Gf.Vec3d(0, 0, -1)
-    y = Gf.Cross(z, x)
-    matrix = Gf.Matrix3d(x[0], x[1], x[2], y[0], y[1], y[2], z[0], z[1], z[2])  # rows: USD row vectors
-    return Gf.Quatf(matrix.ExtractRotation().GetQuat())
-
-
-def define_port(stage: Usd.Stage, path: str, pos: tuple[float, float, float], rot: Gf.Quatf) -> None:
-    """A docking frame: its +z points out of the body it belongs to."""
-    port = UsdGeom.Xform.Define(stage, path)
-    port.AddTranslateOp().Set(Gf.Vec3d(*pos))
-    port.AddOrientOp().Set(rot)
-
-
-def _revolute(
-    stage: Usd.Stage, path: str, body0: str, body1: str, pos0, pos1, rot: Gf.Quatf, axis: str, limit: float | None
-) -> UsdPhysics.RevoluteJoint:
-    joint = UsdPhysics.RevoluteJoint.Define(stage, path)
-    joint.CreateBody0Rel().SetTargets([body0])
-    joint.CreateBody1Rel().SetTargets([body1])
-    joint.CreateLocalPos0Attr(Gf.Vec3f(*pos0))
-    joint.CreateLocalPos1Attr(Gf.Vec3f(*pos1))
-    joint.CreateLocalRot0Attr(rot)
-    joint.CreateLocalRot1Attr(rot)
-    joint.CreateAxisAttr(axis)
-    if limit is not None:
-        joint.CreateLowerLimitAttr(-math.degrees(limit))
-        joint.CreateUpperLimitAttr(math.degrees(limit))
-    return joint
-
-
-def velocity_limit(joint: UsdPhysics.RevoluteJoint, limit: float) -> None:
-    """Author the joint's velocity limit (rad/s; USD wants deg/s) for simulators that enforce it."""
-    joint.GetPrim().CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(math.degrees(limit))
-
-
-def _drive(joint: UsdPhysics.RevoluteJoint, stiffness: float, damping: float, max_force: float) -> None:
-    """An angular drive; USD gains are per degree, ours per radian."""
-    drive = UsdPhysics.DriveAPI.Apply(joint.GetPrim(), "angular")
-    drive.CreateTypeAttr("force")
-    drive.CreateStiffnessAttr(stiffness * math.pi / 180)
-    drive.CreateDampingAttr(damping * math.pi / 180)
-    drive.CreateMaxForceAttr(max_force)
-    drive.CreateTargetPositionAttr(0.0)
-    drive.CreateTargetVelocityAttr(0.0)
-
-
-def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
-    """The module as an in-memory stage rooted at ``/Arm``."""
-    stage = Usd.Stage.CreateInMemory()
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
-    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    UsdPhysics.SetStageKilogramsPerUnit(stage, 1.0)
-    root = UsdGeom.Xform.Define(stage, "/Arm").GetPrim()
-    stage.SetDefaultPrim(root)
-
-    from pxr import UsdShade
-
-    material = UsdShade.Material.Define(stage, "/Arm/rubber")
-    mat_api = UsdPhysics.MaterialAPI.Apply(material.GetPrim())
-    mat_api.CreateStaticFrictionAttr(spec.friction)
-    mat_api.CreateDynamicFrictionAttr(spec.friction)
-    mat_api.CreateRestitutionAttr(0.0)
-
-    # wheel module: body and two wheels
-    define_body(
-        stage, "/Arm/wheel_body", (0, 0, 0), spec.body_mass, box_inertia(spec.body_mass, spec.body_size), (0, 0, 0)
-    )
-    box = UsdGeom.Cube.Define(stage, "/Arm/wheel_body/collision")
+def add_wheel_part(stage: Usd.Stage, root: str, spec: WheelSpec, material: Sdf.Path, own_asset: bool) -> str:
+    """The wheel-module body and its two wheels under ``root``; returns the body's path.  As an
+    asset of its own (``own_asset``) the body also gets a front port and a top port for a limb."""
+    body = f"{root}/wheel_body"
+    define_body(stage, body, (0, 0, 0), spec.body_mass, box_inertia(spec.body_mass, spec.body_size), (0, 0, 0))
+    box = UsdGeom.Cube.Define(stage, f"{body}/collision")
     box.CreateSizeAttr(1.0)
     box.AddScaleOp().Set(Gf.Vec3f(*spec.body_size))
-    collide(box, material.GetPath())
-    define_port(stage, f"/Arm/wheel_body/{PORT_OUT}", (-spec.body_size[0] / 2, 0, 0), port_rotation((-1.0, 0.0, 0.0)))
+    collide(box, material)
+    define_port(stage, f"{body}/{PORT_OUT}", (-spec.body_size[0] / 2, 0, 0), port_rotation((-1.0, 0.0, 0.0)))
+    if own_asset:
+        define_port(stage, f"{body}/{PORT_FRONT}", (spec.body_size[0] / 2, 0, 0), port_rotation((1.0, 0.0, 0.0)))
+        define_port(stage, f"{body}/{PORT_TOP}", (0, 0, spec.mount_height), Gf.Quatf(1.0))
 
-    wheel_inertia = _rod_inertia(spec.wheel_mass, spec.wheel_radius, spec.wheel_width, "Y")
-    joints = "/Arm/joints"
+    wheel_inertia = rod_inertia(spec.wheel_mass, spec.wheel_radius, spec.wheel_width, "Y")
+    joints = f"{root}/joints"
     UsdGeom.Scope.Define(stage, joints)
     for side, sign in (("left", 1), ("right", -1)):
-        path = f"/Arm/wheel_{side}"
+        path = f"{root}/wheel_{side}"
         y = sign * spec.wheel_offset
         define_body(stage, path, (0, y, 0), spec.wheel_mass, wheel_inertia, (0, 0, 0))
         cyl = UsdGeom.Cylinder.Define(stage, f"{path}/collision")
         cyl.CreateRadiusAttr(spec.wheel_radius)
         cyl.CreateHeightAttr(spec.wheel_width)
         cyl.CreateAxisAttr("Y")
-        collide(cyl, material.GetPath())
-        joint = _revolute(
-            stage,
-            f"{joints}/wheel_{side}_joint",
-            "/Arm/wheel_body",
-            path,
-            (0, y, 0),
-            (0, 0, 0),
-            Gf.Quatf(1.0),
-            "Y",
-            None,
+        collide(cyl, material)
+        joint = revolute(
+            stage, f"{joints}/wheel_{side}_joint", body, path, (0, y, 0), (0, 0, 0), Gf.Quatf(1.0), "Y", None
         )
-        _drive(joint, 0.0, spec.wheel_damping, spec.wheel_effort_limit)
+        drive(joint, 0.0, spec.wheel_damping, spec.wheel_effort_limit)
         velocity_limit(joint, spec.wheel_velocity_limit)
+    return body
 
-    # limb links, each frame on its proximal joint
-    z = spec.joint_offsets()
+
+def add_limb_part(
+    stage: Usd.Stage, root: str, spec: LimbSpec, material: Sdf.Path, carrier: str | None, base: float
+) -> None:
+    """The limb's links under ``root``, its first joint at height ``base`` of ``carrier`` (``None``:
+    left for ``compose`` to bind), and its joints once per ``jointDirection`` variant."""
+    z = spec.joint_offsets(base)
     for i, link in enumerate(spec.links):
-        path = f"/Arm/{link.name}"
+        path = f"{root}/{link.name}"
         com = (0, 0, link.length / 2)
-        define_body(stage, path, (0, 0, z[i]), link.mass, _rod_inertia(link.mass, link.radius, link.length, "Z"), com)
+        define_body(stage, path, (0, 0, z[i]), link.mass, rod_inertia(link.mass, link.radius, link.length, "Z"), com)
         if link.length > 2 * link.radius:
             shape = UsdGeom.Capsule.Define(stage, f"{path}/collision")
             shape.CreateRadiusAttr(link.radius)
@@ -265,51 +195,85 @@ def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
             shape = UsdGeom.Sphere.Define(stage, f"{path}/collision")
             shape.CreateRadiusAttr(link.length / 2)
         shape.AddTranslateOp().Set(Gf.Vec3d(*com))
-        collide(shape, material.GetPath())
-    define_port(stage, f"/Arm/{spec.links[-1].name}/{PORT_LIMB_END}", (0, 0, spec.links[-1].length), Gf.Quatf(1.0))
+        collide(shape, material)
+    define_port(stage, f"{root}/{spec.links[-1].name}/{PORT_LIMB_END}", (0, 0, spec.links[-1].length), Gf.Quatf(1.0))
 
-    # arm joints, once per direction
-    vset = root.GetVariantSets().AddVariantSet("jointDirection")
+    joints = f"{root}/joints"
+    UsdGeom.Scope.Define(stage, joints)
+    vset = stage.GetPrimAtPath(root).GetVariantSets().AddVariantSet("jointDirection")
     flip = Gf.Quatf(0.0, 1.0, 0.0, 0.0)  # half a turn about x: joint axis y or z reversed
-    parents = ["/Arm/wheel_body"] + [f"/Arm/{link.name}" for link in spec.links[:-1]]
-    parent_z = [0.0] + list(z[:-2])
+    parents = [carrier] + [f"{root}/{link.name}" for link in spec.links[:-1]]
+    parent_z = [0.0 if carrier is not None else base] + list(z[:-2])
     for direction in (BASE_TO_TIP, TIP_TO_BASE):
         vset.AddVariant(direction)
         vset.SetVariantSelection(direction)
         with vset.GetVariantEditContext():
             for i, link in enumerate(spec.links):
-                inner, outer = parents[i], f"/Arm/{link.name}"
+                inner, outer = parents[i], f"{root}/{link.name}"
                 inner_pos, outer_pos = (0, 0, z[i] - parent_z[i]), (0, 0, 0)
                 if direction == BASE_TO_TIP:
                     args = (inner, outer, inner_pos, outer_pos, Gf.Quatf(1.0))
                 else:
                     args = (outer, inner, outer_pos, inner_pos, flip)
-                joint = _revolute(stage, f"{joints}/{ARM_JOINTS[i]}", *args[:4], args[4], link.joint_axis, link.limit)
-                _drive(joint, spec.arm_stiffness, spec.arm_damping, spec.arm_effort_limit)
+                joint = revolute(stage, f"{joints}/{ARM_JOINTS[i]}", *args[:4], args[4], link.joint_axis, link.limit)
+                drive(joint, spec.arm_stiffness, spec.arm_damping, spec.arm_effort_limit)
                 velocity_limit(joint, spec.arm_velocity_limit)
     vset.SetVariantSelection(BASE_TO_TIP)
+
+
+def build_arm_stage(spec: ArmSpec = ARM) -> Usd.Stage:
+    """The HERO module as an in-memory stage rooted at ``/Arm``."""
+    stage, _ = new_stage("/Arm")
+    material = define_material(stage, "/Arm/rubber", spec.friction)
+    body = add_wheel_part(stage, "/Arm", spec, material, own_asset=False)
+    add_limb_part(stage, "/Arm", spec, material, body, spec.mount_height)
     return stage
 
 
-# The asset ships inside the package (m2oe/morph/arm.usda, found wherever m2oe is installed).
-# In a source checkout that file is a link to assets/usd/arm.usda, the design card's place, so the
-# path resolves there and the generator writes the file the link points to.
-ASSET_PATH = Path(str(resources.files("m2oe.morph") / "arm.usda")).resolve()
+def build_wheel_stage(spec: WheelSpec = WHEEL) -> Usd.Stage:
+    """The wheel module alone, rooted at ``/Wheel``."""
+    stage, _ = new_stage("/Wheel")
+    add_wheel_part(stage, "/Wheel", spec, define_material(stage, "/Wheel/rubber", spec.friction), own_asset=True)
+    return stage
 
 
-def arm_asset_text(spec: ArmSpec = ARM) -> str:
-    """The asset file's exact text (what ``assets/usd/arm.usda`` must hold)."""
-    stage = build_arm_stage(spec)  # keep the stage alive while its layer is read
+def build_limb_stage(spec: LimbSpec = LIMB) -> Usd.Stage:
+    """The limb alone, rooted at ``/Limb``; its first joint's carrier side is unbound."""
+    stage, _ = new_stage("/Limb")
+    add_limb_part(stage, "/Limb", spec, define_material(stage, "/Limb/rubber", spec.friction), None, 0.0)
+    return stage
+
+
+# The assets ship inside the package (m2oe/morph/<name>.usda, found wherever m2oe is installed).
+# In a source checkout those files are links to assets/usd/<name>.usda, the design card's place, so
+# the paths resolve there and the generator writes the files the links point to.
+BUILDERS = {"arm": build_arm_stage, "wheel": build_wheel_stage, "limb": build_limb_stage}
+
+
+def asset_path(name: str) -> Path:
+    return Path(str(resources.files("m2oe.morph") / f"{name}.usda")).resolve()
+
+
+ASSET_PATH = asset_path("arm")
+
+
+def asset_text(name: str) -> str:
+    """The asset file's exact text (what ``assets/usd/<name>.usda`` must hold)."""
+    stage = BUILDERS[name]()  # keep the stage alive while its layer is read
     return stage.GetRootLayer().ExportToString()
 
 
-def write_arm_asset(path: Path = ASSET_PATH, spec: ArmSpec = ARM) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(arm_asset_text(spec))
-    tmp.replace(path)
-    return path
+def write_assets() -> list[Path]:
+    written = []
+    for name in BUILDERS:
+        path = asset_path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(asset_text(name))
+        tmp.replace(path)
+        written.append(path)
+    return written
 
 
 if __name__ == "__main__":
-    print(write_arm_asset())
+    print(*write_assets(), sep="\n")

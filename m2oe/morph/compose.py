@@ -8,9 +8,14 @@ Topologies mirror the real robot's assemblies:
   module i (Dragon).  Module 0's limb is free and raised; the others bridge to the module ahead.
 * ``star`` — every limb end docks to a hub of radius 0.2 m at equal angles (Tricycle); each wheel
   module turns its first joint so that its wheels roll along the hub's x axis.
+* ``cart`` — ``wheel`` and ``limb`` modules, the parts of an ``arm``: the wheel modules in a row,
+  each one's front port held 0.3 m behind the out-port of the one before (a rigid coupler), and
+  limb k mounted by its first joint on wheel module k's top port.  One wheel module with one limb
+  stands as Minimal does (``compose(["limb", "wheel"], "cart")`` is the ``arm`` of
+  ``compose(["arm"])``, part for part); on two or more wheel modules the limbs are raised.
 
 Every morphology is a tree with one floating base (the root body: module 0's wheel-module body,
-or the hub), entered from the root outwards; modules entered from their limb end use the asset's
+the first wheel module's body of a cart, or the hub), entered from the root outwards; modules entered from their limb end use the asset's
 ``tipToBase`` joint variant.  Bodies are authored at the default standing pose, placed by forward
 kinematics through the authored joints (:mod:`m2oe.morph.kinematics`).
 """
@@ -28,35 +33,25 @@ from typing import Sequence
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
-from m2oe.morph.arm import (
-    BASE_TO_TIP,
-    JOINT_NAMES,
-    PORT_LIMB_END,
-    PORT_OUT,
-    TIP_TO_BASE,
-    ArmSpec,
-    collide,
-    define_body,
-    define_port,
-    port_rotation,
-)
+from m2oe.morph.arm import BASE_TO_TIP, PORT_FRONT, PORT_LIMB_END, PORT_OUT, PORT_TOP, TIP_TO_BASE
+from m2oe.morph.docking import define_hub, dock, mount
 from m2oe.morph.kinematics import joint_tree_poses, matrix_to_quat, transform
-from m2oe.morph.modules import module_type
+from m2oe.morph.modules import ModuleType, module_type
+from m2oe.morph.stance import HEAD_PITCH, docked_roles, module_angles, tripod_pitch
 from m2oe.morph.usd_file import write_stage
 
 MAX_MODULES = 8
-TOPOLOGIES = ("single", "chain", "star")
-JOINTS_PER_MODULE = len(JOINT_NAMES)
+TOPOLOGIES = ("single", "chain", "star", "cart")
 
-HUB_RADIUS = 0.2
-HUB_THICKNESS = 0.10
-HUB_MASS = 4.0
-STAR_PORT_HEIGHT = 0.30  # hub ports above the spoke modules' axles, m
-REACH = 0.85  # shoulder (arm_joint2) to wrist (arm_joint6) distance of a docked limb, m
-TRIPOD_FOOT_X = -0.70  # where Minimal's limb end touches the ground, behind the axle, m
-HEAD_PITCH = (0.5, 1.0, 0.8)  # arm_joint2/4/6 of chain module 0's free, raised limb, rad
+CART_GAP = 0.30  # between the faces of two coupled wheel modules of a cart, m (their wheels clear)
 
-_ROLE_DIRECTION = {"tripod": BASE_TO_TIP, "head": BASE_TO_TIP, "bridge": TIP_TO_BASE, "spoke": TIP_TO_BASE}
+_ROLE_DIRECTION = {
+    "tripod": BASE_TO_TIP,
+    "head": BASE_TO_TIP,
+    "bridge": TIP_TO_BASE,
+    "spoke": TIP_TO_BASE,
+    "carrier": None,
+}
 _PRESET_NAMES = {("single", 1): "minimal", ("chain", 2): "dragon", ("star", 3): "tricycle"}
 
 
@@ -67,16 +62,19 @@ class ModuleLayout:
     index: int
     type_name: str
     prim_path: str
-    joint_paths: tuple[str, ...]  # 9: arm_joint1..7, wheel_left_joint, wheel_right_joint
-    base_body: str  # wheel-module body
-    ee_body: str  # limb end link
-    wheel_bodies: tuple[str, str]
+    joint_paths: tuple[str, ...]  # the module type's joints, in its order (arm: arm_joint1..7, wheels)
+    joint_kinds: tuple[str, ...]  # "limb" or "wheel", per joint
+    role: str  # tripod, head, bridge, spoke (a limb's pose) or carrier (a cart's wheel module)
+    entry_joint: int | None  # index of the limb joint nearest the robot's root, if it has a limb
+    base_body: str  # wheel-module body (a limb's first link)
+    ee_body: str  # limb end link (a wheel module's body)
+    wheel_bodies: tuple[str, ...]
     link_bodies: tuple[str, ...]
     wheel_radius: float
 
     @property
     def body_paths(self) -> tuple[str, ...]:
-        return (self.base_body, *self.wheel_bodies, *self.link_bodies)
+        return tuple(dict.fromkeys((self.base_body, *self.wheel_bodies, *self.link_bodies)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,7 +89,7 @@ class Morphology:
     root_body: str
     hub_body: str | None
     modules: tuple[ModuleLayout, ...]
-    default_joint_pos: np.ndarray  # [M, 9] rad
+    default_joint_pos: np.ndarray  # [M, J] rad, J = joints_per_module, zero where a module has fewer
     default_root_pos: np.ndarray  # (3,) m, ground at z = 0
     default_root_quat: np.ndarray  # (4,) x, y, z, w
     total_mass: float
@@ -101,8 +99,20 @@ class Morphology:
         return len(self.modules)
 
     @property
+    def joints_per_module(self) -> int:
+        """The most joints a module of this morphology has: the width of its per-module tensors."""
+        return max(len(m.joint_paths) for m in self.modules)
+
+    @property
+    def joint_mask(self) -> np.ndarray:
+        """``[M, J]`` bool: which entries of a module's row are real joints (the rest is padding)."""
+        return (
+            np.arange(self.joints_per_module)[None, :] < np.array([len(m.joint_paths) for m in self.modules])[:, None]
+        )
+
+    @property
     def action_dim(self) -> int:
-        return JOINTS_PER_MODULE * self.num_modules
+        return sum(len(m.joint_paths) for m in self.modules)
 
     @property
     def joint_paths(self) -> tuple[str, ...]:
@@ -115,9 +125,9 @@ class Morphology:
 
     @property
     def foot_bodies(self) -> tuple[str, ...]:
-        """Bodies meant to touch the ground: the wheels, and Minimal's limb end."""
+        """Bodies meant to touch the ground: the wheels, and a tripod's limb end (Minimal's)."""
         feet = tuple(w for m in self.modules for w in m.wheel_bodies)
-        return feet + ((self.modules[0].ee_body,) if self.topology == "single" else ())
+        return feet + tuple(m.ee_body for m in self.modules if m.role == "tripod")
 
     @property
     def undesired_contact_bodies(self) -> tuple[str, ...]:
@@ -171,15 +181,44 @@ def _check(names: Sequence[str], topology: str | None) -> tuple[list[str], str]:
         raise ValueError("module list is empty; expected 1 to 8 module type names such as ['arm']")
     if len(names) > MAX_MODULES:
         raise ValueError(f"{len(names)} modules requested; at most {MAX_MODULES} modules compose")
-    for name in names:
-        module_type(name)
+    types = [module_type(name) for name in names]
     topology = _default_topology(len(names)) if topology is None else topology
     if topology not in TOPOLOGIES:
         raise ValueError(f"unknown topology {topology!r}; expected one of {list(TOPOLOGIES)}")
+    if topology == "cart":
+        _check_cart(types)
+        return names, topology
     if (topology == "single") != (len(names) == 1):
         need = "exactly 1 module" if topology == "single" else "at least 2 modules"
         raise ValueError(f"topology {topology!r} needs {need}, got {len(names)}")
+    for t in types:
+        if t.wheel is None or t.limb is None or not {PORT_OUT, PORT_LIMB_END} <= set(t.ports):
+            raise ValueError(
+                f"module type {t.name!r} cannot take part in a {topology!r}: it needs a limb on a wheel module "
+                f"with ports {PORT_OUT!r} and {PORT_LIMB_END!r} (as 'arm' has); compose 'wheel' and 'limb' as a 'cart'"
+            )
     return names, topology
+
+
+def _is_carrier(t: ModuleType) -> bool:
+    return t.wheel is not None and t.limb is None and {PORT_FRONT, PORT_OUT, PORT_TOP} <= set(t.ports)
+
+
+def _check_cart(types: list[ModuleType]) -> None:
+    carriers = sum(_is_carrier(t) for t in types)
+    for t in types:
+        if not (_is_carrier(t) or (t.limb is not None and t.wheel is None)):
+            raise ValueError(
+                f"module type {t.name!r} cannot take part in a 'cart': it takes wheel modules (ports "
+                f"{[PORT_FRONT, PORT_OUT, PORT_TOP]}) and limbs, such as 'wheel' and 'limb'"
+            )
+    if carriers == 0 or len(types) - carriers > carriers:
+        raise ValueError(
+            f"a cart of {carriers} wheel modules cannot carry {len(types) - carriers} limbs; expected at least one "
+            "wheel module and at most one limb per wheel module"
+        )
+    if carriers == 1 and len(types) != 2:
+        raise ValueError("a cart of one wheel module needs exactly one limb, its third foot, to stand")
 
 
 def _default_name(names: list[str], topology: str) -> str:
@@ -189,127 +228,62 @@ def _default_name(names: list[str], topology: str) -> str:
     return f"{topology}{len(names)}_" + "_".join(dict.fromkeys(names))
 
 
-def _limb_pitch(spec: ArmSpec, foot: tuple[float, float], tip_angle: float) -> tuple[float, float, float]:
-    """arm_joint2/4/6 angles that put the limb end at ``foot`` (x, z in the module's limb plane,
-    relative to the axle) pointing along ``tip_angle`` (from +z towards +x), elbow arched up."""
-    links = spec.links
-    shoulder_z = spec.mount_height + links[0].length
-    upper, fore = links[1].length + links[2].length, links[3].length + links[4].length
-    hand = links[5].length + links[6].length
-    wx, wz = foot[0] - hand * math.sin(tip_angle), foot[1] - hand * math.cos(tip_angle) - shoulder_z
-    dist = math.hypot(wx, wz)
-    if not abs(upper - fore) < dist < upper + fore:
-        raise ValueError(f"limb cannot reach {foot}: wrist {dist:.3f} m from the shoulder")
-    best = None
-    for sign in (1, -1):
-        elbow = sign * math.acos((dist * dist - upper * upper - fore * fore) / (2 * upper * fore))
-        shoulder = math.atan2(wx, wz) - math.atan2(fore * math.sin(elbow), upper + fore * math.cos(elbow))
-        elbow_height = upper * math.cos(shoulder)
-        if best is None or elbow_height > best[0]:
-            best = (elbow_height, shoulder, elbow, tip_angle - shoulder - elbow)
-    return best[1:]
+def _cart_roles(types: list[ModuleType]) -> tuple[list[str], list[np.ndarray], float, dict[int, int]]:
+    """A cart's roles, joint angles and root height, and which wheel module carries each limb."""
+    carriers = [i for i, t in enumerate(types) if _is_carrier(t)]
+    limbs = [i for i in range(len(types)) if i not in carriers]
+    mounts = dict(zip(limbs, carriers))
+    roles, angles = [], []
+    for i, t in enumerate(types):
+        if i in carriers:
+            roles.append("carrier")
+            angles.append(module_angles(t))
+        elif len(carriers) == 1:
+            roles.append("tripod")
+            angles.append(module_angles(t, 0.0, tripod_pitch(t.limb, types[mounts[i]].wheel)))
+        else:
+            roles.append("head")
+            angles.append(module_angles(t, 0.0, HEAD_PITCH))
+    return roles, angles, types[carriers[0]].wheel_radius, mounts
 
 
-def _arm_angles(spec: ArmSpec, yaw: float, pitch: tuple[float, float, float]) -> np.ndarray:
-    q = np.zeros(JOINTS_PER_MODULE)
-    q[0], q[1], q[3], q[5] = yaw, *pitch
-    return q
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _roles(topology: str, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, float]:
-    """Each module's role and default joint angles, and the root body's standing height."""
-    count = len(specs)
-    if topology == "single":
-        spec = specs[0]
-        pitch = _limb_pitch(spec, (TRIPOD_FOOT_X, -spec.wheel_radius), -math.pi)
-        return ["tripod"], _arm_angles(spec, 0.0, pitch)[None], spec.wheel_radius
-    if topology == "chain":
-        angles = [_arm_angles(specs[0], 0.0, HEAD_PITCH)]
-        for ahead, spec in zip(specs[:-1], specs[1:]):
-            shoulder_z = spec.mount_height + spec.links[0].length
-            hand = spec.links[5].length + spec.links[6].length
-            rise = ahead.wheel_radius - spec.wheel_radius - shoulder_z
-            gap = math.sqrt(REACH * REACH - rise * rise) + hand  # shoulder to the port, along x
-            pitch = _limb_pitch(spec, (gap, ahead.wheel_radius - spec.wheel_radius), math.pi / 2)
-            angles.append(_arm_angles(spec, 0.0, pitch))
-        return ["head"] + ["bridge"] * (count - 1), np.stack(angles), specs[0].wheel_radius
-    hub_z = max(s.wheel_radius for s in specs) + STAR_PORT_HEIGHT
-    angles = []
-    for i, spec in enumerate(specs):
-        port_z = hub_z - spec.wheel_radius
-        shoulder_z = spec.mount_height + spec.links[0].length
-        hand = spec.links[5].length + spec.links[6].length
-        gap = math.sqrt(REACH * REACH - (port_z - shoulder_z) ** 2) + hand
-        pitch = _limb_pitch(spec, (gap, port_z), math.pi / 2)
-        limb_yaw = 2 * math.pi * i / count + math.pi  # the limb points from the module to the hub
-        yaw = min((_wrap(limb_yaw - heading) for heading in (0.0, math.pi)), key=abs)  # wheels roll along x
-        angles.append(_arm_angles(spec, yaw, pitch))
-    return ["spoke"] * count, np.stack(angles), hub_z
-
-
-def _define_hub(stage: Usd.Stage, path: str, count: int, material: Sdf.Path) -> list[str]:
-    inertia = Gf.Vec3f(
-        *(
-            HUB_MASS * v
-            for v in (
-                (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12,
-                (3 * HUB_RADIUS**2 + HUB_THICKNESS**2) / 12,
-                HUB_RADIUS**2 / 2,
-            )
-        )
+def _layout(i: int, path: str, mtype: ModuleType, role: str) -> ModuleLayout:
+    direction = _ROLE_DIRECTION[role]
+    limb = [k for k, kind in enumerate(mtype.joint_kinds) if kind == "limb"]
+    entry = None if direction is None or not limb else limb[0] if direction == BASE_TO_TIP else limb[-1]
+    return ModuleLayout(
+        index=i,
+        type_name=mtype.name,
+        prim_path=path,
+        joint_paths=tuple(f"{path}/joints/{j}" for j in mtype.joint_names),
+        joint_kinds=mtype.joint_kinds,
+        role=role,
+        entry_joint=entry,
+        base_body=f"{path}/{mtype.base_body}",
+        ee_body=f"{path}/{mtype.ee_body}",
+        wheel_bodies=tuple(f"{path}/{b}" for b in mtype.wheel_bodies),
+        link_bodies=tuple(f"{path}/{b}" for b in mtype.link_bodies),
+        wheel_radius=mtype.wheel_radius,
     )
-    define_body(stage, path, (0, 0, 0), HUB_MASS, inertia, (0, 0, 0))
-    cyl = UsdGeom.Cylinder.Define(stage, f"{path}/collision")
-    cyl.CreateRadiusAttr(HUB_RADIUS)
-    cyl.CreateHeightAttr(HUB_THICKNESS)
-    cyl.CreateAxisAttr("Z")
-    collide(cyl, material)
-    ports = []
-    for i in range(count):
-        a = 2 * math.pi * i / count
-        port = f"{path}/port_{i}"
-        define_port(
-            stage,
-            port,
-            (HUB_RADIUS * math.cos(a), HUB_RADIUS * math.sin(a), 0),
-            port_rotation((math.cos(a), math.sin(a), 0.0)),
-        )
-        ports.append(port)
-    return ports
-
-
-def _dock(stage: Usd.Stage, path: str, port: str, limb_end: str) -> None:
-    """A fixed joint holding a limb end face to face on a port (its frame turned about x)."""
-    port_xf = UsdGeom.Xformable(stage.GetPrimAtPath(port)).GetLocalTransformation()
-    end_xf = UsdGeom.Xformable(stage.GetPrimAtPath(limb_end)).GetLocalTransformation()
-    end_rot = end_xf.ExtractRotationQuat() * Gf.Quatd(0.0, 1.0, 0.0, 0.0)
-    joint = UsdPhysics.FixedJoint.Define(stage, path)
-    joint.CreateBody0Rel().SetTargets([Sdf.Path(port).GetParentPath()])
-    joint.CreateBody1Rel().SetTargets([Sdf.Path(limb_end).GetParentPath()])
-    joint.CreateLocalPos0Attr(Gf.Vec3f(port_xf.ExtractTranslation()))
-    joint.CreateLocalRot0Attr(Gf.Quatf(port_xf.ExtractRotationQuat()))
-    joint.CreateLocalPos1Attr(Gf.Vec3f(end_xf.ExtractTranslation()))
-    joint.CreateLocalRot1Attr(Gf.Quatf(end_rot))
 
 
 def compose(names: Sequence[str], topology: str | None = None, name: str | None = None) -> Morphology:
     """Assemble modules into a morphology.
 
     ``names`` lists module type names (``"arm"``), 1 to 8 of them.  ``topology`` is ``"single"``,
-    ``"chain"`` or ``"star"`` (default: 1 → single, 2 → chain, 3+ → star).  Bad input raises a
-    ``ValueError`` naming the bad value and what was expected.
+    ``"chain"``, ``"star"`` (default: 1 → single, 2 → chain, 3+ → star), or ``"cart"`` (wheel
+    modules and limbs).  Bad input raises a ``ValueError`` naming the bad value and what was expected.
     """
     names, topology = _check(names, topology)
     name = _default_name(names, topology) if name is None else name
     if not isinstance(name, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", name):
         raise ValueError(f"morphology name {name!r} must be lower-case letters, digits and '_', starting with a letter")
     types = [module_type(n) for n in names]
-    specs = [t.spec for t in types]
-    roles, angles, root_z = _roles(topology, specs)
+    mounts: dict[int, int] = {}
+    if topology == "cart":
+        roles, angles, root_z, mounts = _cart_roles(types)
+    else:
+        roles, angles, root_z = docked_roles(topology, types)
 
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
@@ -325,28 +299,16 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
         path = f"{root_prim}/module_{i}"
         prim = stage.DefinePrim(path, "Xform")
         prim.GetReferences().AddReference(str(mtype.asset_path))
-        prim.GetVariantSets().GetVariantSet("jointDirection").SetVariantSelection(_ROLE_DIRECTION[role])
-        links = tuple(f"{path}/{link.name}" for link in mtype.spec.links)
-        modules.append(
-            ModuleLayout(
-                index=i,
-                type_name=mtype.name,
-                prim_path=path,
-                joint_paths=tuple(f"{path}/joints/{j}" for j in JOINT_NAMES),
-                base_body=f"{path}/wheel_body",
-                ee_body=links[-1],
-                wheel_bodies=(f"{path}/wheel_left", f"{path}/wheel_right"),
-                link_bodies=links,
-                wheel_radius=mtype.spec.wheel_radius,
-            )
-        )
+        if _ROLE_DIRECTION[role] is not None:
+            prim.GetVariantSets().GetVariantSet("jointDirection").SetVariantSelection(_ROLE_DIRECTION[role])
+        modules.append(_layout(i, path, mtype, role))
 
     hub = None
     docks = f"{root_prim}/docks"
     if topology == "chain":
         UsdGeom.Scope.Define(stage, docks)
         for ahead, follower in zip(modules[:-1], modules[1:]):
-            _dock(
+            dock(
                 stage,
                 f"{docks}/dock_{follower.index}",
                 f"{ahead.base_body}/{PORT_OUT}",
@@ -355,12 +317,22 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
     elif topology == "star":
         hub = f"{root_prim}/hub"
         material = stage.GetPrimAtPath(f"{modules[0].prim_path}/rubber").GetPath()
-        ports = _define_hub(stage, hub, len(modules), material)
+        ports = define_hub(stage, hub, len(modules), material)
         UsdGeom.Scope.Define(stage, docks)
         for module, port in zip(modules, ports):
-            _dock(stage, f"{docks}/dock_{module.index}", port, f"{module.ee_body}/{PORT_LIMB_END}")
+            dock(stage, f"{docks}/dock_{module.index}", port, f"{module.ee_body}/{PORT_LIMB_END}")
+    elif topology == "cart":
+        carriers = [m for m in modules if m.role == "carrier"]
+        UsdGeom.Scope.Define(stage, docks)
+        for ahead, follower in zip(carriers[:-1], carriers[1:]):
+            front, out = f"{follower.base_body}/{PORT_FRONT}", f"{ahead.base_body}/{PORT_OUT}"
+            dock(stage, f"{docks}/dock_{follower.index}", out, front, CART_GAP)
+        for limb, carrier in mounts.items():
+            first = types[limb].joint_names[modules[limb].entry_joint]
+            mount(stage, modules[limb].prim_path, first, f"{modules[carrier].base_body}/{PORT_TOP}")
 
-    root_body = hub or modules[0].base_body
+    carriers = [m.base_body for m in modules if m.role == "carrier"]
+    root_body = hub or (carriers[0] if carriers else modules[0].base_body)
     joint_angles = {p: float(q) for m, qs in zip(modules, angles) for p, q in zip(m.joint_paths, qs)}
     poses = joint_tree_poses(stage, root_body, transform((0.0, 0.0, root_z)), joint_angles)
     for body, pose in poses.items():
@@ -374,6 +346,7 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
             math.degrees(q)
         )
 
+    width = max(len(q) for q in angles)
     layout = Morphology(
         name=name,
         module_types=tuple(names),
@@ -383,7 +356,7 @@ def compose(names: Sequence[str], topology: str | None = None, name: str | None 
         root_body=root_body,
         hub_body=hub,
         modules=tuple(modules),
-        default_joint_pos=angles,
+        default_joint_pos=np.stack([np.pad(q, (0, width - len(q))) for q in angles]),
         default_root_pos=np.array([0.0, 0.0, root_z]),
         default_root_quat=np.array([0.0, 0.0, 0.0, 1.0]),
         total_mass=sum(float(UsdPhysics.MassAPI(stage.GetPrimAtPath(b)).GetMassAttr().Get()) for b in poses),

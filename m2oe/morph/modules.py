@@ -1,44 +1,174 @@
-"""The registry of module types that ``compose`` can assemble.
+"""Module types as data, and the registry ``compose`` finds them in.
 
-A module type is a wheel-module-plus-limb with the joint structure of :mod:`m2oe.morph.arm`
-(nine joints in :data:`~m2oe.morph.arm.JOINT_NAMES` order, ports ``limb_end`` and ``out_port``),
-its numbers in an :class:`~m2oe.morph.arm.ArmSpec`, and its USD asset generated from them.
-``"arm"`` is the Moonbot HERO module; register variants (another limb length, heavier wheels)
-with :func:`register_module_type`.
+A :class:`ModuleType` says everything learning and composition need of a module: its actuated
+joints in action order (each a :class:`JointSpec`: name, kind ``"limb"`` or ``"wheel"``, axis,
+limits, drive gains), its bodies (the base, the end effector, the wheels, the limb links), its
+docking ports, its USD asset and the part specs its standing poses are computed from.  The
+built-in types, the HERO ``arm`` and its two parts ``wheel`` and ``limb``
+(:mod:`m2oe.morph.builtin`), are registered through the entry-point group ``m2oe.modules`` as a
+third party's are::
+
+    [project.entry-points."m2oe.modules"]
+    mymodule = "my_package:MY_MODULE_TYPE"
+
+A plugin whose entry point fails to load, or loads something that is not a usable module type, is
+left out and named in one line (:func:`discover`'s ``problems``); the others still load.
+:func:`register_module_type` adds one at run time.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
-from m2oe.morph.arm import ARM, ASSET_PATH, ArmSpec
+from m2oe.morph.arm import LimbSpec, WheelSpec
+
+ENTRY_POINT_GROUP = "m2oe.modules"
+JOINT_KINDS = ("limb", "wheel")
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One actuated revolute joint: ``"limb"`` joints take position targets around the standing
+    pose, ``"wheel"`` joints velocity targets (their drives have no stiffness)."""
+
+    name: str
+    kind: str
+    axis: str  # "X", "Y" or "Z" in the joint frame
+    limit: float | None  # symmetric range, rad; None: continuous
+    stiffness: float  # N·m/rad
+    damping: float  # N·m·s/rad
+    effort_limit: float  # N·m
+    velocity_limit: float  # rad/s
+
+    @property
+    def drive(self) -> str:
+        return "position" if self.kind == "limb" else "velocity"
 
 
 @dataclass(frozen=True)
 class ModuleType:
+    """One kind of module.  Body, port and joint names are relative to the module's prim."""
+
     name: str
-    spec: ArmSpec
+    joints: tuple[JointSpec, ...]
+    base_body: str
+    ee_body: str
+    wheel_bodies: tuple[str, ...]
+    link_bodies: tuple[str, ...]
+    ports: tuple[str, ...]
     asset_path: Path
+    wheel: WheelSpec | None = None  # the wheel part's numbers, if it has one
+    limb: LimbSpec | None = None  # the limb part's numbers, if it has one
     description: str = ""
 
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
 
-MODULE_TYPES: dict[str, ModuleType] = {
-    "arm": ModuleType("arm", ARM, ASSET_PATH, "Moonbot HERO: 7-DoF limb on a two-wheel module"),
-}
+    @property
+    def joint_kinds(self) -> tuple[str, ...]:
+        return tuple(j.kind for j in self.joints)
+
+    @property
+    def wheel_radius(self) -> float:
+        return self.wheel.wheel_radius if self.wheel is not None else 0.0
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        extra = () if self.base_body in self.link_bodies else (self.base_body,)
+        return (*extra, *self.wheel_bodies, *self.link_bodies)
+
+    def problem(self) -> str | None:
+        """Why this module type cannot be used, or None."""
+        if not self.joints:
+            return f"module type {self.name!r} has no joints"
+        if len(set(self.joint_names)) != len(self.joints):
+            return f"module type {self.name!r} names a joint twice: {list(self.joint_names)}"
+        bad = [j.name for j in self.joints if j.kind not in JOINT_KINDS]
+        if bad:
+            return f"module type {self.name!r}: joints {bad} have a kind other than {list(JOINT_KINDS)}"
+        if not Path(self.asset_path).is_file():
+            return f"module type {self.name!r}: asset {self.asset_path} does not exist"
+        return None
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """The usable module types by name, where each comes from, and one line per plugin left out."""
+
+    types: dict[str, ModuleType]
+    origins: dict[str, str]
+    problems: list[str]
+
+
+def _is_builtin(ep: metadata.EntryPoint) -> bool:
+    module = ep.value.partition(":")[0].strip()
+    return module == "m2oe" or module.startswith("m2oe.")
+
+
+def _origin(ep: metadata.EntryPoint) -> str:
+    dist = ep.dist
+    return f"{dist.name} {dist.version}" if dist is not None else ep.value
+
+
+@functools.cache
+def discover() -> Discovery:
+    """Load every entry point of ``m2oe.modules`` once; a name registered twice keeps m2oe's own."""
+    types: dict[str, ModuleType] = {}
+    origins: dict[str, str] = {}
+    problems: list[str] = []
+    eps = sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda ep: (not _is_builtin(ep), ep.name))
+    for ep in eps:
+        try:
+            value = ep.load()
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # SystemExit too: a plugin's import must not end our process
+            problems.append(f"left out module type {ep.name!r} ({ep.value}): {type(exc).__name__}: {exc}")
+            continue
+        if not isinstance(value, ModuleType):
+            problems.append(f"left out module type {ep.name!r}: {ep.value} is {type(value).__name__}, not a ModuleType")
+            continue
+        why = value.problem() or (
+            f"entry point {ep.name!r} holds module type {value.name!r}" if value.name != ep.name else None
+        )
+        if why is None and ep.name in types:
+            why = f"module type {ep.name!r} is already registered by {origins[ep.name]}"
+        if why is not None:
+            problems.append(f"left out module type {ep.name!r} ({ep.value}): {why}")
+            continue
+        types[ep.name], origins[ep.name] = value, _origin(ep)
+    return Discovery(types, origins, problems)
+
+
+_RUNTIME: dict[str, ModuleType] = {}
+
+
+def module_types() -> dict[str, ModuleType]:
+    """Every usable module type by name: the installed ones, then those registered at run time."""
+    return {**discover().types, **_RUNTIME}
+
+
+def origin(name: str) -> str:
+    """Where module type ``name`` comes from: its distribution and version, or run time."""
+    return "registered at run time" if name in _RUNTIME else discover().origins[name]
 
 
 def register_module_type(module_type: ModuleType) -> None:
-    """Make ``module_type.name`` usable in ``compose``; its asset file must exist."""
-    if module_type.name in MODULE_TYPES:
+    """Make ``module_type.name`` usable in ``compose`` for this process; its asset file must exist."""
+    if module_type.name in module_types():
         raise ValueError(f"module type {module_type.name!r} is already registered")
-    if not Path(module_type.asset_path).is_file():
-        raise ValueError(f"module type {module_type.name!r}: asset {module_type.asset_path} does not exist")
-    MODULE_TYPES[module_type.name] = module_type
+    problem = module_type.problem()
+    if problem is not None:
+        raise ValueError(problem)
+    _RUNTIME[module_type.name] = module_type
 
 
 def module_type(name: str) -> ModuleType:
-    try:
-        return MODULE_TYPES[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown module type {name!r}; known module types: {sorted(MODULE_TYPES)}") from None
+    found = module_types()
+    if isinstance(name, str) and name in found:
+        return found[name]
+    raise ValueError(f"unknown module type {name!r}; known module types: {sorted(found)}")

@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from m2oe.backends.base import LUNAR_GRAVITY, WHEELS
+from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.backends.newton.diff import DiffRollout
-from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
+from m2oe.morph import morphology_from_string
 
 PARAMETERS = ("wheel_friction", "body_mass")
 MAX_PHYSICS_DT = 2e-3  # s: DiffRollout's stable range; a recorded step is split into physics steps of at most this
@@ -101,14 +101,15 @@ class Recording:
         if self.time.ndim != 1:
             raise ValueError(f"time has shape {self.time.shape}; expected (T,), one time per sample (s)")
         t, m = len(self.time), self.joint_pos.shape[1] if self.joint_pos.ndim == 3 else -1
+        j = self.joint_pos.shape[2] if self.joint_pos.ndim == 3 else -1  # joints per module
         shapes = {
             "time": (t,),
             "root_pos": (t, 3),
             "root_quat": (t, 4),
-            "joint_pos": (t, m, JOINTS_PER_MODULE),
-            "actions": (t - 1, m, JOINTS_PER_MODULE),
+            "joint_pos": (t, m, j),
+            "actions": (t - 1, m, j),
             "root_vel0": (6,),
-            "joint_vel0": (m, JOINTS_PER_MODULE),
+            "joint_vel0": (m, j),
         }
         for name, shape in shapes.items():
             value = getattr(self, name)
@@ -193,7 +194,6 @@ class Recording:
                 "(see `m2oe calibrate --help`)"
             )
         joint_pos = data["joint_pos"].astype(np.float64)
-        modules = joint_pos.shape[1] if joint_pos.ndim == 3 else 1
         truth = None
         if "true_wheel_friction" in data or "true_body_mass" in data:
             truth = Physical(float(data.get("true_wheel_friction", np.nan)), float(data.get("true_body_mass", np.nan)))
@@ -206,7 +206,7 @@ class Recording:
                 actions=data["actions"].astype(np.float64),
                 morphology=str(data["morphology"]),
                 root_vel0=data.get("root_vel0", np.zeros(6)).astype(np.float64),
-                joint_vel0=data.get("joint_vel0", np.zeros((modules, JOINTS_PER_MODULE))).astype(np.float64),
+                joint_vel0=data.get("joint_vel0", np.zeros(joint_pos.shape[1:])).astype(np.float64),
                 gravity=float(data.get("gravity", LUNAR_GRAVITY)),
                 body=str(data["body"]) if "body" in data else None,
                 truth=truth,
@@ -281,7 +281,7 @@ def excitation(sim: DiffRollout, wheel_speed: float = 12.0, swing: float = 0.3) 
     actions = sim.default_actions()
     phase = torch.linspace(0.0, 2 * math.pi, sim.horizon)
     actions[:, :, 1] += swing * torch.sin(phase)[:, None]
-    actions[:, :, WHEELS] = wheel_speed
+    actions[:, torch.as_tensor(sim.wheel_joints)] = wheel_speed
     return actions
 
 

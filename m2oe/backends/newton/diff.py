@@ -7,7 +7,7 @@ of anything computed from its states with respect to what went into it.  This mo
 state of a rollout alive, records the physics on a tape, and exposes the whole rollout to torch:
 
 * inputs: the initial generalized state (``joint_q0``, ``joint_qd0``), one action per control step
-  (``[H, M, 9]``: arm position targets, then wheel velocity targets, as in :mod:`m2oe.backends.base`),
+  (``[H, M, J]``: limb position targets and wheel velocity targets, as in :mod:`m2oe.backends.base`),
   and physical parameters (``body_mass``, ``joint_damping`` — the drives' ``kd`` — and
   ``wheel_friction`` — the wheel shapes' Coulomb ``mu``);
 * outputs: a :class:`Trajectory` of body poses and joint state at every control step.
@@ -38,10 +38,10 @@ import numpy as np
 import torch
 import warp as wp
 
-from m2oe.backends.base import ARM, LUNAR_GRAVITY, WHEELS, SceneSpec
+from m2oe.backends.base import LUNAR_GRAVITY, SceneSpec
 from m2oe.backends.newton.diff_kernels import restore_public_body_force, wheel_contacts_on_axis
 from m2oe.backends.newton.robot import import_robot
-from m2oe.morph import JOINTS_PER_MODULE, Morphology
+from m2oe.morph import Morphology
 
 # Featherstone keeps its system matrices (6D mass M, Jacobian J, J·M product P, joint-space mass H
 # and its Cholesky factor L) on the solver and overwrites them every step, so a tape of many steps
@@ -121,6 +121,13 @@ class DiffRollout:
         self.dt, self.substeps, self.horizon = dt, substeps, horizon
         self.device = torch.device(device)
 
+        if not morphology.joint_mask.all():
+            raise ValueError(
+                f"differentiable rollouts take modules of one joint count; {morphology.name!r} mixes "
+                f"{sorted({len(m.joint_paths) for m in morphology.modules})}"
+            )
+        kinds = np.array([m.joint_kinds for m in morphology.modules])
+        self.limb_joints, self.wheel_joints = kinds == "limb", kinds == "wheel"  # [M, J]
         builder, indices = import_robot(morphology, layer=0)
         builder.add_ground_plane(cfg=dataclasses.replace(builder.default_shape_cfg, mu=ground_friction))
         for dof in indices.joint_dofs.ravel():  # rotor inertia: Featherstone integrates the drives explicitly
@@ -208,14 +215,14 @@ class DiffRollout:
         return torch.zeros(self.model.joint_dof_count, dtype=torch.float32, device=self.device)
 
     def default_actions(self) -> torch.Tensor:
-        """Hold the standing pose with wheels still, ``[H, M, 9]``."""
+        """Hold the standing pose with wheels still, ``[H, M, J]``."""
         hold = torch.tensor(self.morphology.default_joint_pos, dtype=torch.float32, device=self.device)
-        hold[:, WHEELS] = 0.0
+        hold[torch.as_tensor(self.wheel_joints)] = 0.0
         return hold.expand(self.horizon, -1, -1).clone()
 
     def default_parameters(self) -> dict[str, torch.Tensor]:
         """The stage's physical parameters: ``body_mass`` ``[B]`` (kg, order of :attr:`body_labels`),
-        ``joint_damping`` ``[M, 9]`` (drive kd, N·m·s/rad) and ``wheel_friction`` ``[M, 2]`` (mu)."""
+        ``joint_damping`` ``[M, J]`` (drive kd, N·m·s/rad) and ``wheel_friction`` ``[M, wheels]`` (mu)."""
         return {k: torch.tensor(v, dtype=torch.float32, device=self.device) for k, v in self._defaults.items()}
 
     # --- rollout --------------------------------------------------------------------------------
@@ -239,12 +246,12 @@ class DiffRollout:
             "wheel_friction": params["wheel_friction"] if wheel_friction is None else wheel_friction,
         }
         expected = {
-            "actions": (self.horizon, self.num_modules, JOINTS_PER_MODULE),
+            "actions": (self.horizon, self.num_modules, self.morphology.joints_per_module),
             "joint_q0": (self.model.joint_coord_count,),
             "joint_qd0": (self.model.joint_dof_count,),
             "body_mass": (self.model.body_count,),
-            "joint_damping": (self.num_modules, JOINTS_PER_MODULE),
-            "wheel_friction": (self.num_modules, 2),
+            "joint_damping": (self.num_modules, self.morphology.joints_per_module),
+            "wheel_friction": tuple(self.wheel_shapes.shape),
         }
         for name, tensor in inputs.items():
             if tuple(tensor.shape) != expected[name]:
@@ -276,8 +283,8 @@ class DiffRollout:
         target_q = np.zeros(model.joint_coord_count, dtype=np.float32)
         target_qd = np.zeros(model.joint_dof_count, dtype=np.float32)
         for control, action in zip(self.controls, actions):
-            target_q[self.joint_coords[:, ARM]] = action[:, ARM]
-            target_qd[self.joint_dofs[:, WHEELS]] = action[:, WHEELS]
+            target_q[self.joint_coords[self.limb_joints]] = action[self.limb_joints]
+            target_qd[self.joint_dofs[self.wheel_joints]] = action[self.wheel_joints]
             control.joint_target_q.assign(target_q)
             control.joint_target_qd.assign(target_qd)
 
@@ -354,10 +361,10 @@ class DiffRollout:
             state.joint_q.grad.assign(gq)
             state.joint_qd.grad.assign(gqd)
         tape.backward()
-        g_actions = np.zeros((self.horizon, self.num_modules, JOINTS_PER_MODULE), dtype=np.float32)
+        g_actions = np.zeros((self.horizon, *self.limb_joints.shape), dtype=np.float32)
         for k, control in enumerate(self.controls):
-            g_actions[k, :, ARM] = control.joint_target_q.grad.numpy()[self.joint_coords[:, ARM]]
-            g_actions[k, :, WHEELS] = control.joint_target_qd.grad.numpy()[self.joint_dofs[:, WHEELS]]
+            g_actions[k][self.limb_joints] = control.joint_target_q.grad.numpy()[self.joint_coords[self.limb_joints]]
+            g_actions[k][self.wheel_joints] = control.joint_target_qd.grad.numpy()[self.joint_dofs[self.wheel_joints]]
         grads = (
             g_actions,
             self.states[0].joint_q.grad.numpy().copy(),

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from m2oe.backends.base import ARM, WHEELS, ResetState, RobotGroup, Scene
+from m2oe.backends.base import ResetState, RobotGroup, Scene
 from m2oe.backends.newton.robot import RobotIndices
 from m2oe.backends.readings import quat_rotate_inverse, root_frame_readings, zero_where
 from m2oe.morph import Morphology
@@ -59,13 +59,17 @@ class NewtonRobotGroup(RobotGroup):
         def t(a: np.ndarray | int) -> torch.Tensor:
             return torch.as_tensor(np.asarray(a), dtype=torch.long, device=self.device)
 
-        m = morphology.num_modules
+        m, j = morphology.num_modules, self.num_joints
+        pad = ((0, 0), (0, j - indices.joint_coords.shape[1]))
+        coords, dofs = np.pad(indices.joint_coords, pad, constant_values=-1), np.pad(indices.joint_dofs, pad)
+        limb, wheel = self.joint_masks()
+        real = limb | wheel
         self._root_coords = t(indices.root_coords)
         self._root_dofs = t(indices.root_dofs)
-        self._coords = t(indices.joint_coords.reshape(-1))
-        self._dofs = t(indices.joint_dofs.reshape(-1))
-        self._arm_coords = t(indices.joint_coords[:, ARM].reshape(-1))
-        self._wheel_dofs = t(indices.joint_dofs[:, WHEELS].reshape(-1))
+        # each real joint: its coordinate and DoF in the state, and its slot in the flat [M·J] row
+        self._coords, self._dofs, self._slots = t(coords[real]), t(dofs[real]), t(np.flatnonzero(real))
+        self._limb_coords, self._limb_slots = t(coords[limb]), t(np.flatnonzero(limb))
+        self._wheel_dofs, self._wheel_slots = t(dofs[wheel]), t(np.flatnonzero(wheel))
         self._root_body = int(indices.root_body)
         self._base_bodies = t(indices.base_bodies)
         self._ee_bodies = t(indices.ee_bodies)
@@ -73,9 +77,9 @@ class NewtonRobotGroup(RobotGroup):
 
         f32 = dict(dtype=torch.float32, device=self.device)
         e = self.num_worlds
-        self._joint_pos = torch.zeros(e, m, 9, **f32)
-        self._joint_vel = torch.zeros(e, m, 9, **f32)
-        self._joint_torque = torch.zeros(e, m, 9, **f32)
+        self._joint_pos = torch.zeros(e, m, j, **f32)
+        self._joint_vel = torch.zeros(e, m, j, **f32)
+        self._joint_torque = torch.zeros(e, m, j, **f32)
         self._base_pos_b = torch.zeros(e, m, 3, **f32)
         self._ee_pos_b = torch.zeros(e, m, 3, **f32)
         self._body_pose_w = torch.zeros(e, len(indices.bodies), 7, **f32)
@@ -104,9 +108,9 @@ class NewtonRobotGroup(RobotGroup):
         def put(dst: torch.Tensor, src: torch.Tensor) -> None:
             dst.copy_(zero_where(bad, src))
 
-        put(self._joint_pos, v.joint_q[:, self._coords].view(e, m, 9))
-        put(self._joint_vel, v.joint_qd[:, self._dofs].view(e, m, 9))
-        put(self._joint_torque, v.actuator_force[:, self._dofs].view(e, m, 9))
+        put(self._joint_pos, self._padded(v.joint_q[:, self._coords]))
+        put(self._joint_vel, self._padded(v.joint_qd[:, self._dofs]))
+        put(self._joint_torque, self._padded(v.actuator_force[:, self._dofs]))
         quat_m = root_quat[:, None, :].expand(e, m, 4)
         put(self._base_pos_b, quat_rotate_inverse(quat_m, v.body_q[:, self._base_bodies, :3] - root_pos[:, None]))
         put(self._ee_pos_b, quat_rotate_inverse(quat_m, v.body_q[:, self._ee_bodies, :3] - root_pos[:, None]))
@@ -122,12 +126,18 @@ class NewtonRobotGroup(RobotGroup):
         put(self._gravity_b, gravity_b)
         put(self._undesired_force, torch.linalg.vector_norm(self._contact_force, dim=-1))
 
+    def _padded(self, values: torch.Tensor) -> torch.Tensor:
+        """``[E, real joints]`` → ``[E, M, J]``, zeros on padding."""
+        out = values.new_zeros(self.num_worlds, self.num_modules * self.num_joints)
+        out[:, self._slots] = values
+        return out.view(self.num_worlds, self.num_modules, self.num_joints)
+
     joint_pos = property(lambda self: self._joint_pos, doc=RobotGroup.joint_pos.__doc__)
     joint_vel = property(lambda self: self._joint_vel, doc=RobotGroup.joint_vel.__doc__)
     joint_torque = property(
         lambda self: self._joint_torque,
         doc="MuJoCo's actuator force (``qfrc_actuator``: the drives' PD law after effort clipping) "
-        "at each joint in the last physics substep (N·m), ``[E, M, 9]``.",
+        "at each joint in the last physics substep (N·m), ``[E, M, J]``.",
     )
     module_base_pos_b = property(lambda self: self._base_pos_b, doc=RobotGroup.module_base_pos_b.__doc__)
     ee_pos_b = property(lambda self: self._ee_pos_b, doc=RobotGroup.ee_pos_b.__doc__)
@@ -150,14 +160,14 @@ class NewtonRobotGroup(RobotGroup):
 
     # --- writing ------------------------------------------------------------------------
     def set_targets(self, targets: torch.Tensor) -> None:
-        expected = (self.num_worlds, self.morphology.num_modules, 9)
+        expected = (self.num_worlds, self.morphology.num_modules, self.num_joints)
         if tuple(targets.shape) != expected:
             raise ValueError(
                 f"targets for {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
             )
-        targets = targets.to(device=self.device, dtype=torch.float32)
-        self._views.target_q[:, self._arm_coords] = targets[..., ARM].reshape(self.num_worlds, -1)
-        self._views.target_qd[:, self._wheel_dofs] = targets[..., WHEELS].reshape(self.num_worlds, -1)
+        flat = targets.to(device=self.device, dtype=torch.float32).reshape(self.num_worlds, -1)
+        self._views.target_q[:, self._limb_coords] = flat[:, self._limb_slots]
+        self._views.target_qd[:, self._wheel_dofs] = flat[:, self._wheel_slots]
 
     def push(self, env_ids: torch.Tensor, lin_vel_w: torch.Tensor) -> None:
         # MuJoCo-Warp takes the Newton state's joint velocities at every step, so writing the free
@@ -172,13 +182,13 @@ class NewtonRobotGroup(RobotGroup):
         v, w, m = self._views, self.num_worlds, self.num_modules
         mine = mask[self.index]
         row = mine[:, None]
-        q = state.joint_pos[self.index, :, :m].reshape(w, -1)
+        q = state.joint_pos[self.index, :, :m].reshape(w, -1)[:, self._slots]
         root_q = torch.cat([state.root_pos[self.index] + self.origins, state.root_quat[self.index]], dim=1)
         for dst, cols, value in (
             (v.joint_q, self._root_coords, root_q),
             (v.joint_q, self._coords, q),
             (v.joint_qd, self._root_dofs, state.root_vel[self.index]),
-            (v.joint_qd, self._dofs, state.joint_vel[self.index, :, :m].reshape(w, -1)),
+            (v.joint_qd, self._dofs, state.joint_vel[self.index, :, :m].reshape(w, -1)[:, self._slots]),
             (v.target_q, self._coords, q),
             (v.target_qd, self._dofs, 0.0),
             (v.actuator_force, self._dofs, 0.0),

@@ -3,7 +3,8 @@
 The importer, not this module, decides the physics: bodies, shapes, joints, limits and drive gains
 come from the morphology's USD stage through :meth:`newton.ModelBuilder.add_usd`.  What is added
 here is bookkeeping: which joint coordinates, DoFs and bodies of the imported robot belong to which
-module, in the action order of :data:`m2oe.morph.JOINTS_PER_MODULE`.
+module, in each module type's joint order (``ModuleLayout.joint_paths``), padded to the widest
+module of the morphology with ``-1``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import newton
 import numpy as np
 
 from m2oe.backends.newton.terrain import layer_collision_group
-from m2oe.morph import JOINTS_PER_MODULE, Morphology
+from m2oe.morph import Morphology
 
 
 @dataclass(frozen=True)
@@ -23,8 +24,8 @@ class RobotIndices:
 
     root_coords: np.ndarray  # [7] free-joint coordinates: position, quaternion xyzw
     root_dofs: np.ndarray  # [6] free-joint DoFs
-    joint_coords: np.ndarray  # [M, 9] one coordinate per actuated (revolute) joint
-    joint_dofs: np.ndarray  # [M, 9]
+    joint_coords: np.ndarray  # [M, J] one coordinate per actuated (revolute) joint, -1 for padding
+    joint_dofs: np.ndarray  # [M, J], -1 for padding
     root_body: int
     base_bodies: np.ndarray  # [M]
     ee_bodies: np.ndarray  # [M]
@@ -36,8 +37,8 @@ class RobotIndices:
         return RobotIndices(
             root_coords=self.root_coords + coords,
             root_dofs=self.root_dofs + dofs,
-            joint_coords=self.joint_coords + coords,
-            joint_dofs=self.joint_dofs + dofs,
+            joint_coords=np.where(self.joint_coords >= 0, self.joint_coords + coords, -1),
+            joint_dofs=np.where(self.joint_dofs >= 0, self.joint_dofs + dofs, -1),
             root_body=self.root_body + bodies,
             base_bodies=self.base_bodies + bodies,
             ee_bodies=self.ee_bodies + bodies,
@@ -86,14 +87,10 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
             f"expected the root body {morphology.root_body!r}"
         )
 
-    joint_ids = np.array(
-        [[_lookup(joints, p, "joint", morphology) for p in m.joint_paths] for m in morphology.modules], dtype=np.int64
-    )
-    if joint_ids.shape[1] != JOINTS_PER_MODULE:
-        raise ValueError(
-            f"modules of {morphology.name!r} have {joint_ids.shape[1]} joints; expected {JOINTS_PER_MODULE}"
-        )
-    for j in joint_ids.ravel():
+    mask = morphology.joint_mask
+    joint_ids = np.full(mask.shape, -1, dtype=np.int64)
+    joint_ids[mask] = [_lookup(joints, p, "joint", morphology) for p in morphology.joint_paths]
+    for j in joint_ids[mask]:
         if builder.joint_type[j] != newton.JointType.REVOLUTE:
             raise ValueError(
                 f"joint {builder.joint_label[j]!r} is {builder.joint_type[j]!r}; expected a revolute joint"
@@ -105,15 +102,15 @@ def import_robot(morphology: Morphology, layer: int) -> tuple[newton.ModelBuilde
     indices = RobotIndices(
         root_coords=np.arange(q_start[free[0]], q_start[free[0]] + 7),
         root_dofs=np.arange(qd_start[free[0]], qd_start[free[0]] + 6),
-        joint_coords=np.array(q_start)[joint_ids],
-        joint_dofs=np.array(qd_start)[joint_ids],
+        joint_coords=np.where(mask, np.array(q_start)[joint_ids], -1),
+        joint_dofs=np.where(mask, np.array(qd_start)[joint_ids], -1),
         root_body=root_body,
         base_bodies=body_ids(tuple(m.base_body for m in morphology.modules), "module base body"),
         ee_bodies=body_ids(tuple(m.ee_body for m in morphology.modules), "end-effector body"),
         undesired_bodies=body_ids(morphology.undesired_contact_bodies, "body"),
         bodies=body_ids(morphology.body_paths, "body"),
     )
-    for coord, value in zip(indices.joint_coords.ravel(), morphology.default_joint_pos.ravel()):
+    for coord, value in zip(indices.joint_coords[mask], morphology.default_joint_pos[mask]):
         builder.joint_q[coord] = float(value)
         builder.joint_target_q[coord] = float(value)
     return builder, indices

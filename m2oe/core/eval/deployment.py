@@ -6,10 +6,11 @@ TorchScript archive).
 The metadata is what a robot's controller needs beside the weights to turn the model's output into
 drive targets and to build its input:
 
-* ``action_scales``, ``joint_names`` and ``default_joint_pos`` (per morphology, ``[M][9]`` rad):
-  an arm joint's position target is ``default_joint_pos + action_scales["arm"] · action`` (rad), a
-  wheel's velocity target ``action_scales["wheel"] · action`` (rad/s), as
-  :mod:`m2oe.core.task.actions` maps them in training;
+* ``action_scales``, ``module_types``, ``joint_names`` (per module type, in its slot order) and
+  ``default_joint_pos`` (per morphology, ``[M][J]`` rad): a limb joint's position target is
+  ``default_joint_pos + action_scales["arm"] · action`` (rad), a wheel's velocity target
+  ``action_scales["wheel"] · action`` (rad/s), as :mod:`m2oe.core.task.actions` maps them in
+  training; slots past a module type's joints are padding;
 * ``observation_layout``: for ``tokens`` (per module) and ``general``, each Table I term's
   ``[start, stop)`` slice, in the frames :mod:`m2oe.core.task.observations` documents; the inputs
   are raw observations (the normalizer is inside the model), padded module slots are zero with
@@ -29,8 +30,8 @@ import torch
 
 from m2oe.core.eval.inference import InferenceActor, TrainedPolicy
 from m2oe.core.task.config import TaskConfig
-from m2oe.core.task.observations import GENERAL_TERMS, MODULE_TERMS, ObservationTerm
-from m2oe.morph import JOINT_NAMES, morphology_from_string
+from m2oe.core.task.observations import GENERAL_TERMS, ObservationTerm, module_terms
+from m2oe.morph import module_type, morphology_from_string
 
 INPUT_NAMES = ("tokens", "general", "mask")
 OUTPUT_NAMES = ("actions",)
@@ -87,7 +88,8 @@ def deployment_metadata(trained: TrainedPolicy, batch: int | str, num_modules: i
     ``num_modules`` module slots (a name where the file leaves that size free); the action scales
     are those of the training run's task (the default task's when the checkpoint travels without
     one, as evaluation then uses)."""
-    widths = {"module_obs_dim": MODULE_TERMS, "general_obs_dim": GENERAL_TERMS}
+    token_terms = module_terms(trained.layout)
+    widths = {"module_obs_dim": token_terms, "general_obs_dim": GENERAL_TERMS}
     for key, terms in widths.items():
         if trained.dims[key] != sum(t.dim for t in terms):
             raise ValueError(
@@ -107,8 +109,9 @@ def deployment_metadata(trained: TrainedPolicy, batch: int | str, num_modules: i
             "mask": [batch, num_modules],
         },
         "outputs": {"actions": [batch, num_modules, trained.dims["action_dim"]]},
-        "observation_layout": {"tokens": _slices(MODULE_TERMS), "general": _slices(GENERAL_TERMS)},
-        "joint_names": list(JOINT_NAMES),
+        "observation_layout": {"tokens": _slices(token_terms), "general": _slices(GENERAL_TERMS)},
+        "module_types": list(trained.layout.module_types),
+        "joint_names": {t: list(module_type(t).joint_names) for t in trained.layout.module_types},
         "action_scales": {"arm": actions.arm_scale, "wheel": actions.wheel_scale},
         "default_joint_pos": {m.name: m.default_joint_pos.tolist() for m in morphologies},
     }

@@ -126,8 +126,7 @@ def evaluation_scene(
     Refused before it is built if one of the policies cannot drive one of the morphologies."""
     # Imported here: the USD morphologies and the backends are heavy, and `m2oe --help` needs neither.
     from m2oe.backends import SceneSpec, TerrainSpec, load
-    from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM
-    from m2oe.morph import JOINTS_PER_MODULE, morphology_from_string
+    from m2oe.morph import morphology_from_string
 
     if morphs is None:
         trained_on = {tuple(t.train_morphs) for t in trained}
@@ -139,7 +138,7 @@ def evaluation_scene(
         morphs = trained[0].train_morphs
     morphologies = [morphology_from_string(m) for m in morphs]
     for t in trained:
-        check_drivable(t, morphologies, MODULE_OBS_DIM, GENERAL_OBS_DIM, JOINTS_PER_MODULE)
+        check_drivable(t, morphologies)
     spec = SceneSpec(
         morphologies,
         num_worlds=protocol.num_worlds,
@@ -174,7 +173,7 @@ def evaluation_env(scene: Any, trained: TrainedPolicy, protocol: EvalProtocol) -
 
     if trained.task is None:
         print(f"note: no config.json beside {trained.path}; evaluating with the default task configuration")
-    return MultiMorphEnv(scene, evaluation_task(trained.task, protocol))
+    return MultiMorphEnv(scene, evaluation_task(trained.task, protocol), trained.layout)
 
 
 def build_evaluation_env(

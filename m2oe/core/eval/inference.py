@@ -12,7 +12,13 @@ from typing import Any
 import torch
 
 from m2oe.core.io import atomic_torch_save
-from m2oe.core.learn.checkpoint import UnsafeCheckpointError, contents_problem, latest_checkpoint, load_checkpoint
+from m2oe.core.learn.checkpoint import (
+    UnsafeCheckpointError,
+    contents_problem,
+    latest_checkpoint,
+    load_checkpoint,
+    network_dims,
+)
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import (
     ActorCritic,
@@ -23,6 +29,8 @@ from m2oe.core.learn.policies import (
     policy_spec,
 )
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.layout import TokenLayout, layout_from_dims
+from m2oe.core.task.observations import GENERAL_OBS_DIM
 from m2oe.core.validation import finite, from_fields
 
 CHECKPOINT_KEYS = ("policy_kind", "policy_config", "morph_names", "dims", "model", "normalizer")
@@ -68,7 +76,8 @@ class TrainedPolicy:
     path: Path
     policy: ActorCritic
     inference: InferenceActor
-    dims: dict[str, int]
+    dims: dict[str, Any]
+    layout: TokenLayout  # the tokens it reads: joint slots and module types
     morph_names: list[str]
     train_morphs: list[str]
     task: TaskConfig | None
@@ -189,6 +198,10 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         raise ValueError(f"checkpoint {str(path)!r} cannot be used: {problem}")
     dims = dict(ckpt["dims"])
     try:
+        layout = layout_from_dims(dims)
+    except ValueError as exc:
+        raise ValueError(f"checkpoint {str(path)!r} cannot be used: {exc}") from exc
+    try:
         cfg = policy_config_from_dict(dict(ckpt["policy_config"]))
     except ValueError as exc:
         raise ValueError(f"checkpoint {str(path)!r}: its policy_config is invalid: {exc}") from exc
@@ -196,7 +209,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         raise ValueError(
             f"checkpoint {str(path)!r} says policy kind {ckpt['policy_kind']!r} but its config says {cfg.kind!r}"
         )
-    policy = build_actor_critic(cfg, **dims)
+    policy = build_actor_critic(cfg, **network_dims(dims))
     normalizer = None
     if ckpt["normalizer"] is not None:
         normalizer = ObservationNormalizer(dims["module_obs_dim"], dims["general_obs_dim"], dims["critic_obs_dim"])
@@ -218,6 +231,7 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
         policy=policy,
         inference=InferenceActor(policy, normalizer, int(dims["max_modules"])).eval(),
         dims=dims,
+        layout=layout,
         morph_names=list(ckpt["morph_names"]),
         train_morphs=list(record.get("morphs", ckpt["morph_names"])),
         task=_task(path, record),
@@ -226,17 +240,19 @@ def load_trained_policy(path: Path | str, device: str = "cpu") -> TrainedPolicy:
     )
 
 
-def check_drivable(
-    trained: TrainedPolicy, morphologies: list[Any], module_obs_dim: int, general_obs_dim: int, action_dim: int
-) -> None:
-    """Refuse morphologies the trained policy cannot drive: other observation or action sizes, or
-    (kinds of a fixed module count, whose input is padded to that size) more modules than it was trained with."""
-    ours = {"module_obs_dim": module_obs_dim, "general_obs_dim": general_obs_dim, "action_dim": action_dim}
-    for key, value in ours.items():
-        if int(trained.dims[key]) != value:
-            raise ValueError(
-                f"checkpoint {str(trained.path)!r} has {key} = {trained.dims[key]}, but the env has {value}"
-            )
+def check_drivable(trained: TrainedPolicy, morphologies: list[Any]) -> None:
+    """Refuse morphologies the trained policy cannot drive: module types it was not trained on,
+    wider modules, another general observation, or (kinds of a fixed module count, whose input is
+    padded to that size) more modules than it was trained with."""
+    if int(trained.dims["general_obs_dim"]) != GENERAL_OBS_DIM:
+        raise ValueError(
+            f"checkpoint {str(trained.path)!r} has general_obs_dim = {trained.dims['general_obs_dim']}, "
+            f"but the env has {GENERAL_OBS_DIM}"
+        )
+    try:
+        trained.layout.check_drives(morphologies)
+    except ValueError as exc:
+        raise ValueError(f"checkpoint {str(trained.path)!r} cannot drive it: {exc}") from exc
     if trained.spec.fixed_module_count:
         too_many = [f"{m.name} ({m.num_modules} modules)" for m in morphologies if m.num_modules > trained.max_modules]
         if too_many:

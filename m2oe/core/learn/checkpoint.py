@@ -89,6 +89,14 @@ def _count(value: Any, positive: bool = False) -> bool:
 
 
 DIM_KEYS = ("max_modules", "module_obs_dim", "general_obs_dim", "action_dim", "critic_obs_dim")
+
+
+def network_dims(dims: dict[str, Any]) -> dict[str, int]:
+    """The sizes the policy's networks are built for, from a checkpoint's ``dims`` (which also
+    record the token layout: :func:`m2oe.core.task.layout.layout_from_dims`)."""
+    return {k: int(dims[k]) for k in DIM_KEYS}
+
+
 # What each entry of a checkpoint must be, so that a file edited or written by something else is
 # refused with one line instead of failing deep inside loading.
 FIELD_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {

@@ -38,6 +38,7 @@ from m2oe.core.learn.checkpoint import (
     checkpoint_path,
     holds_run,
     load_checkpoint,
+    network_dims,
     prune_checkpoints,
     restore_rng_state,
 )
@@ -109,8 +110,9 @@ class Runner:
             "general_obs_dim": int(env.general_obs_dim),
             "action_dim": int(env.module_action_dim),
             "critic_obs_dim": critic_dim,
+            **(env.layout.dims() if hasattr(env, "layout") else {}),
         }
-        self.policy = build_actor_critic(policy_cfg, **self.dims).to(self.device)
+        self.policy = build_actor_critic(policy_cfg, **network_dims(self.dims)).to(self.device)
         self.dist.broadcast_module(self.policy)
         self.normalizer = (
             ObservationNormalizer(env.module_obs_dim, env.general_obs_dim, critic_dim).to(self.device)
@@ -309,7 +311,7 @@ class Runner:
         ours = self.policy_cfg
         with torch.random.fork_rng(devices=[]):  # building the models must not move the run's RNG
             actors = {
-                kind: build_actor_critic(ours if kind == ours.kind else policy_config(kind), **self.dims)
+                kind: build_actor_critic(ours if kind == ours.kind else policy_config(kind), **network_dims(self.dims))
                 for kind in dict.fromkeys([*POLICIES, ours.kind])
             }
         counts = {kind: model.actor_parameter_count() for kind, model in actors.items()}

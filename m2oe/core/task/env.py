@@ -27,12 +27,12 @@ import torch
 
 from m2oe.backends.base import Scene
 from m2oe.backends.readings import quat_from_yaw, quat_mul, yaw_from_quat
-from m2oe.core.task.actions import ARM, DriveLimits, drive_targets, sanitize
+from m2oe.core.task.actions import DriveLimits, drive_targets, sanitize
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.layout import TokenLayout, token_layout
 from m2oe.core.task.observations import (
     GENERAL_OBS_DIM,
-    MODULE_OBS_DIM,
     critic_observation,
     general_observation,
     module_observation,
@@ -40,10 +40,11 @@ from m2oe.core.task.observations import (
 from m2oe.core.task.rewards import compute_rewards
 from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
 from m2oe.core.task.terminations import Terminations, compute_terminations
-from m2oe.morph import JOINTS_PER_MODULE, Morphology
+from m2oe.morph import Morphology
 from m2oe.morph.modules import module_type
 
-_MODULE_FIELDS = {"joint_pos": 9, "joint_vel": 9, "joint_torque": 9, "module_base_pos_b": 3, "ee_pos_b": 3}
+_JOINT_FIELDS = ("joint_pos", "joint_vel", "joint_torque")
+_BODY_FIELDS = ("module_base_pos_b", "ee_pos_b")
 _ROOT_FIELDS = {"root_pos_w": 3, "root_quat_w": 4, "root_lin_vel_b": 3, "root_ang_vel_b": 3, "projected_gravity_b": 3}
 _RANDOM_STREAMS = ("commands", "resets", "noise", "module_order", "episode_length", "pushes")
 BASE_LINKS = (2, 3)
@@ -51,16 +52,9 @@ BASE_LINKS = (2, 3)
 ends an episode (the original's base contact; they touch only when the robot has collapsed)."""
 
 
-def entry_joint(morphology: Morphology, module: int) -> int:
-    """Index of the arm joint through which ``module`` hangs off the robot's root: ``arm_joint1``
-    (0) for the module whose wheel body is the root, ``arm_joint7`` (6) for modules docked by their
-    limb end (chain followers, star spokes), whose joints compose enters from the tip."""
-    return 0 if morphology.modules[module].base_body == morphology.root_body else 6
-
-
 def base_contact_bodies(morphology: Morphology) -> tuple[str, ...]:
     """The root body and every limb's middle links."""
-    links = tuple(m.link_bodies[i] for m in morphology.modules for i in BASE_LINKS)
+    links = tuple(m.link_bodies[i] for m in morphology.modules for i in BASE_LINKS if i < len(m.link_bodies))
     return (morphology.root_body, *links)
 
 
@@ -68,23 +62,28 @@ def base_contact_bodies(morphology: Morphology) -> tuple[str, ...]:
 class Observations:
     """What the policy sees: module tokens in this episode's module order, with their mask."""
 
-    tokens: torch.Tensor  # [E, M_max, 33]
+    tokens: torch.Tensor  # [E, M_max, layout.module_obs_dim] (33 for arm modules)
     general: torch.Tensor  # [E, 12]
     mask: torch.Tensor  # [E, M_max] bool, True for real modules
     critic: torch.Tensor | None  # [E, 13] privileged critic observation, if configured
 
 
 class MultiMorphEnv:
-    """Locomotion on every morphology of ``scene`` (see the module docstring)."""
+    """Locomotion on every morphology of ``scene`` (see the module docstring), with tokens laid
+    out as ``layout`` says (default: the layout of the scene's own morphologies; a trained
+    policy's, to drive the scene with it)."""
 
-    module_obs_dim = MODULE_OBS_DIM
     general_obs_dim = GENERAL_OBS_DIM
-    module_action_dim = JOINTS_PER_MODULE
 
-    def __init__(self, scene: Scene, cfg: TaskConfig | None = None) -> None:
+    def __init__(self, scene: Scene, cfg: TaskConfig | None = None, layout: TokenLayout | None = None) -> None:
         self.scene = scene
         self.cfg = TaskConfig() if cfg is None else cfg
         self.groups = list(scene.groups)
+        morphologies = [g.morphology for g in self.groups]
+        self.layout = token_layout(morphologies) if layout is None else layout
+        self.layout.check_drives(morphologies)
+        self.module_obs_dim = self.layout.module_obs_dim
+        self.module_action_dim = self.num_joints = self.layout.joints
         self.device = scene.device
         self.dt = scene.control_dt
         per_group = scene.num_worlds
@@ -107,11 +106,14 @@ class MultiMorphEnv:
             self._generators[stream].manual_seed(self.cfg.seed * len(_RANDOM_STREAMS) + k)
         self.commands = VelocityCommand(self.num_robots, self.cfg.commands, self.device, self._generators["commands"])
 
-        E, M, J = self.num_robots, self.max_modules, JOINTS_PER_MODULE
+        E, M, J = self.num_robots, self.max_modules, self.num_joints
         self.action = torch.zeros(E, M, J, device=self.device)  # last applied, module order
         self.last_joint_vel = torch.zeros(E, M, J, device=self.device)
         self.module_order = torch.arange(M, device=self.device).repeat(E, 1)
-        self.arm_target = self.morph.default_joint_pos[..., ARM].clone()  # the targets last applied
+        self.limb_target = self.morph.default_joint_pos.clone()  # the targets last applied (limb slots)
+        # each slot's rank among its module's limb joints: reset noise is drawn per limb joint
+        self._limb_rank = (self.morph.limb_joint.cumsum(dim=-1) - 1).clamp_min(0)
+        self._limbs_per_module = max(1, int(self.morph.limb_joint.sum(dim=-1).max()))
         self.push_time_left = torch.zeros(E, device=self.device)  # s until the next push
         noise = [*self.cfg.resets.root_lin_vel_noise, *self.cfg.resets.root_ang_vel_noise]
         self._reset_vel_noise = torch.tensor(noise, device=self.device)  # half-ranges of the root velocity
@@ -121,26 +123,37 @@ class MultiMorphEnv:
 
     # --- construction -------------------------------------------------------------------------
     def _morphology_batch(self) -> MorphologyBatch:
-        E, M = self.num_robots, self.max_modules
+        E, M, J = self.num_robots, self.max_modules, self.num_joints
+        types = self.layout.module_types
         mask = torch.zeros(E, M, dtype=torch.bool, device=self.device)
-        default_q = torch.zeros(E, M, JOINTS_PER_MODULE, device=self.device)
+        limb, wheel, entry = (torch.zeros(E, M, J, dtype=torch.bool, device=self.device) for _ in range(3))
+        one_hot = torch.zeros(E, M, self.layout.type_dim, device=self.device)
+        default_q = torch.zeros(E, M, J, device=self.device)
         height = torch.zeros(E, device=self.device)
         radius = torch.zeros(E, M, device=self.device)
-        entry = torch.zeros(E, M, JOINTS_PER_MODULE, dtype=torch.bool, device=self.device)
         base = torch.zeros(E, self._num_contact_bodies, dtype=torch.bool, device=self.device)
         for g, rows in zip(self.groups, self._rows):
             morph, m = g.morphology, g.num_modules
             mask[rows, :m] = True
-            default_q[rows, :m] = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32, device=self.device)
+            q = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32, device=self.device)
+            default_q[rows, :m, : q.shape[1]] = q
             height[rows] = float(morph.default_root_pos[2])
             radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=self.device)
-            for k in range(m):
-                entry[rows, k, entry_joint(morph, k)] = True
+            for k, mod in enumerate(morph.modules):
+                for j, kind in enumerate(mod.joint_kinds):
+                    (limb if kind == "limb" else wheel)[rows, k, j] = True
+                if mod.entry_joint is not None:
+                    entry[rows, k, mod.entry_joint] = True
+                if self.layout.type_dim:
+                    one_hot[rows, k, types.index(mod.type_name)] = 1.0
             bodies = list(morph.undesired_contact_bodies)
             for body in base_contact_bodies(morph):
                 base[rows, bodies.index(body)] = True
         return MorphologyBatch(
             mask=mask,
+            limb_joint=limb,
+            wheel_joint=wheel,
+            module_type=one_hot,
             default_joint_pos=default_q,
             default_root_height=height,
             wheel_radius=radius,
@@ -149,18 +162,16 @@ class MultiMorphEnv:
         )
 
     def _drive_limits(self) -> DriveLimits:
-        """Each module's joint ranges and velocity limits, from its module type's spec."""
-        E, M = self.num_robots, self.max_modules
-        lower, upper, arm_vel = (torch.zeros(E, M, 7, device=self.device) for _ in range(3))
-        wheel_vel = torch.zeros(E, M, 2, device=self.device)
+        """Each joint's range and velocity limit, from its module type's joints."""
+        E, M, J = self.num_robots, self.max_modules, self.num_joints
+        lower, upper, velocity = (torch.zeros(E, M, J, device=self.device) for _ in range(3))
         for g, rows in zip(self.groups, self._rows):
             for k, mod in enumerate(g.morphology.modules):
-                spec = module_type(mod.type_name).spec
-                limit = torch.tensor([link.limit for link in spec.links], device=self.device)
-                lower[rows, k], upper[rows, k] = -limit, limit
-                arm_vel[rows, k] = spec.arm_velocity_limit
-                wheel_vel[rows, k] = spec.wheel_velocity_limit
-        return DriveLimits(arm_lower=lower, arm_upper=upper, arm_velocity=arm_vel, wheel_velocity=wheel_vel)
+                for j, joint in enumerate(module_type(mod.type_name).joints):
+                    limit = math.inf if joint.limit is None else joint.limit
+                    lower[rows, k, j], upper[rows, k, j] = -limit, limit
+                    velocity[rows, k, j] = joint.velocity_limit
+        return DriveLimits(self.morph.limb_joint, self.morph.wheel_joint, lower, upper, velocity)
 
     def _default_root_quats(self) -> torch.Tensor:
         quat = torch.zeros(self.num_robots, 4, device=self.device)
@@ -186,8 +197,8 @@ class MultiMorphEnv:
         return self._observe(robot)
 
     def step(self, actions: torch.Tensor) -> tuple[Observations, torch.Tensor, torch.Tensor, dict[str, Any]]:
-        """Apply ``actions`` ``[E, M_max, 9]`` (row ``k`` to module ``module_order[:, k]``; padding
-        rows are ignored) for one control step.  Non-finite action entries are taken as zero and
+        """Apply ``actions`` ``[E, M_max, J]`` (row ``k`` to module ``module_order[:, k]``; padding
+        rows and the slots a module lacks are ignored) for one control step.  Non-finite action entries are taken as zero and
         the drive targets kept within the drives' limits (:mod:`m2oe.core.task.actions`), so a
         broken action cannot reach the simulator or the observations.
 
@@ -206,7 +217,7 @@ class MultiMorphEnv:
         counts of drive targets the drive limits changed.  Everything stays on the device: a step
         reads nothing back to the host.
         """
-        expected = (self.num_robots, self.max_modules, JOINTS_PER_MODULE)
+        expected = (self.num_robots, self.max_modules, self.num_joints)
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions have shape {tuple(actions.shape)}; expected {expected} (envs, modules, joints)")
         actions, nonfinite_actions = sanitize(actions.to(device=self.device, dtype=torch.float32))
@@ -264,7 +275,7 @@ class MultiMorphEnv:
             "last_joint_vel": self.last_joint_vel.clone(),
             "module_order": self.module_order.clone(),
             "episode_length": self.episode_length.clone(),
-            "arm_target": self.arm_target.clone(),
+            "limb_target": self.limb_target.clone(),
             "push_time_left": self.push_time_left.clone(),
             "episode": {k: v.clone() for k, v in self._episode.items()},
         }
@@ -273,7 +284,9 @@ class MultiMorphEnv:
         for k, g in self._generators.items():
             g.set_state(state["generators"][k])
         self.commands.load_state_dict(state["commands"])
-        for name in ("action", "last_joint_vel", "module_order", "episode_length", "arm_target", "push_time_left"):
+        if "arm_target" in state:  # written before module types had their own joints: 7 limb joints of 9
+            state = {**state, "limb_target": torch.cat([state["arm_target"], self.limb_target[..., 7:]], dim=-1)}
+        for name in ("action", "last_joint_vel", "module_order", "episode_length", "limb_target", "push_time_left"):
             setattr(self, name, state[name].to(self.device))
         self._episode = {k: v.to(self.device) for k, v in state["episode"].items()}
 
@@ -282,20 +295,20 @@ class MultiMorphEnv:
 
     # --- internals ----------------------------------------------------------------------------
     def _route(self, actions: torch.Tensor) -> torch.Tensor:
-        """Token-order actions → module order, padding zeroed."""
-        index = self.module_order.unsqueeze(-1).expand(-1, -1, JOINTS_PER_MODULE)
+        """Token-order actions → module order, padding (modules and joint slots) zeroed."""
+        index = self.module_order.unsqueeze(-1).expand(-1, -1, self.num_joints)
         routed = torch.zeros_like(actions).scatter_(1, index, actions)
-        return routed * self.morph.mask.unsqueeze(-1).to(routed.dtype)
+        return routed * self.morph.joint_mask.to(routed.dtype)
 
     def _apply(self, action: torch.Tensor) -> torch.Tensor:
-        """Arm position targets around the standing pose, wheel velocity targets, within limits;
+        """Limb position targets around the standing pose, wheel velocity targets, within limits;
         returns ``[E]`` counts of the targets the limits changed."""
         targets, limited = drive_targets(
-            action, self.morph.default_joint_pos, self.arm_target, self.limits, self.cfg.actions, self.dt
+            action, self.morph.default_joint_pos, self.limb_target, self.limits, self.cfg.actions, self.dt
         )
-        self.arm_target = targets[..., ARM]
+        self.limb_target = targets
         for g, rows in zip(self.groups, self._rows):
-            g.set_targets(targets[rows, : g.num_modules])
+            g.set_targets(targets[rows, : g.num_modules, : g.num_joints])
         return limited
 
     def _push(self) -> None:
@@ -321,14 +334,18 @@ class MultiMorphEnv:
         and is flagged, so nothing here scrubs again."""
         E, M = self.num_robots, self.max_modules
         values: dict[str, torch.Tensor] = {}
-        for name, width in _MODULE_FIELDS.items():
-            values[name] = torch.zeros(E, M, width, device=self.device)
+        for name in _JOINT_FIELDS:
+            values[name] = torch.zeros(E, M, self.num_joints, device=self.device)
+        for name in _BODY_FIELDS:
+            values[name] = torch.zeros(E, M, 3, device=self.device)
         for name, width in _ROOT_FIELDS.items():
             values[name] = torch.zeros(E, width, device=self.device)
         values["undesired_contact_force"] = torch.zeros(E, self._num_contact_bodies, device=self.device)
         nonfinite = torch.zeros(E, dtype=torch.bool, device=self.device)
         for g, rows in zip(self.groups, self._rows):
-            for name in _MODULE_FIELDS:
+            for name in _JOINT_FIELDS:
+                values[name][rows, : g.num_modules, : g.num_joints] = getattr(g, name)
+            for name in _BODY_FIELDS:
                 values[name][rows, : g.num_modules] = getattr(g, name)
             for name in _ROOT_FIELDS:
                 values[name][rows] = getattr(g, name)
@@ -347,8 +364,8 @@ class MultiMorphEnv:
         obs_cfg = self.cfg.observations
         noise = obs_cfg.noise if obs_cfg.add_noise else None
         generator = self._generators["noise"]
-        tokens = module_observation(s, noise, generator)
-        index = self.module_order.unsqueeze(-1).expand(-1, -1, MODULE_OBS_DIM)
+        tokens = module_observation(s, self.layout, noise, generator)
+        index = self.module_order.unsqueeze(-1).expand(-1, -1, self.module_obs_dim)
         return Observations(
             tokens=tokens.gather(1, index),
             general=general_observation(s, noise, generator),
@@ -404,7 +421,7 @@ class MultiMorphEnv:
         return out
 
     def _reset_envs(self, mask: torch.Tensor) -> None:
-        """Standing pose with arm-joint noise, a random yaw and a small random root velocity for
+        """Standing pose with limb-joint noise, a random yaw and a small random root velocity for
         the envs ``mask`` ``[E]`` selects; their buffers, targets, module order and command start
         afresh.  Other envs are untouched.  Draws for every env and keeps the draws where ``mask``
         is set, and resets the scene by mask, so nothing is read back to the host."""
@@ -413,20 +430,21 @@ class MultiMorphEnv:
         low, high = rs.yaw_range
         yaw = low + (high - low) * torch.rand(E, generator=gen, device=self.device)
         root_quat = quat_mul(quat_from_yaw(yaw), self._default_root_quat)
-        joint_pos = self.morph.default_joint_pos.clone()
-        noise = torch.rand(joint_pos[..., ARM].shape, generator=gen, device=self.device)
-        arm = joint_pos[..., ARM] + rs.joint_pos_noise * (2.0 * noise - 1.0)
-        joint_pos[..., ARM] = torch.minimum(torch.maximum(arm, self.limits.arm_lower), self.limits.arm_upper)
+        default = self.morph.default_joint_pos
+        noise = torch.rand(E, M, self._limbs_per_module, generator=gen, device=self.device).gather(-1, self._limb_rank)
+        limb = torch.minimum(
+            torch.maximum(default + rs.joint_pos_noise * (2.0 * noise - 1.0), self.limits.lower), self.limits.upper
+        )
+        joint_pos = torch.where(self.morph.limb_joint, limb, default)
         root_vel = self._reset_vel_noise * (2.0 * torch.rand(E, 6, generator=gen, device=self.device) - 1.0)
         G, W = len(self.groups), self.scene.num_worlds
-        self.scene.reset(
-            mask.view(G, W), None, root_quat.view(G, W, 4), joint_pos.view(G, W, M, -1), None, root_vel.view(G, W, 6)
-        )
+        joints = joint_pos[..., : self.scene.spec.joints_per_module].reshape(G, W, M, -1)
+        self.scene.reset(mask.view(G, W), None, root_quat.view(G, W, 4), joints, None, root_vel.view(G, W, 6))
 
         low, high = self.cfg.pushes.interval_s
         interval = low + (high - low) * torch.rand(E, generator=gen, device=self.device)
         row, cell = mask[:, None], mask[:, None, None]
-        self.arm_target = torch.where(cell, joint_pos[..., ARM], self.arm_target)
+        self.limb_target = torch.where(cell, joint_pos, self.limb_target)
         self.push_time_left = torch.where(mask, interval, self.push_time_left)
         self.module_order = torch.where(row, self._draw_module_order(), self.module_order)
         self.action = torch.where(cell, 0.0, self.action)

@@ -28,6 +28,9 @@ OLD_REWARD_PARAMS: dict[str, tuple[tuple[str, str], ...]] = {
     "joint_power_abs": (("joint_power", "absolute"),),
 }
 """Each field of the old flat rewards section: the ``(term, parameter)`` pairs it now sets."""
+OLD_LEG_JOINTS = tuple(range(7))
+"""The old default ``leg_joints``: the HERO ``arm``'s seven limb joints, which every limb joint
+(today's default) is for ``arm`` modules."""
 
 
 def _is_old_rewards(value: Any) -> bool:
@@ -56,6 +59,9 @@ def reward_terms_from_old_layout(value: Any) -> Any:
         if old in value:
             for term, param in targets:
                 terms[term]["params"][param] = value[old]
+    if list(value.get("leg_joints", ())) == list(OLD_LEG_JOINTS):  # the old default: today's (None)
+        for term, param in OLD_REWARD_PARAMS["leg_joints"]:
+            terms[term]["params"].pop(param)
     return terms
 
 

@@ -1,14 +1,16 @@
-"""Table I's observations as named terms: 33 values per module and 12 general ones.
+"""Table I's observations as named terms: per module token ``3·J + 6`` values (33 for the HERO
+``arm``'s nine joints) plus the module-type feature, and 12 general ones.
 
 Each term is a function of a :class:`~m2oe.core.task.state.TaskState`, in Isaac Lab's style; the
 lists :data:`MODULE_TERMS` and :data:`GENERAL_TERMS` fix their order.  Frames:
 
-* joint terms are in joint space, the module's nine joints in the order of
-  :data:`m2oe.morph.JOINT_NAMES` (7 arm joints, left wheel, right wheel);
+* joint terms are in joint space, ``J`` slots per module (:mod:`m2oe.core.task.layout`): its
+  type's joints in order (the ``arm``: 7 limb joints, left wheel, right wheel), zero on padding;
 * module base and end-effector positions are in the root body's frame;
 * base velocities and projected gravity are in the root body's frame;
 * the command is ``(v_x, v_y)`` in the root frame and ``ω_z`` about z;
-* the last action is the raw policy output the module received at the previous step.
+* the last action is the raw policy output the module received at the previous step;
+* the module type is a one-hot over the run's module types (no values in a run of one type).
 
 Optional uniform noise (:class:`~m2oe.core.task.config.ObservationNoiseConfig`) is applied to the
 actor's observation only; the privileged critic observation is exact.
@@ -21,9 +23,9 @@ from typing import Callable
 
 import torch
 
-from m2oe.backends.base import ARM, WHEELS
 from m2oe.backends.readings import wrap_to_pi
 from m2oe.core.task.config import ObservationNoiseConfig
+from m2oe.core.task.layout import TokenLayout, token_layout
 from m2oe.core.task.state import TaskState
 from m2oe.morph import Morphology
 
@@ -33,17 +35,18 @@ class ObservationTerm:
     name: str
     fn: Callable[[TaskState], torch.Tensor]
     dim: int
+    per_joint: bool = False  # one value per joint slot: padding slots are zeroed, noise included
 
 
 def joint_pos(s: TaskState) -> torch.Tensor:
-    """``[E, M, 9]``: arm joints relative to the standing pose (rad); wheel angles wrapped to
+    """``[E, M, J]``: limb joints relative to the standing pose (rad); wheel angles wrapped to
     ``[-π, π)``, since a wheel's absolute turn count carries no information."""
     rel = s.robot.joint_pos - s.morph.default_joint_pos
-    return torch.cat([rel[..., ARM], wrap_to_pi(rel[..., WHEELS])], dim=-1)
+    return torch.where(s.morph.wheel_joint, wrap_to_pi(rel), rel)
 
 
 def joint_vel(s: TaskState) -> torch.Tensor:
-    """``[E, M, 9]`` joint velocities (rad/s)."""
+    """``[E, M, J]`` joint velocities (rad/s)."""
     return s.robot.joint_vel
 
 
@@ -58,8 +61,13 @@ def ee_pos(s: TaskState) -> torch.Tensor:
 
 
 def last_action(s: TaskState) -> torch.Tensor:
-    """``[E, M, 9]`` the raw action each module received at the previous step."""
+    """``[E, M, J]`` the raw action each module received at the previous step."""
     return s.action
+
+
+def module_type(s: TaskState) -> torch.Tensor:
+    """``[E, M, T]`` one-hot of each module's type among the run's."""
+    return s.morph.module_type
 
 
 def base_lin_vel(s: TaskState) -> torch.Tensor:
@@ -82,21 +90,24 @@ def projected_gravity(s: TaskState) -> torch.Tensor:
     return s.robot.projected_gravity_b
 
 
-MODULE_TERMS: tuple[ObservationTerm, ...] = (
-    ObservationTerm("joint_pos", joint_pos, 9),
-    ObservationTerm("joint_vel", joint_vel, 9),
-    ObservationTerm("module_base_pos", module_base_pos, 3),
-    ObservationTerm("ee_pos", ee_pos, 3),
-    ObservationTerm("last_action", last_action, 9),
-)
+def module_terms(layout: TokenLayout) -> tuple[ObservationTerm, ...]:
+    """The terms of a module token, in order, for ``layout``."""
+    return (
+        ObservationTerm("joint_pos", joint_pos, layout.joints, per_joint=True),
+        ObservationTerm("joint_vel", joint_vel, layout.joints, per_joint=True),
+        ObservationTerm("module_base_pos", module_base_pos, 3),
+        ObservationTerm("ee_pos", ee_pos, 3),
+        ObservationTerm("last_action", last_action, layout.joints, per_joint=True),
+        ObservationTerm("module_type", module_type, layout.type_dim),
+    )
+
+
 GENERAL_TERMS: tuple[ObservationTerm, ...] = (
     ObservationTerm("base_lin_vel", base_lin_vel, 3),
     ObservationTerm("base_ang_vel", base_ang_vel, 3),
     ObservationTerm("velocity_command", velocity_command, 3),
     ObservationTerm("projected_gravity", projected_gravity, 3),
 )
-MODULE_OBS_DIM = sum(t.dim for t in MODULE_TERMS)
-"""Values per module token (Table I: 33), the width every policy's module input has."""
 GENERAL_OBS_DIM = sum(t.dim for t in GENERAL_TERMS)
 """Values of the general observation (Table I: 12)."""
 CRITIC_OBS_DIM = GENERAL_OBS_DIM + 1
@@ -104,10 +115,10 @@ CRITIC_OBS_DIM = GENERAL_OBS_DIM + 1
 
 
 def obs_dim(morphology: Morphology) -> int:
-    """Length of the morphology's flat observation (Eq. 1; Table I: 45/78/111 for 1/2/3 modules).
-    The layout is the task's, not the robot's, so it is computed here rather than on
-    :class:`~m2oe.morph.Morphology`."""
-    return GENERAL_OBS_DIM + MODULE_OBS_DIM * morphology.num_modules
+    """Length of the morphology's flat observation alone in a run (Eq. 1; Table I: 45/78/111 for
+    1/2/3 ``arm`` modules).  The layout is the task's, not the robot's, so it is computed here
+    rather than on :class:`~m2oe.morph.Morphology`."""
+    return GENERAL_OBS_DIM + token_layout([morphology]).module_obs_dim * morphology.num_modules
 
 
 def _assemble(
@@ -122,15 +133,20 @@ def _assemble(
         scale = 0.0 if noise is None else getattr(noise, term.name, 0.0)
         if scale > 0.0:
             x = x + scale * (2.0 * torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype) - 1.0)
+        if term.per_joint:
+            x = x * s.morph.joint_mask.to(x.dtype)
         parts.append(x)
     return torch.cat(parts, dim=-1)
 
 
 def module_observation(
-    s: TaskState, noise: ObservationNoiseConfig | None = None, generator: torch.Generator | None = None
+    s: TaskState,
+    layout: TokenLayout,
+    noise: ObservationNoiseConfig | None = None,
+    generator: torch.Generator | None = None,
 ) -> torch.Tensor:
-    """Module tokens ``[E, M, 33]`` in module order; padded modules are zero."""
-    tokens = _assemble(MODULE_TERMS, s, noise, generator)
+    """Module tokens ``[E, M, layout.module_obs_dim]`` in module order; padded modules are zero."""
+    tokens = _assemble(module_terms(layout), s, noise, generator)
     return tokens * s.morph.mask.unsqueeze(-1).to(tokens.dtype)
 
 

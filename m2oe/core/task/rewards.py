@@ -6,8 +6,10 @@ weights the terms of ``TaskConfig.rewards`` (:class:`~m2oe.core.task.terms.Rewar
 multiplies by the control dt, as Isaac Lab's reward manager does.  Velocities are the root body's,
 in the root frame (what the policy observes, Table II's ``v_obs``); padded modules never contribute.
 
-"Leg" joints (``leg_joints``) are the seven arm joints of every real module by default: the wheels
-must spin to drive, so their velocity, acceleration and power are not penalized.
+"Leg" joints are the limb joints of every real module (``MorphologyBatch.limb_joint``; the HERO
+``arm``'s seven): the wheels must spin to drive, so their velocity, acceleration and power are not
+penalized.  A term's ``leg_joints`` (joint slots), if set, narrows them to those slots; runs
+recorded before module types had their own joints hold ``[0, …, 6]``, the ``arm``'s limb joints.
 """
 
 from __future__ import annotations
@@ -16,32 +18,38 @@ from typing import Annotated, Any, Literal
 
 import torch
 
-from m2oe.backends.base import ARM, WHEELS
 from m2oe.core.task.state import TaskState
 from m2oe.core.task.terms import RewardTerm
 from m2oe.core.validation import check, non_negative, positive
-from m2oe.morph import JOINTS_PER_MODULE
 
 
-def _joint_indices(owner: str, name: str, value: Any) -> None:
+def _joint_slots(owner: str, name: str, value: Any) -> None:
     ok = (
         isinstance(value, tuple)
         and len(value) > 0
         and len(set(value)) == len(value)
-        and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < JOINTS_PER_MODULE for j in value)
+        and all(isinstance(j, int) and not isinstance(j, bool) and j >= 0 for j in value)
     )
-    check(owner, name, value, ok, f"a non-empty list of distinct joint indices in [0, {JOINTS_PER_MODULE})")
+    check(owner, name, value, ok, "a non-empty list of distinct joint slots >= 0 (or null: every limb joint)")
 
 
-ARM_JOINTS: tuple[int, ...] = tuple(range(*ARM.indices(JOINTS_PER_MODULE)))
-"""Indices of the seven arm joints within a module's nine (then the left and right wheel)."""
-LegJoints = Annotated[tuple[int, ...], _joint_indices]
+LegJoints = Annotated[tuple[int, ...], _joint_slots] | None
 Sigma = Annotated[float, positive]
 
 
-def _legs(x: torch.Tensor, s: TaskState, leg_joints: tuple[int, ...]) -> torch.Tensor:
-    """``x`` ``[E, M, 9]`` restricted to the leg joints of real modules, ``[E, M, L]`` (padding zero)."""
-    return x[..., list(leg_joints)] * s.morph.mask.unsqueeze(-1).to(x.dtype)
+def _leg_mask(s: TaskState, leg_joints: tuple[int, ...] | None) -> torch.Tensor:
+    """``[E, M, J]`` bool: the leg joints of real modules."""
+    legs = s.morph.limb_joint
+    if leg_joints is not None:
+        slots = torch.zeros(legs.shape[-1], dtype=torch.bool, device=legs.device)
+        slots[[j for j in leg_joints if j < legs.shape[-1]]] = True
+        legs = legs & slots
+    return legs
+
+
+def _legs(x: torch.Tensor, s: TaskState, leg_joints: tuple[int, ...] | None) -> torch.Tensor:
+    """``x`` ``[E, M, J]`` with everything but the leg joints of real modules zeroed."""
+    return x * _leg_mask(s, leg_joints).to(x.dtype)
 
 
 def track_lin_vel_xy(s: TaskState, sigma: Sigma = 0.5) -> torch.Tensor:
@@ -60,7 +68,7 @@ def track_ang_vel_z(s: TaskState, sigma: Sigma = 0.5) -> torch.Tensor:
 def initial_pose(
     s: TaskState,
     scale: Annotated[float, positive] = 0.25,
-    leg_joints: LegJoints = ARM_JOINTS,
+    leg_joints: LegJoints = None,
     frees_entry_joint: bool = True,
 ) -> torch.Tensor:
     """``exp(-(mean|q_leg − q_leg^0| / scale)²)``: 1 in the morphology's standing pose (scale 0.25 rad,
@@ -72,17 +80,17 @@ def initial_pose(
     nearest the robot's root — is left out, as the original code drops the first joint of each
     module's list; that joint can then steer its module freely.
     """
-    mask = s.morph.mask.unsqueeze(-1).expand_as(s.robot.joint_pos).clone()
-    mask[..., [j for j in range(mask.shape[-1]) if j not in leg_joints]] = False
+    mask = _leg_mask(s, leg_joints)
     if frees_entry_joint:
-        mask &= ~s.morph.entry_joint
+        mask = mask & ~s.morph.entry_joint
     offset = (s.robot.joint_pos - s.morph.default_joint_pos).abs() * mask.to(s.robot.joint_pos.dtype)
     count = mask.flatten(1).sum(dim=1).clamp_min(1).to(offset.dtype)
     return torch.exp(-(offset.sum(dim=(1, 2)) / count / scale).square())
 
 
 def wheel_rolling(s: TaskState, mode: Literal["speed", "table"] = "speed") -> torch.Tensor:
-    """Wheel rim speed against the commanded speed, over the ``N_wheel = 2M`` wheels.
+    """Wheel rim speed against the commanded speed, over the ``N_wheel`` wheel joints (``2M`` for
+    ``arm`` modules), each at its module's wheel radius.
 
     ``mode="speed"``: ``|mean_i |ω_i| r_i − ‖v_cmd^xy‖|``, a penalty ≥ 0 that is zero when
     the wheels roll as fast as the command asks.  The magnitudes are needed because a wheel's spin
@@ -90,10 +98,11 @@ def wheel_rolling(s: TaskState, mode: Literal["speed", "table"] = "speed") -> to
     magnitude because Table II's signed difference, with weight −1, would pay for spinning wheels
     backwards.  ``"table"``: Table II's ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
     """
-    rim = s.robot.joint_vel[..., WHEELS] * s.morph.wheel_radius.unsqueeze(-1)  # [E, M, 2] m/s
+    wheels = s.morph.wheel_joint
+    rim = s.robot.joint_vel * s.morph.wheel_radius.unsqueeze(-1) * wheels.to(s.robot.joint_vel.dtype)  # m/s
     if mode == "speed":
         rim = rim.abs()
-    mean_rim = rim.sum(dim=(1, 2)) / (2 * s.morph.num_modules).clamp_min(1).to(rim.dtype)
+    mean_rim = rim.sum(dim=(1, 2)) / wheels.flatten(1).sum(dim=1).clamp_min(1).to(rim.dtype)
     difference = mean_rim - torch.linalg.vector_norm(s.command[:, :2], dim=-1)
     return difference.abs() if mode == "speed" else difference
 
@@ -118,18 +127,18 @@ def ang_vel_xy(s: TaskState) -> torch.Tensor:
     return s.robot.root_ang_vel_b[:, :2].square().sum(dim=-1)
 
 
-def joint_acc(s: TaskState, leg_joints: LegJoints = ARM_JOINTS) -> torch.Tensor:
+def joint_acc(s: TaskState, leg_joints: LegJoints = None) -> torch.Tensor:
     """``‖q̈_leg‖²``, ``q̈`` as the change of joint velocity over the control step."""
     acc = (s.robot.joint_vel - s.last_joint_vel) / s.dt
     return _legs(acc, s, leg_joints).square().sum(dim=(1, 2))
 
 
-def joint_vel(s: TaskState, leg_joints: LegJoints = ARM_JOINTS) -> torch.Tensor:
+def joint_vel(s: TaskState, leg_joints: LegJoints = None) -> torch.Tensor:
     """``‖q̇_leg‖²``."""
     return _legs(s.robot.joint_vel, s, leg_joints).square().sum(dim=(1, 2))
 
 
-def joint_power(s: TaskState, leg_joints: LegJoints = ARM_JOINTS, absolute: bool = True) -> torch.Tensor:
+def joint_power(s: TaskState, leg_joints: LegJoints = None, absolute: bool = True) -> torch.Tensor:
     """``Σ_j |q̇_j τ_j|`` over leg joints (``absolute``: braking costs energy as driving does; else the signed ``Σ q̇ τ`` as
     printed, which would pay for braking)."""
     power = s.robot.joint_vel * s.robot.joint_torque
@@ -138,7 +147,7 @@ def joint_power(s: TaskState, leg_joints: LegJoints = ARM_JOINTS, absolute: bool
     return _legs(power, s, leg_joints).sum(dim=(1, 2))
 
 
-def action_rate(s: TaskState, leg_joints: LegJoints = ARM_JOINTS) -> torch.Tensor:
+def action_rate(s: TaskState, leg_joints: LegJoints = None) -> torch.Tensor:
     """``Σ_j (a_{j,t} − a_{j,t−1})²`` over leg joints, on the raw policy actions."""
     return _legs(s.action - s.last_action, s, leg_joints).square().sum(dim=(1, 2))
 

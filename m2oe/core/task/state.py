@@ -22,9 +22,9 @@ if TYPE_CHECKING:
 class RobotState:
     """One control step's measurements; frames as in :mod:`m2oe.backends.base`."""
 
-    joint_pos: torch.Tensor  # [E, M, 9] rad
-    joint_vel: torch.Tensor  # [E, M, 9] rad/s
-    joint_torque: torch.Tensor  # [E, M, 9] N·m
+    joint_pos: torch.Tensor  # [E, M, J] rad, zero on padding
+    joint_vel: torch.Tensor  # [E, M, J] rad/s
+    joint_torque: torch.Tensor  # [E, M, J] N·m
     module_base_pos_b: torch.Tensor  # [E, M, 3] m, root frame
     ee_pos_b: torch.Tensor  # [E, M, 3] m, root frame
     root_pos_w: torch.Tensor  # [E, 3] m, world frame relative to the env origin
@@ -41,11 +41,19 @@ class MorphologyBatch:
     """What each env's morphology is, per row; constant over training."""
 
     mask: torch.Tensor  # [E, M] bool, True for real modules
-    default_joint_pos: torch.Tensor  # [E, M, 9] rad, the standing pose
+    limb_joint: torch.Tensor  # [E, M, J] bool: a real limb joint (position target around the standing pose)
+    wheel_joint: torch.Tensor  # [E, M, J] bool: a real wheel joint (velocity target)
+    module_type: torch.Tensor  # [E, M, T] one-hot over the run's module types (T = 0 for one type)
+    default_joint_pos: torch.Tensor  # [E, M, J] rad, the standing pose
     default_root_height: torch.Tensor  # [E] m, standing height of the root above the ground
     wheel_radius: torch.Tensor  # [E, M] m (zero for padding)
-    entry_joint: torch.Tensor  # [E, M, 9] bool: the arm joint nearest the robot's root, per module
+    entry_joint: torch.Tensor  # [E, M, J] bool: the limb joint nearest the robot's root, per module
     base_contact: torch.Tensor  # [E, B_max] bool: which undesired-contact bodies are base bodies
+
+    @property
+    def joint_mask(self) -> torch.Tensor:
+        """``[E, M, J]`` bool: real joints (padding and padded modules are False)."""
+        return self.limb_joint | self.wheel_joint
 
     @property
     def num_modules(self) -> torch.Tensor:
@@ -65,9 +73,9 @@ class TaskState:
     robot: RobotState
     morph: MorphologyBatch
     command: torch.Tensor  # [E, 3]: v_x, v_y (root frame, m/s), ω_z (rad/s)
-    action: torch.Tensor  # [E, M, 9] the raw policy action just applied, module order, zero on padding
-    last_action: torch.Tensor  # [E, M, 9] the action of the step before (zero after a reset)
-    last_joint_vel: torch.Tensor  # [E, M, 9] joint velocities one control step ago
+    action: torch.Tensor  # [E, M, J] the raw policy action just applied, module order, zero on padding
+    last_action: torch.Tensor  # [E, M, J] the action of the step before (zero after a reset)
+    last_joint_vel: torch.Tensor  # [E, M, J] joint velocities one control step ago
     dt: float  # control step, s
     groups: tuple[tuple[RobotGroup, slice], ...] = ()
 

@@ -16,7 +16,7 @@ or YAML file or ``--set`` and is recorded in ``config.json``; a Python config ma
 itself (it must be importable by that name: defined at a module's top level).  Parameters the config
 leaves out take the function's defaults, so the resolved config lists every one.  Each parameter is
 checked against the function's annotation (``float``, ``int``, ``bool``, ``str``, ``tuple``,
-``Literal[...]``), and ``Annotated[T, validator]`` adds a validator ``(owner, name, value)`` of
+``Literal[...]``, ``T | None``), and ``Annotated[T, validator]`` adds a validator ``(owner, name, value)`` of
 :mod:`m2oe.core.validation`'s kind.
 """
 
@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import types
 import typing
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -71,7 +72,12 @@ def reference(owner: str, func: Callable[..., Any] | str) -> str:
 
 
 def _checked(owner: str, name: str, value: Any, hint: Any) -> Any:
-    """``value`` checked against the annotation ``hint`` (lists become tuples)."""
+    """``value`` checked against the annotation ``hint`` (lists become tuples; ``T | None`` takes
+    None or a ``T``)."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in typing.get_args(hint):
+        if value is None:
+            return None
+        (hint,) = [a for a in typing.get_args(hint) if a is not type(None)]
     validators: tuple[Any, ...] = ()
     if typing.get_origin(hint) is typing.Annotated:
         hint, *extra = typing.get_args(hint)

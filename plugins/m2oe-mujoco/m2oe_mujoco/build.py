@@ -55,7 +55,7 @@ def _set_option(option: mujoco.MjOption, name: str, value: Any) -> None:
 class SensorLayout:
     """Where each reading lies in ``sensordata``."""
 
-    torque: np.ndarray  # [M * 9] one per actuated joint, in action order
+    torque: np.ndarray  # one per actuated joint, in the morphology's joint order
     base_pos: np.ndarray  # [M, 3]
     ee_pos: np.ndarray  # [M, 3]
     contact_force: np.ndarray  # [B_u, 3]

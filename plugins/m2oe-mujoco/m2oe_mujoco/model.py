@@ -222,6 +222,6 @@ def default_qpos(model: mujoco.MjModel, morphology: Morphology) -> np.ndarray:
     root = model.joint(f"{morphology.root_body}/root").qposadr[0]
     x, y, z, w = morphology.default_root_quat
     qpos[root : root + 7] = [*morphology.default_root_pos, w, x, y, z]
-    for path, q in zip(morphology.joint_paths, np.asarray(morphology.default_joint_pos).ravel()):
+    for path, q in zip(morphology.joint_paths, morphology.default_joint_pos[morphology.joint_mask]):
         qpos[model.joint(path).qposadr[0]] = q
     return qpos

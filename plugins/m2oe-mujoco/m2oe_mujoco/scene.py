@@ -34,14 +34,13 @@ from m2oe.backends.readings import (
     xyzw_to_wxyz,
     zero_where,
 )
-from m2oe.morph import JOINTS_PER_MODULE, Morphology
+from m2oe.morph import Morphology
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
 from m2oe_mujoco.randomize import randomized_models
 from m2oe_mujoco.terrain import env_origins
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_ARM = JOINTS_PER_MODULE - 2  # the last two joints of a module are wheels
 _MAX_VALUE = 1e10  # MuJoCo's mjMAXVAL: larger positions, velocities or accelerations mean a blow-up
 
 
@@ -83,7 +82,9 @@ class MujocoRobotGroup(RobotGroup):
         self._root_v = qvel_at + root.dofadr[0] + np.arange(6)  # world linear, local angular
         self._joint_q = qpos_at + np.array([j.qposadr[0] for j in joints])
         self._joint_v = qvel_at + np.array([j.dofadr[0] for j in joints])
-        self._arm = (np.arange(len(joints)) % JOINTS_PER_MODULE) < _ARM
+        limb, wheel = self.joint_masks()
+        self._slots = np.flatnonzero(limb | wheel)  # each actuated joint's slot in the flat [M·J] row
+        self._limb = limb.ravel()[self._slots]  # per actuated joint: a position drive
 
         data = self._data[0]
         data.qpos[:] = default_qpos(m, morphology)
@@ -140,9 +141,9 @@ class MujocoRobotGroup(RobotGroup):
         ang_w = quat_rotate(quat, torch.from_numpy(s[:, self._root_v[3:]]))  # MuJoCo's free joint: local angular
         lin_b, ang_b, gravity_b = root_frame_readings(quat, lin_w, ang_w)
         readings = {
-            "joint_pos": s[:, self._joint_q].reshape(e, -1, JOINTS_PER_MODULE),
-            "joint_vel": s[:, self._joint_v].reshape(e, -1, JOINTS_PER_MODULE),
-            "joint_torque": self._torque.reshape(e, -1, JOINTS_PER_MODULE),
+            "joint_pos": self._padded(s[:, self._joint_q]),
+            "joint_vel": self._padded(s[:, self._joint_v]),
+            "joint_torque": self._padded(self._torque),
             "module_base_pos_b": d[:, self._sensors.base_pos],
             "ee_pos_b": d[:, self._sensors.ee_pos],
             "root_pos_w": s[:, self._root_q[:3]] - self._origins,
@@ -163,6 +164,12 @@ class MujocoRobotGroup(RobotGroup):
         }
         bad = torch.from_numpy(self._nonfinite)
         self._readings = {name: zero_where(bad, torch.as_tensor(v).float()) for name, v in readings.items()}
+
+    def _padded(self, values: np.ndarray) -> np.ndarray:
+        """``[E, actuated joints]`` → ``[E, M, J]``, zeros on padding."""
+        out = np.zeros((self.num_worlds, self.num_modules * self.num_joints))
+        out[:, self._slots] = values
+        return out.reshape(self.num_worlds, self.num_modules, self.num_joints)
 
     # --- the RobotGroup contract ----------------------------------------------------------------
     joint_pos = property(lambda self: self._readings["joint_pos"])
@@ -186,12 +193,12 @@ class MujocoRobotGroup(RobotGroup):
         return torch.from_numpy(self._nonfinite.copy())
 
     def set_targets(self, targets: torch.Tensor) -> None:
-        expected = (self.num_worlds, self.num_modules, JOINTS_PER_MODULE)
+        expected = (self.num_worlds, self.num_modules, self.num_joints)
         if tuple(targets.shape) != expected:
             raise ValueError(
                 f"targets of {self.morphology.name!r} have shape {tuple(targets.shape)}; expected {expected}"
             )
-        self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_worlds, -1).numpy()
+        self._ctrl[:] = targets.detach().to("cpu", torch.float64).reshape(self.num_worlds, -1).numpy()[:, self._slots]
 
     def write_reset(self, ids: np.ndarray, state: ResetState) -> None:
         """Put envs ``ids`` into this group's rows of ``state`` (see :meth:`MujocoScene.reset`)."""
@@ -202,19 +209,19 @@ class MujocoRobotGroup(RobotGroup):
 
         quat = torch.from_numpy(rows(state.root_quat))
         quat /= torch.linalg.vector_norm(quat, dim=1, keepdim=True)  # unit again in MuJoCo's float64
-        q = rows(state.joint_pos)[:, :m].reshape(n, -1)
+        q = rows(state.joint_pos)[:, :m].reshape(n, -1)[:, self._slots]
         vel = rows(state.root_vel)
         full = np.broadcast_to(self._default_state, (n, len(self._default_state))).copy()
         full[:, self._root_q] = np.concatenate(
             [rows(state.root_pos) + self._origins[ids], xyzw_to_wxyz(quat).numpy()], axis=1
         )
         full[:, self._joint_q] = q
-        full[:, self._joint_v] = rows(state.joint_vel)[:, :m].reshape(n, -1)
+        full[:, self._joint_v] = rows(state.joint_vel)[:, :m].reshape(n, -1)[:, self._slots]
         # MuJoCo's free joint: linear velocity in the world frame, angular in the body's
         full[:, self._root_v[:3]] = vel[:, :3]
         full[:, self._root_v[3:]] = quat_rotate_inverse(quat, torch.from_numpy(vel[:, 3:])).numpy()
         self._state[ids] = full
-        self._ctrl[ids] = np.where(self._arm, q, 0.0)
+        self._ctrl[ids] = np.where(self._limb, q, 0.0)
         self._nonfinite[ids] = False
         self._evaluate(ids)
         self._refresh()

@@ -8,7 +8,7 @@ import pytest
 from pxr import Usd, UsdGeom, UsdPhysics
 
 from m2oe.backends.base import SceneSpec, TerrainSpec
-from m2oe.morph import JOINTS_PER_MODULE, PRESETS
+from m2oe.morph import PRESETS
 from m2oe.terrains import Wave
 from m2oe_mujoco.build import build_model
 from m2oe_mujoco.model import default_qpos
@@ -72,7 +72,7 @@ def test_joints_limits_and_drives_are_the_stages(built):
         limit = drive.GetMaxForceAttr().Get()
         assert model.jnt_actfrclimited[j] and not model.actuator_forcelimited[a]
         np.testing.assert_allclose(model.jnt_actfrcrange[j], [-limit, limit])
-    arm = np.arange(model.nu) % JOINTS_PER_MODULE < 7
+    arm = np.arange(model.nu) % 9 < 7  # each arm module: 7 limb joints, then 2 wheels
     assert (model.actuator_biasprm[arm, 1] < 0).all() and (model.actuator_biasprm[~arm, 1] == 0).all()
 
 

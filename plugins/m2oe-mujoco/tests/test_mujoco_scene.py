@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from m2oe.backends.base import ARM, EARTH_GRAVITY, WHEELS, SceneSpec, TerrainSpec
+from m2oe.backends.base import EARTH_GRAVITY, SceneSpec, TerrainSpec
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
 from m2oe.terrains import Wave
 from m2oe_mujoco import MujocoBackend
@@ -16,6 +16,8 @@ from m2oe_mujoco.scene import MujocoScene
 pytestmark = pytest.mark.sim
 
 E = 3
+
+ARM, WHEELS = slice(0, 7), slice(7, 9)  # an arm module's limb joints and wheels
 
 
 @pytest.fixture

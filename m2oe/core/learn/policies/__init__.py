@@ -2,9 +2,10 @@
 one file per kind, each with its own config dataclass, and one registry
 (:mod:`.registry`: the built-in kinds and the entry-point group ``m2oe.policies``).
 
-Every actor has one interface: module tokens ``[B, M, 33]``, general obs ``[B, 12]`` and the module
-mask ``[B, M]`` (True = real module) in, a per-module action mean ``[B, M, 9]`` out (zeros on
-padded modules).  Nothing a padded module holds can reach a real module's output: attention never
+Every actor has one interface: module tokens ``[B, M, D]`` (D = the run's token width,
+:mod:`m2oe.core.task.layout`; 33 for ``arm`` modules), general obs ``[B, 12]`` and the module mask
+``[B, M]`` (True = real module) in, a per-module action mean ``[B, M, J]`` out (J joint slots;
+zeros on padded modules, ignored on padded slots).  Nothing a padded module holds can reach a real module's output: attention never
 uses padded keys and the JointMLP sees padded tokens as zeros.  The token models use no positional
 encoding, so they are permutation-equivariant over modules; the env randomizes module order in
 training so that modules are "treated independently without fixed positional binding".
@@ -59,7 +60,8 @@ def build_actor_critic(
     action_dim: int = 9,
     critic_obs_dim: int = 0,
 ) -> ActorCritic:
-    """The actor-critic ``cfg.kind`` names, for observations and actions of these sizes."""
+    """The actor-critic ``cfg.kind`` names, for observations and actions of these sizes (by
+    default Table I's for ``arm`` modules)."""
     spec = policy_spec(cfg.kind)
     if not isinstance(cfg, spec.config):
         raise ValueError(f"a {cfg.kind!r} policy is built from a {spec.config.__name__}, got a {type(cfg).__name__}")

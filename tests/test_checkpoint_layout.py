@@ -1,0 +1,38 @@
+"""Checkpoints written before module types had their own joints (layout version 1: ``arm``
+modules, 9 joint slots, no type feature) load under the versioned layout and give the actions
+they gave then (``tests/data/policy_actions.pt``, recorded with the old code by
+``tests/data/record_policy_actions.py``); a layout version-2 ``dims`` records its module types."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from m2oe.core.eval.inference import load_trained_policy
+from m2oe.core.task.layout import LAYOUT_VERSION, TokenLayout, layout_from_dims
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDED = torch.load(ROOT / "tests" / "data" / "policy_actions.pt", weights_only=True)
+
+
+@pytest.mark.parametrize("checkpoint", sorted(RECORDED["actions"]))
+def test_an_old_checkpoint_gives_the_actions_it_gave_before(checkpoint: str) -> None:
+    trained = load_trained_policy(ROOT / checkpoint)
+    assert trained.layout == TokenLayout(("arm",), 9) and trained.layout.module_obs_dim == 33
+    tokens, general, mask = RECORDED["tokens_general_mask"]
+    with torch.no_grad():
+        actions = trained.inference(tokens, general, mask).mean * mask.unsqueeze(-1)
+    torch.testing.assert_close(actions, RECORDED["actions"][checkpoint], atol=1e-6, rtol=0)
+
+
+def test_layout_version_two_records_the_module_types_and_checks_the_width() -> None:
+    layout = TokenLayout(("wheel", "limb"), 7)
+    dims = {"module_obs_dim": layout.module_obs_dim, "action_dim": 7, **layout.dims()}
+    assert dims["layout_version"] == LAYOUT_VERSION and layout_from_dims(dims) == layout
+    with pytest.raises(ValueError, match="tokens of 34 values"):
+        layout_from_dims({**dims, "module_obs_dim": 34})
+    with pytest.raises(ValueError, match="newer"):
+        layout_from_dims({**dims, "layout_version": LAYOUT_VERSION + 1})
+    assert layout_from_dims({"module_obs_dim": 33, "action_dim": 9}) == TokenLayout(("arm",), 9)

@@ -1,0 +1,150 @@
+"""Module types as data: the HERO ``arm`` is exactly its two parts, the ``wheel`` module and the
+``limb``, mounted together; carts of wheel modules compose and stand; module types are found
+through the ``m2oe.modules`` entry points, a broken plugin left out in one line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom, UsdPhysics
+
+from m2oe.core.task.layout import token_layout
+from m2oe.core.task.observations import obs_dim
+from m2oe.morph import compose, module_type
+from m2oe.morph import modules as registry
+
+
+def _short(path: str) -> str:
+    return path.rsplit("/", 1)[-1]
+
+
+def _bodies(m) -> dict[str, tuple[float, np.ndarray]]:
+    """Each body by its name within its module: mass and world pose at the standing pose."""
+    out = {}
+    for body in m.body_paths:
+        prim = m.stage.GetPrimAtPath(body)
+        pose = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))
+        out[_short(body)] = (UsdPhysics.MassAPI(prim).GetMassAttr().Get(), pose)
+    return out
+
+
+def _joints(m) -> list[tuple]:
+    """Each actuated joint in action order: name, axis, limits (deg), drive gains, force and velocity limits."""
+    found = []
+    for path in m.joint_paths:
+        prim = m.stage.GetPrimAtPath(path)
+        joint, drive = UsdPhysics.RevoluteJoint(prim), UsdPhysics.DriveAPI(prim, "angular")
+        found.append(
+            (
+                _short(path),
+                joint.GetAxisAttr().Get(),
+                joint.GetLowerLimitAttr().Get(),
+                joint.GetUpperLimitAttr().Get(),
+                drive.GetStiffnessAttr().Get(),
+                drive.GetDampingAttr().Get(),
+                drive.GetMaxForceAttr().Get(),
+                prim.GetAttribute("newton:velocityLimit").Get(),
+            )
+        )
+    return found
+
+
+def test_the_arm_is_a_limb_mounted_on_a_wheel_module() -> None:
+    arm, parts = compose(["arm"]), compose(["limb", "wheel"], "cart")
+    assert module_type("arm").joints == module_type("limb").joints + module_type("wheel").joints
+    assert _joints(parts) == _joints(arm) and len(_joints(arm)) == 9
+    bodies, again = _bodies(arm), _bodies(parts)
+    assert sorted(bodies) == sorted(again)
+    for name, (mass, pose) in bodies.items():
+        assert again[name][0] == mass
+        np.testing.assert_allclose(again[name][1], pose, atol=1e-6, err_msg=name)
+    assert parts.total_mass == arm.total_mass
+    np.testing.assert_array_equal(parts.default_joint_pos[parts.joint_mask], arm.default_joint_pos.ravel())
+    np.testing.assert_array_equal(parts.default_root_pos, arm.default_root_pos)
+    assert [_short(b) for b in parts.foot_bodies] == [_short(b) for b in arm.foot_bodies]
+    assert parts.action_dim == arm.action_dim == 9
+
+
+def test_a_cart_of_wheel_modules_carries_a_raised_limb_on_its_wheels() -> None:
+    cart = compose(["wheel", "wheel", "limb"], "cart")
+    assert cart.joints_per_module == 7 and cart.action_dim == 2 + 2 + 7
+    assert cart.joint_mask.sum(axis=1).tolist() == [2, 2, 7]
+    assert [m.role for m in cart.modules] == ["carrier", "carrier", "head"]
+    for wheel in cart.foot_bodies:  # four wheels on the ground, and nothing else touches it
+        z = UsdGeom.Xformable(cart.stage.GetPrimAtPath(wheel)).ComputeLocalToWorldTransform(0).ExtractTranslation()[2]
+        assert z == pytest.approx(0.25, abs=1e-6)
+    assert len(cart.foot_bodies) == 4 and cart.root_body.endswith("module_0/wheel_body")
+    layout = token_layout([cart])
+    assert layout.module_types == ("wheel", "limb") and layout.module_obs_dim == 3 * 7 + 6 + 2
+    assert obs_dim(cart) == 12 + 3 * layout.module_obs_dim
+
+
+@pytest.mark.parametrize(
+    "names, topology, fragment",
+    [
+        (["arm", "wheel"], "cart", "'arm' cannot take part in a 'cart'"),
+        (["wheel", "limb", "limb"], "cart", "cannot carry 2 limbs"),
+        (["wheel"], "cart", "needs exactly one limb"),
+        (["limb", "limb"], "cart", "a cart of 0 wheel modules"),
+        (["wheel", "wheel", "wheel"], "star", "'wheel' cannot take part in a 'star'"),
+        (["limb"], None, "'limb' cannot take part in a 'single'"),
+    ],
+)
+def test_module_types_that_do_not_fit_a_topology_are_refused(names, topology, fragment) -> None:
+    with pytest.raises(ValueError, match=fragment):
+        compose(names, topology)
+
+
+def _plugin(tmp_path, name: str, body: str) -> None:
+    """An installed distribution on ``tmp_path`` whose entry point ``name`` is ``plugin_mod:VALUE``."""
+    (tmp_path / "plugin_mod.py").write_text(textwrap.dedent(body))
+    info = tmp_path / "fake_modules-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-modules\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[m2oe.modules]\n{name} = plugin_mod:VALUE\nbroken = plugin_mod:MISSING\n")
+
+
+def test_module_types_come_from_entry_points_and_a_broken_plugin_is_left_out(tmp_path, monkeypatch) -> None:
+    _plugin(
+        tmp_path,
+        "tall_wheel",
+        """
+        import dataclasses
+        from m2oe.morph.builtin import WHEEL_TYPE
+        VALUE = dataclasses.replace(WHEEL_TYPE, name="tall_wheel", description="a third party's wheel module")
+        """,
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.discover.cache_clear()
+    try:
+        found = registry.discover()
+        assert {"arm", "wheel", "limb", "tall_wheel"} <= set(found.types)
+        assert found.origins["tall_wheel"] == "fake-modules 0.1" and found.origins["arm"].startswith("m2oe ")
+        assert len(found.problems) == 1 and "left out module type 'broken'" in found.problems[0]
+        cart = compose(["tall_wheel", "limb"], "cart")
+        assert cart.module_types == ("tall_wheel", "limb")
+    finally:
+        registry.discover.cache_clear()
+
+
+def test_compose_list_names_each_module_type_and_where_it_comes_from(tmp_path) -> None:
+    _plugin(tmp_path, "oops", "raise RuntimeError('plugin import failed')\n")
+    out = subprocess.run(
+        [sys.executable, "-m", "m2oe.cli", "compose", "--list"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+        check=True,
+    ).stdout
+    lines = out.splitlines()
+    assert any(line.split()[:3] == ["arm", "9", "joints"] and "[m2oe " in line for line in lines)
+    assert any(line.split()[:3] == ["wheel", "2", "joints"] for line in lines)
+    assert any(line.split()[:3] == ["limb", "7", "joints"] for line in lines)
+    problems = [line for line in lines if "left out module type" in line]
+    assert len(problems) == 2 and any("'oops'" in p and "plugin import failed" in p for p in problems)
+    assert "cart" in out
