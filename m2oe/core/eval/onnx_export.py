@@ -1,17 +1,16 @@
 """The trained actor as an ONNX model, for deployment without torch.
 
 Inputs are the env's raw observations (the normalizer is part of the graph): ``tokens``
-``[B, M, 33]`` float32, ``general`` ``[B, 12]`` float32 and ``mask`` ``[B, M]`` bool (True for real
-modules); the output ``actions`` ``[B, M, 9]`` is the deterministic action (the policy's mean), in
-the env's action convention.  Shapes are fixed at export: torch's TorchScript exporter needs the
-layer-norm widths of the stacked experts as constants, which it cannot keep once the batch or
-module axis is dynamic (and the torch.export-based exporter needs ``onnxscript``, which m2oe does
-not depend on).  A morphology with fewer modules than ``M`` is driven by padding its tokens and
-setting ``mask`` False there; the token models give exactly the unpadded result.  The model's
-metadata properties are :mod:`m2oe.core.eval.deployment`'s (action scales, default joint
-positions, observation layout, morphologies), lists and numbers as JSON, and ``batch`` and
-``num_modules``.
-"""
+``[B, M, D]`` float32, ``general`` ``[B, 12]`` float32 and ``mask`` ``[B, M]`` bool (True for real modules);
+the output ``actions`` ``[B, M, J]`` is the deterministic action (the policy's mean), in the env's
+action convention (D = 33 and J = 9 for ``arm`` modules: the checkpoint's token layout).  Shapes
+are fixed at export: torch's TorchScript exporter needs the layer-norm widths of the stacked
+experts as constants, which it cannot keep once the batch or module axis is dynamic (and the
+torch.export-based exporter needs ``onnxscript``, which m2oe does not depend on).  A morphology
+with fewer modules than ``M`` is driven by padding its tokens and setting ``mask`` False there; the
+token models give exactly the unpadded result.  The model's metadata properties are
+:mod:`m2oe.core.eval.deployment`'s (action scales, default joint positions, observation layout,
+morphologies), lists and numbers as JSON, and ``batch`` and ``num_modules``."""
 
 from __future__ import annotations
 

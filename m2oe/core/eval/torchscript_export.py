@@ -2,10 +2,10 @@
 class of the policy): ``torch.jit.load(path)(tokens, general, mask)`` returns the actions.
 
 Inputs and output are the ONNX model's (:mod:`m2oe.core.eval.onnx_export`): raw ``tokens``
-``[B, M, 33]``, ``general`` ``[B, 12]``, ``mask`` ``[B, M]`` bool in, the deterministic action
-``[B, M, 9]`` out, normalizer inside.  The batch is free; so is ``M`` for the token models (M2oE,
-Transformer), while a JointMLP, whose input has a fixed size, takes exactly the ``M`` it was
-trained for (pad with ``mask`` False).  The module is traced on the CPU (``torch.jit.script``
+``[B, M, D]``, ``general`` ``[B, 12]``, ``mask`` ``[B, M]`` bool in, the deterministic action
+``[B, M, J]`` out (D = 33, J = 9 for ``arm`` modules), normalizer inside.  The batch is free; so
+is ``M`` for the token models (M2oE, Transformer), while a JointMLP, whose input has a fixed
+size, takes exactly the ``M`` it was trained for (pad with ``mask`` False).  The module is traced on the CPU (``torch.jit.script``
 cannot compile the policies' dataclass outputs) and frozen, its weights constants; ``.to(device)``
 moves it.  :mod:`m2oe.core.eval.deployment`'s metadata travels inside the archive as the extra
 file :data:`METADATA_FILE`::
