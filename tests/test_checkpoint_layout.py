@@ -5,11 +5,13 @@ they gave then (``tests/data/policy_actions.pt``, recorded with the old code by
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
 import torch
 
+from m2oe.cli import main
 from m2oe.core.eval.inference import load_trained_policy
 from m2oe.core.task.layout import LAYOUT_VERSION, TokenLayout, layout_from_dims
 
@@ -36,3 +38,17 @@ def test_layout_version_two_records_the_module_types_and_checks_the_width() -> N
     with pytest.raises(ValueError, match="newer"):
         layout_from_dims({**dims, "layout_version": LAYOUT_VERSION + 1})
     assert layout_from_dims({"module_obs_dim": 33, "action_dim": 9}) == TokenLayout(("arm",), 9)
+
+
+def test_a_committed_run_resumes_under_the_new_layout(tmp_path: Path) -> None:
+    """``results/table3-cpu/m2oe`` (written with layout version 1, its env state holding the 7 arm
+    targets of each module) resumes for one more iteration and then records version 2."""
+    run = tmp_path / "m2oe"
+    run.mkdir()
+    for name in ("config.json", "progress.csv", "model_001500.pt"):
+        shutil.copy(ROOT / "results" / "table3-cpu" / "m2oe" / name, run / name)
+    torch.set_num_threads(1)
+    assert main(["train", "--resume", str(run), "--iterations", "1501", "--device", "cpu"]) == 0
+    ckpt = torch.load(run / "model_001501.pt", weights_only=False)
+    assert ckpt["dims"]["layout_version"] == LAYOUT_VERSION and ckpt["dims"]["module_types"] == ["arm"]
+    assert ckpt["local_states"][0]["env"]["limb_target"].shape == (3 * 64, 3, 9)
