@@ -4,6 +4,7 @@ through the ``m2oe.modules`` entry points, a broken plugin left out in one line.
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -82,6 +83,19 @@ def test_a_cart_of_wheel_modules_carries_a_raised_limb_on_its_wheels() -> None:
     layout = token_layout([cart])
     assert layout.module_types == ("wheel", "limb") and layout.module_obs_dim == 3 * 7 + 6 + 2
     assert obs_dim(cart) == 12 + 3 * layout.module_obs_dim
+
+
+def test_each_module_types_joints_are_what_its_asset_authors() -> None:
+    """The joint data the task reads (ranges, velocity limits, kinds) and the drives the
+    simulators import from the USD asset are one and the same."""
+    for joint, authored in zip(module_type("arm").joints, _joints(compose(["arm"]))):
+        name, axis, lower, upper, stiffness, damping, max_force, velocity = authored
+        limit = math.radians(upper) if upper is not None and math.isfinite(upper) else None
+        assert (name, axis, max_force) == (joint.name, joint.axis, joint.effort_limit)
+        assert limit == pytest.approx(joint.limit) and math.radians(velocity) == pytest.approx(joint.velocity_limit)
+        assert math.degrees(stiffness) == pytest.approx(joint.stiffness)
+        assert math.degrees(damping) == pytest.approx(joint.damping)
+        assert (joint.kind == "wheel") == (stiffness == 0.0)
 
 
 @pytest.mark.parametrize(

@@ -43,10 +43,6 @@ class JointSpec:
     effort_limit: float  # N·m
     velocity_limit: float  # rad/s
 
-    @property
-    def drive(self) -> str:
-        return "position" if self.kind == "limb" else "velocity"
-
 
 @dataclass(frozen=True)
 class ModuleType:
@@ -75,11 +71,6 @@ class ModuleType:
     @property
     def wheel_radius(self) -> float:
         return self.wheel.wheel_radius if self.wheel is not None else 0.0
-
-    @property
-    def body_names(self) -> tuple[str, ...]:
-        extra = () if self.base_body in self.link_bodies else (self.base_body,)
-        return (*extra, *self.wheel_bodies, *self.link_bodies)
 
     def problem(self) -> str | None:
         """Why this module type cannot be used, or None."""
