@@ -19,7 +19,17 @@ ROOT = Path(__file__).resolve().parents[1]
 RECORDED = torch.load(ROOT / "tests" / "data" / "policy_actions.pt", weights_only=True)
 
 
-@pytest.mark.parametrize("checkpoint", sorted(RECORDED["actions"]))
+# The recording also holds model_001450/1475 of each run, which results/ no longer keeps.
+KEPT = sorted(name for name in RECORDED["actions"] if (ROOT / name).exists())
+
+
+def test_the_shipped_policies_and_every_committed_run_were_recorded() -> None:
+    committed = {str(p.relative_to(ROOT)) for p in (ROOT / "results" / "table3-cpu").glob("*/model_*.pt")}
+    shipped = {str(p.relative_to(ROOT)) for p in (ROOT / "assets" / "policies").glob("*.pt")}
+    assert len(shipped) == 3 and committed and committed | shipped <= set(KEPT)
+
+
+@pytest.mark.parametrize("checkpoint", KEPT)
 def test_an_old_checkpoint_gives_the_actions_it_gave_before(checkpoint: str) -> None:
     trained = load_trained_policy(ROOT / checkpoint)
     assert trained.layout == TokenLayout(("arm",), 9) and trained.layout.module_obs_dim == 33
@@ -40,6 +50,8 @@ def test_layout_version_two_records_the_module_types_and_checks_the_width() -> N
     assert layout_from_dims({"module_obs_dim": 33, "action_dim": 9}) == TokenLayout(("arm",), 9)
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_a_committed_run_resumes_under_the_new_layout(tmp_path: Path) -> None:
     """``results/table3-cpu/m2oe`` (written with layout version 1, its env state holding the 7 arm
     targets of each module) resumes for one more iteration and then records version 2."""

@@ -21,6 +21,7 @@ from m2oe.core.eval.sweep import DEFAULT_SWEEP, SweepCommand, parse_command, run
 from m2oe.core.learn.policies import ActorOutput
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.config import CommandsConfig, FixedCommand, TaskConfig
+from m2oe.core.task.layout import TokenLayout
 from m2oe.morph import MINIMAL
 
 SHIPPED = Path(__file__).parents[1] / "assets" / "policies" / "m2oe.pt"
@@ -37,7 +38,8 @@ def wheel_policy() -> SimpleNamespace:
         mean[..., 7:] = (obs.general[:, COMMAND][:, 0] / (radius * scale))[:, None, None]
         return ActorOutput(mean)
 
-    return SimpleNamespace(act=act, task=TaskConfig(), path=Path("wheels.pt"), kind="wheels")
+    layout = TokenLayout(("arm",), 9)
+    return SimpleNamespace(act=act, task=TaskConfig(), path=Path("wheels.pt"), kind="wheels", layout=layout)
 
 
 def test_commands_are_read_in_their_syntax():

@@ -18,6 +18,8 @@ from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.layout import TokenLayout
 from m2oe.morph import morphology_from_string
 
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
 MORPHS = ["minimal", "wheel,wheel,limb:cart", "limb,wheel:cart"]
 BACKENDS = ["newton", "mujoco"]
 STAND_STEPS = 100  # 2 s at 50 Hz

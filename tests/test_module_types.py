@@ -146,6 +146,8 @@ def test_module_types_come_from_entry_points_and_a_broken_plugin_is_left_out(tmp
         registry.discover.cache_clear()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_compose_list_names_each_module_type_and_where_it_comes_from(tmp_path) -> None:
     _plugin(tmp_path, "oops", "raise RuntimeError('plugin import failed')\n")
     out = subprocess.run(

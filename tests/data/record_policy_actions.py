@@ -1,6 +1,8 @@
 """Record the action means of the shipped policies and the committed Table III runs on fixed
 observations, so that ``tests/test_checkpoint_layout.py`` can check later layouts load them
-unchanged: ``python tests/data/record_policy_actions.py`` writes ``policy_actions.pt`` beside it."""
+unchanged: ``python tests/data/record_policy_actions.py`` writes ``policy_actions.pt`` beside it.
+It was run before module types had their own joints, when ``results/table3-cpu`` kept three
+checkpoints per run (it now keeps the last)."""
 
 from __future__ import annotations
 

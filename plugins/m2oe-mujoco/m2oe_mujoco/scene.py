@@ -135,7 +135,7 @@ class MujocoRobotGroup(RobotGroup):
 
     def _refresh(self) -> None:
         """Rebuild the torch readings from the state and sensor arrays (float64 until cast)."""
-        s, d, e = self._state, self._sensordata, self.num_worlds
+        s, d = self._state, self._sensordata
         quat = wxyz_to_xyzw(torch.from_numpy(s[:, self._root_q[3:]]))
         lin_w = torch.from_numpy(s[:, self._root_v[:3]])
         ang_w = quat_rotate(quat, torch.from_numpy(s[:, self._root_v[3:]]))  # MuJoCo's free joint: local angular
