@@ -12,7 +12,8 @@ import torch
 from m2oe.backends import LUNAR_GRAVITY, SceneSpec, load
 from m2oe.cli.train import build_env
 from m2oe.core.eval.inference import load_trained_policy
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import policy_config
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.layout import TokenLayout
@@ -79,7 +80,7 @@ def test_every_policy_kind_trains_on_mixed_module_types(env, kind: str, tmp_path
     torch.manual_seed(0)
     runner = Runner(
         env,
-        PolicyConfig(kind=kind, init_noise_std=0.3),
+        policy_config(kind, init_noise_std=0.3),
         PPOConfig(num_learning_epochs=1),
         RunnerConfig(max_iterations=2, num_steps_per_env=8, seed=0),
         tmp_path,

@@ -2,7 +2,7 @@
 ``arm``'s nine joints) plus the module-type feature, and 12 general ones.
 
 Each term is a function of a :class:`~m2oe.core.task.state.TaskState`, in Isaac Lab's style; the
-lists :data:`MODULE_TERMS` and :data:`GENERAL_TERMS` fix their order.  Frames:
+lists :func:`module_terms` and :data:`GENERAL_TERMS` fix their order.  Frames:
 
 * joint terms are in joint space, ``J`` slots per module (:mod:`m2oe.core.task.layout`): its
   type's joints in order (the ``arm``: 7 limb joints, left wheel, right wheel), zero on padding;
