@@ -51,12 +51,15 @@ def by_hand(trained: TrainedPolicy, backend: str, steps: int) -> None:
     protocol = EvalProtocol(num_worlds=len(targets), num_steps=steps, command=FixedCommand(0.8))
     env = build_evaluation_env(trained, protocol, ["minimal"], backend, "cpu")
     print(f"Minimal by hand on {backend}: wheel targets {list(WHEEL_TARGETS)} rad/s, command 0.8 m/s")
+    wheel = env.morph.wheel_joint  # [E, M, J]: the wheel slots; the limb's stay at 0 (the standing pose)
+    wheels_per_module = int(wheel[0, 0].sum())
     for std in NOISE_STDS:
         generator = torch.Generator().manual_seed(0)
 
         def actions(obs, std=std, generator=generator):
-            a = torch.zeros(len(targets), 1, 9)
-            a[..., 7:] = (targets / 10).view(-1, 1, 1) + std * torch.randn(len(targets), 1, 2, generator=generator)
+            a = torch.zeros(wheel.shape)
+            noise = std * torch.randn(len(targets), wheel.shape[1], wheels_per_module, generator=generator)
+            a[wheel] = ((targets / 10).view(-1, 1, 1) + noise).flatten()
             return a
 
         terms: dict[str, torch.Tensor] = {}

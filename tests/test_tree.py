@@ -47,7 +47,12 @@ def test_text_round_trips_and_bad_text_is_refused():
     for text in ZEROSHOT + ("hub(arm>arm@90,arm@-90,arm)",):
         assert parse(text).text() == text
     assert parse("arm@540").text() == "arm@180"
-    for bad, what in (("hub(arm)", "at least 2"), ("arm>>arm", "is not a module"), ("wheel", "unknown module")):
+    for bad, what in (
+        ("hub(arm)", "at least 2"),
+        ("arm>>arm", "is not a module"),
+        ("leg", "unknown module"),
+        ("hub(arm,wheel)", "'wheel' cannot take part in a 'tree'"),  # no limb to dock: a cart's part
+    ):
         with pytest.raises(ValueError, match=what):
             parse(bad)
     with pytest.raises(ValueError, match="neither a preset"):

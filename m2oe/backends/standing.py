@@ -1,5 +1,5 @@
 """The check every composed morphology passes before use: its modules do not overlap at spawn,
-and it stands still for 2 s under zero action (arm targets at the default pose, wheels at rest)
+and it stands still for 2 s under zero action (limb targets at the default pose, wheels at rest)
 on every installed backend.
 
 Only the backend contract is used (one world per morphology, every morphology of the check in one
@@ -15,7 +15,7 @@ from typing import Sequence
 
 import torch
 
-from m2oe.backends.base import LUNAR_GRAVITY, WHEELS
+from m2oe.backends.base import LUNAR_GRAVITY
 from m2oe.morph import Morphology
 
 STAND_SECONDS = 2.0
@@ -56,9 +56,11 @@ def standing(
     try:
         start = []
         for group in scene.groups:
-            targets = torch.as_tensor(group.morphology.default_joint_pos, dtype=torch.float32, device=scene.device)
-            targets = targets.unsqueeze(0).clone()
-            targets[..., WHEELS] = 0.0
+            default = group.morphology.default_joint_pos
+            limb, _ = group.joint_masks()
+            targets = torch.zeros(1, group.num_modules, group.num_joints, device=scene.device)
+            targets[0, :, : default.shape[1]] = torch.as_tensor(default, dtype=torch.float32)
+            targets[0, ~torch.as_tensor(limb)] = 0.0  # wheels at rest
             group.set_targets(targets)
             start.append(group.root_pos_w.clone())
         for _ in range(round(STAND_SECONDS / scene.control_dt)):

@@ -6,9 +6,8 @@ package builds no USD stage.
 """
 
 from m2oe.morph import compose as _compose  # the module; the name `compose` below is its function
-from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec
+from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec, LimbSpec, WheelSpec
 from m2oe.morph.compose import (
-    JOINTS_PER_MODULE,
     MAX_MODULES,
     PRESET_MODULES,
     TOPOLOGIES,
@@ -17,18 +16,18 @@ from m2oe.morph.compose import (
     compose,
     preset,
 )
-from m2oe.morph.modules import MODULE_TYPES, ModuleType, register_module_type
+from m2oe.morph.modules import JointSpec, ModuleType, module_type, module_types, register_module_type
 from m2oe.morph.tree import Node, Tree, compose_tree, morphology_from_string
 
 __all__ = [
     "ARM",
     "ArmSpec",
     "DRAGON",
-    "JOINTS_PER_MODULE",
     "JOINT_NAMES",
+    "JointSpec",
+    "LimbSpec",
     "MAX_MODULES",
     "MINIMAL",
-    "MODULE_TYPES",
     "Node",
     "ModuleLayout",
     "ModuleType",
@@ -38,8 +37,11 @@ __all__ = [
     "TOPOLOGIES",
     "TRICYCLE",
     "Tree",
+    "WheelSpec",
     "compose",
     "compose_tree",
+    "module_type",
+    "module_types",
     "morphology_from_string",
     "preset",
     "register_module_type",

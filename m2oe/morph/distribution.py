@@ -12,7 +12,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
-from m2oe.morph.compose import MAX_MODULES
+from m2oe.morph.compose import MAX_MODULES, check_dockable
 from m2oe.morph.modules import module_type
 from m2oe.morph.overlap import spawn_overlaps
 from m2oe.morph.tree import Node, Tree, canonical, compose_tree, parse
@@ -46,7 +46,10 @@ class MorphDistribution:
             if kind not in KINDS:
                 raise ValueError(f"MorphDistribution.kinds has {kind!r}; expected some of {list(KINDS)}")
         for name in self.module_types:
-            module_type(name)
+            try:
+                check_dockable(module_type(name), "tree")
+            except ValueError as exc:
+                raise ValueError(f"MorphDistribution.module_types has {name!r}: {exc}") from None
         if not any(_fits(k, n) for k in self.kinds for n in self.module_counts):
             raise ValueError(f"no kind of {list(self.kinds)} has a module count of {list(self.module_counts)}")
 

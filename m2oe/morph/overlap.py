@@ -1,5 +1,6 @@
 """Overlapping bodies at spawn: collision shapes of different modules that interpenetrate in the
-default standing pose, beyond the docked neighbours (a limb end on its parent's port touches it).
+default standing pose, beyond the joined neighbours (a limb end docked on its parent's port, a
+cart's coupled wheel modules, a limb mounted on its wheel module touch each other).
 
 Distances are MuJoCo's (``mujoco.mj_geomDistance``, the signed distance of two convex shapes) on a
 drawing-only model of the shapes at their authored world poses: geometry, no simulation.
@@ -33,10 +34,11 @@ def _part(morphology: Morphology, body: str) -> str:
 def _docked_pairs(morphology: Morphology) -> set[frozenset[str]]:
     pairs = set()
     for prim in morphology.stage.Traverse():
-        if prim.IsA(UsdPhysics.FixedJoint):
-            joint = UsdPhysics.FixedJoint(prim)
-            bodies = [str(rel.GetTargets()[0]) for rel in (joint.GetBody0Rel(), joint.GetBody1Rel())]
-            pairs.add(frozenset(_part(morphology, b) for b in bodies))
+        if prim.IsA(UsdPhysics.Joint):
+            joint = UsdPhysics.Joint(prim)
+            targets = [rel.GetTargets() for rel in (joint.GetBody0Rel(), joint.GetBody1Rel())]
+            if all(targets):
+                pairs.add(frozenset(_part(morphology, str(t[0])) for t in targets))
     return pairs
 
 

@@ -28,23 +28,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from m2oe.morph.arm import BASE_TO_TIP, PORT_OUT, TIP_TO_BASE, ArmSpec
+from m2oe.morph.arm import PORT_OUT
 from m2oe.morph.compose import (
-    HEAD_PITCH,
     MAX_MODULES,
     PRESET_MODULES,
-    REACH,
-    STAR_PORT_HEIGHT,
-    TRIPOD_FOOT_X,
     Morphology,
-    arm_angles,
     build_morphology,
+    check_dockable,
     default_name,
-    limb_pitch,
     preset,
+)
+from m2oe.morph.modules import ModuleType, module_type
+from m2oe.morph.stance import (
+    HEAD_PITCH,
+    STAR_PORT_HEIGHT,
+    bridge_pitch,
+    module_angles,
+    spoke_pitch,
+    tripod_pitch,
     wrap,
 )
-from m2oe.morph.modules import module_type
 
 HUB = "hub"
 KINDS = ("single", "chain", "star", "tree")
@@ -75,7 +78,7 @@ class Tree:
             raise ValueError(f"a tree of {len(nodes)} modules; expected 1 to {MAX_MODULES}")
         used = set()
         for i, node in enumerate(nodes):
-            module_type(node.module)
+            check_dockable(module_type(node.module), "tree")
             if not math.isfinite(node.yaw):
                 raise ValueError(f"module {i}: yaw {node.yaw!r} is not a finite number of degrees")
             if node.parent is None:
@@ -175,46 +178,30 @@ def canonical(tree: Tree) -> str:
     return f"{HUB}(" + ",".join(min(forms)) + ")"
 
 
-def _bridge_pitch(ahead: ArmSpec, spec: ArmSpec) -> tuple[float, float, float]:
-    """A follower's limb, from its wheels up to the out_port of the module ahead."""
-    shoulder_z = spec.mount_height + spec.links[0].length
-    hand = spec.links[5].length + spec.links[6].length
-    rise = ahead.wheel_radius - spec.wheel_radius - shoulder_z
-    gap = math.sqrt(REACH * REACH - rise * rise) + hand  # shoulder to the port, along x
-    return limb_pitch(spec, (gap, ahead.wheel_radius - spec.wheel_radius), math.pi / 2)
-
-
-def _poses(tree: Tree, specs: list[ArmSpec]) -> tuple[list[str], np.ndarray, float]:
-    """Each module's joint direction and default joint angles, and the root body's standing height."""
+def _poses(tree: Tree, types: list[ModuleType]) -> tuple[list[str], list[np.ndarray], float]:
+    """Each module's role and default joint angles, and the root body's standing height."""
     yaws = [math.radians(n.yaw) for n in tree.nodes]
-    angles: list[np.ndarray | None] = [None] * len(specs)
-    directions = [TIP_TO_BASE] * len(specs)
+    angles: list[np.ndarray | None] = [None] * len(types)
+    roles = ["bridge"] * len(types)
     if tree.hub:
         spokes = tree.hub_children
-        root_z = max(specs[i].wheel_radius for i in spokes) + STAR_PORT_HEIGHT
+        root_z = max(types[i].wheel_radius for i in spokes) + STAR_PORT_HEIGHT
         for j, i in enumerate(spokes):
-            spec = specs[i]
-            port_z = root_z - spec.wheel_radius
-            shoulder_z = spec.mount_height + spec.links[0].length
-            hand = spec.links[5].length + spec.links[6].length
-            gap = math.sqrt(REACH * REACH - (port_z - shoulder_z) ** 2) + hand
-            pitch = limb_pitch(spec, (gap, port_z), math.pi / 2)
+            roles[i] = "spoke"
+            pitch = spoke_pitch(types[i], root_z - types[i].wheel_radius)
             limb_yaw = 2 * math.pi * j / len(spokes) + math.pi  # the limb points from the module to the hub
             yaw = min((wrap(limb_yaw - heading) for heading in (0.0, math.pi)), key=abs)  # wheels roll along x
-            angles[i] = arm_angles(spec, wrap(yaw + yaws[i]), pitch)
+            angles[i] = module_angles(types[i], wrap(yaw + yaws[i]), pitch)
     else:
-        spec = specs[0]
-        directions[0] = BASE_TO_TIP
-        root_z = spec.wheel_radius
-        if len(specs) == 1:
-            pitch = limb_pitch(spec, (TRIPOD_FOOT_X, -spec.wheel_radius), -math.pi)
-        else:
-            pitch = HEAD_PITCH
-        angles[0] = arm_angles(spec, wrap(yaws[0]), pitch)
+        t = types[0]
+        root_z = t.wheel_radius
+        roles[0] = "tripod" if len(types) == 1 else "head"
+        pitch = tripod_pitch(t.limb, t.wheel) if len(types) == 1 else HEAD_PITCH
+        angles[0] = module_angles(t, wrap(yaws[0]), pitch)
     for i, node in enumerate(tree.nodes):
         if node.parent is not None:
-            angles[i] = arm_angles(specs[i], wrap(yaws[i]), _bridge_pitch(specs[node.parent], specs[i]))
-    return directions, np.stack(angles), root_z
+            angles[i] = module_angles(types[i], wrap(yaws[i]), bridge_pitch(types[node.parent], types[i]))
+    return roles, angles, root_z
 
 
 def tree_name(tree: Tree) -> str:
@@ -230,14 +217,13 @@ def tree_name(tree: Tree) -> str:
 def compose_tree(tree: Tree | str, name: str | None = None) -> Morphology:
     """The morphology of ``tree`` (a :class:`Tree` or its text), named ``name`` or :func:`tree_name`."""
     tree = parse(tree) if isinstance(tree, str) else tree
-    specs = [module_type(n.module).spec for n in tree.nodes]
-    directions, angles, root_z = _poses(tree, specs)
-    docks = [(i, n.parent, n.port) for i, n in enumerate(tree.nodes) if n.parent is not None or tree.hub]
+    roles, angles, root_z = _poses(tree, [module_type(n.module) for n in tree.nodes])
+    docks = [(i, n.parent) for i, n in enumerate(tree.nodes) if n.parent is not None or tree.hub]
     return build_morphology(
         tree_name(tree) if name is None else name,
         [n.module for n in tree.nodes],
-        "tree" if tree.kind == "tree" else tree.kind,
-        directions,
+        tree.kind,
+        roles,
         angles,
         root_z,
         docks,
