@@ -75,8 +75,8 @@ def render_png(morphology: Morphology, path: Path) -> Path:
     """A PNG of ``morphology`` in its standing pose, drawn by the video renderer."""
     import matplotlib.image
 
-    from m2oe.core.eval.render import FrameRenderer, RenderUnavailable
     from m2oe.morph.overlap import body_poses
+    from m2oe.viz.render import FrameRenderer, RenderUnavailable
 
     try:
         renderer = FrameRenderer([morphology])

@@ -206,7 +206,7 @@ def run_suite(args: argparse.Namespace, trained: list[Any], protocol: EvalProtoc
     """``--suite``: the suite's table and summary, printed and written to ``out_dir``."""
     from m2oe.core.eval.evaluation import evaluation_scene
     from m2oe.core.eval.suite import evaluate_suite, suite_markdown
-    from m2oe.core.learn.checkpoint import atomic_write_text
+    from m2oe.core.io import atomic_write_text
     from m2oe.morph.zeroshot import SUITES
 
     if args.suite not in SUITES:
