@@ -27,7 +27,8 @@ import torch
 
 from m2oe.backends.base import Scene
 from m2oe.backends.readings import quat_from_yaw, quat_mul, yaw_from_quat
-from m2oe.core.task.actions import DriveLimits, drive_targets, sanitize
+from m2oe.core.task.actions import drive_targets, sanitize
+from m2oe.core.task.batch import drive_limits, morphology_batch
 from m2oe.core.task.commands import VelocityCommand
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.layout import TokenLayout, token_layout
@@ -38,24 +39,13 @@ from m2oe.core.task.observations import (
     module_observation,
 )
 from m2oe.core.task.rewards import compute_rewards
-from m2oe.core.task.state import MorphologyBatch, RobotState, TaskState
+from m2oe.core.task.state import RobotState, TaskState
 from m2oe.core.task.terminations import Terminations, compute_terminations
-from m2oe.morph import Morphology
-from m2oe.morph.modules import module_type
 
 _JOINT_FIELDS = ("joint_pos", "joint_vel", "joint_torque")
 _BODY_FIELDS = ("module_base_pos_b", "ee_pos_b")
 _ROOT_FIELDS = {"root_pos_w": 3, "root_quat_w": 4, "root_lin_vel_b": 3, "root_ang_vel_b": 3, "projected_gravity_b": 3}
 _RANDOM_STREAMS = ("commands", "resets", "noise", "module_order", "episode_length", "pushes")
-BASE_LINKS = (2, 3)
-"""A limb's middle links (``link3``, ``link4``): with the root body, the bodies whose ground contact
-ends an episode (the original's base contact; they touch only when the robot has collapsed)."""
-
-
-def base_contact_bodies(morphology: Morphology) -> tuple[str, ...]:
-    """The root body and every limb's middle links."""
-    links = tuple(m.link_bodies[i] for m in morphology.modules for i in BASE_LINKS if i < len(m.link_bodies))
-    return (morphology.root_body, *links)
 
 
 @dataclass
@@ -94,11 +84,11 @@ class MultiMorphEnv:
         self.robot_blocks = tuple((per_group, g.num_modules) for g in self.groups)  # (robots, modules), row order
         self._rows = [slice(i * per_group, (i + 1) * per_group) for i in range(len(self.groups))]
         self._group_rows = tuple(zip(self.groups, self._rows))
-        self._num_contact_bodies = max(len(g.morphology.undesired_contact_bodies) for g in self.groups)
         self.max_episode_length = math.ceil(self.cfg.terminations.episode_length_s / self.dt)
 
-        self.morph = self._morphology_batch()
-        self.limits = self._drive_limits()
+        self.morph = morphology_batch(self._group_rows, self.layout, self.device)
+        self.limits = drive_limits(self._group_rows, self.morph)
+        self._num_contact_bodies = self.morph.base_contact.shape[1]  # the most undesired-contact bodies
         self._default_root_quat = self._default_root_quats()
         self._generators = {}
         for k, stream in enumerate(_RANDOM_STREAMS):
@@ -122,57 +112,6 @@ class MultiMorphEnv:
         self._episode: dict[str, torch.Tensor] = {}  # per-episode sums, created on first use
 
     # --- construction -------------------------------------------------------------------------
-    def _morphology_batch(self) -> MorphologyBatch:
-        E, M, J = self.num_robots, self.max_modules, self.num_joints
-        types = self.layout.module_types
-        mask = torch.zeros(E, M, dtype=torch.bool, device=self.device)
-        limb, wheel, entry = (torch.zeros(E, M, J, dtype=torch.bool, device=self.device) for _ in range(3))
-        one_hot = torch.zeros(E, M, self.layout.type_dim, device=self.device)
-        default_q = torch.zeros(E, M, J, device=self.device)
-        height = torch.zeros(E, device=self.device)
-        radius = torch.zeros(E, M, device=self.device)
-        base = torch.zeros(E, self._num_contact_bodies, dtype=torch.bool, device=self.device)
-        for g, rows in zip(self.groups, self._rows):
-            morph, m = g.morphology, g.num_modules
-            mask[rows, :m] = True
-            q = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32, device=self.device)
-            default_q[rows, :m, : q.shape[1]] = q
-            height[rows] = float(morph.default_root_pos[2])
-            radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=self.device)
-            for k, mod in enumerate(morph.modules):
-                for j, kind in enumerate(mod.joint_kinds):
-                    (limb if kind == "limb" else wheel)[rows, k, j] = True
-                if mod.entry_joint is not None:
-                    entry[rows, k, mod.entry_joint] = True
-                if self.layout.type_dim:
-                    one_hot[rows, k, types.index(mod.type_name)] = 1.0
-            bodies = list(morph.undesired_contact_bodies)
-            for body in base_contact_bodies(morph):
-                base[rows, bodies.index(body)] = True
-        return MorphologyBatch(
-            mask=mask,
-            limb_joint=limb,
-            wheel_joint=wheel,
-            module_type=one_hot,
-            default_joint_pos=default_q,
-            default_root_height=height,
-            wheel_radius=radius,
-            entry_joint=entry,
-            base_contact=base,
-        )
-
-    def _drive_limits(self) -> DriveLimits:
-        """Each joint's range and velocity limit, from its module type's joints."""
-        E, M, J = self.num_robots, self.max_modules, self.num_joints
-        lower, upper, velocity = (torch.zeros(E, M, J, device=self.device) for _ in range(3))
-        for g, rows in zip(self.groups, self._rows):
-            for k, mod in enumerate(g.morphology.modules):
-                for j, joint in enumerate(module_type(mod.type_name).joints):
-                    limit = math.inf if joint.limit is None else joint.limit
-                    lower[rows, k, j], upper[rows, k, j] = -limit, limit
-                    velocity[rows, k, j] = joint.velocity_limit
-        return DriveLimits(self.morph.limb_joint, self.morph.wheel_joint, lower, upper, velocity)
-
     def _default_root_quats(self) -> torch.Tensor:
         quat = torch.zeros(self.num_robots, 4, device=self.device)
         for g, rows in zip(self.groups, self._rows):
