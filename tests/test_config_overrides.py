@@ -93,7 +93,7 @@ def test_print_config_parses_and_reads_back(tmp_path: Path, capsys, no_scene):
     assert main(["train", "--device", "cpu", "--print-config", "--set", *ISSUE_EXAMPLE]) == 0
     printed = capsys.readouterr().out
     data = yaml.safe_load(printed)
-    assert sorted(data) == ["policy", "ppo", "runner", "task"]
+    assert sorted(data) == ["morphs", "policy", "ppo", "runner", "task"]
     assert data["task"]["actions"]["arm_scale"] == 0.2 and data["policy"]["gate_temperature"] == 0.5
     assert data["runner"]["max_iterations"] == train_cli.CPU_ITERATIONS  # resolved: the CPU run's defaults too
     (tmp_path / "printed.yaml").write_text(printed)
@@ -120,7 +120,7 @@ BAD = {
     ),
     "unknown section": (
         ["--set", "optim.lr=1"],
-        "unknown key 'optim'; the config has the keys ['policy', 'ppo', 'runner', 'task']",
+        "unknown key 'optim'; the config has the keys ['policy', 'ppo', 'runner', 'task', 'morphs']",
     ),
     "bad value": (["--set", "ppo.gamma=1.5"], "ppo: PPOConfig.gamma = 1.5 is invalid; expected a number in [0, 1]"),
     "not a number": (
