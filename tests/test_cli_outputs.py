@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import subprocess
 import sys
 
@@ -45,11 +46,18 @@ def test_evaluations_that_differ_in_anything_get_their_own_names():
         stem(num_worlds=8),
         stem(num_steps=100),
         stem(seed=1),
+        stem(checkpoints=("x/run/model_000002.pt",)),  # one basename, two runs
+        stem(checkpoints=("y/run/model_000002.pt",)),
+        stem(checkpoints=("实验一/model_000002.pt",)),  # names that a file-name-safe spelling makes alike
+        stem(checkpoints=("实验二/model_000002.pt",)),
+        stem(morphs=("实验一",)),
+        stem(morphs=("实验二",)),
+        stem(gravity=9.80665),  # gravities that %g prints alike
+        stem(gravity=9.8066504),
     ]
     assert len({base, *variants}) == 1 + len(variants)
-    assert (
-        stem() == base == "eval_flat_minimal+dragon_m2oe_a.model_000010_64x3000_g1.62_newton"
-    )  # the same evaluation again: same files
+    assert stem() == base  # the same evaluation again: same files
+    assert re.fullmatch(r"eval_flat_minimal\+dragon_m2oe_a\.model_000010-[0-9a-f]{8}_64x3000_g1\.62_newton", base)
     many = stem(
         morphs=[f"star{n}_arm" for n in range(2, 9)] * 3,
         checkpoints=[f"runs/seed{i}/model_010000.pt" for i in range(20)],

@@ -118,7 +118,7 @@ def test_export_policy_never_replaces_a_run_file(tmp_path, small_env, capsys):  
         assert main(["play", str(own), "--export-policy", target]) == 2
         assert expected in one_error_line(capsys)
     assert main(["play", str(own), "--export-policy", str(own), "--force"]) == 2
-    assert "is the checkpoint it exports" in one_error_line(capsys)
+    assert "is the file this command reads" in one_error_line(capsys)
     assert own.read_bytes() == before and not (tmp_path / "missing").exists()
     exported = tmp_path / "policy.pt"
     assert main(["play", str(own), "--export-policy", str(exported)]) == 0

@@ -22,12 +22,15 @@ One misbehaving plugin must not take the others down:
   version and devices, imports each in its own subprocess (:mod:`m2oe.backends.probe`), as many at
   once as there are CPU cores, each with its own timeout, and reads each answer from a file of its
   own, so a plugin that hangs, exits, crashes the interpreter or prints anything at all on import
-  costs only its own line.
+  costs only its own line;
+* :func:`fastest` (``m2oe train`` without ``--backend``) reads every backend's declared throughput
+  through the same probes, so the training process imports no plugin just to compare them.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -171,39 +174,49 @@ def load(name: str, **options: Any) -> Backend:
     return instantiate(name, backend_class(name), **options)
 
 
-def fastest(device: str) -> tuple[str, dict[str, float], list[str]]:
+def fastest(device: str, timeout: float = PROBE_TIMEOUT_S) -> tuple[str, dict[str, float], list[str]]:
     """The installed backend that declares the highest ``throughput`` on ``device``'s type (ties
-    broken by name): ``(name, {name: declared worlds/s}, notes)``.  Every backend is imported to
-    read its declaration; one that fails to import is left out and named in ``notes``.  Raises
-    BackendNotFoundError when no backend declares the device type."""
+    broken by name): ``(name, {name: declared worlds/s}, notes)``.  Every declaration is read by
+    :func:`describe`, each backend in a subprocess of its own, so no plugin is imported into this
+    process; one that cannot be probed (its import fails, hangs past ``timeout``, crashes the
+    interpreter) or declares anything but a finite number > 0 of worlds/s is left out and named in
+    ``notes``.  Raises BackendNotFoundError when no backend declares the device type."""
     kind = device.split(":")[0]
     rates: dict[str, float] = {}
     notes: list[str] = []
-    regs = registrations()
-    for name, ep in sorted(regs.entry_points.items()):
-        try:
-            rate = load_entry_point(ep).throughput.get(kind)
-        except BackendLoadError as exc:
-            notes.append(f"left out {name!r}: {exc}")
-            continue
-        if rate is not None:
-            rates[name] = float(rate)
+    for info in describe(timeout):
+        declared = info.throughput
+        if info.error is not None:
+            notes.append(f"left out {info.name!r}: {info.error}")
+        elif not isinstance(declared, dict):
+            notes.append(
+                f"left out {info.name!r}: its throughput is {declared}; expected a dict of worlds/s by device type"
+            )
+        elif kind in declared:
+            rate = declared[kind]
+            if isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0:
+                rates[info.name] = float(rate)
+            else:
+                notes.append(
+                    f"left out {info.name!r}: it declares {rate} worlds/s on {kind!r}; expected a finite number > 0"
+                )
     if not rates:
         raise BackendNotFoundError(
-            f"no installed backend declares a throughput on {kind!r}; installed: {sorted(regs.entry_points)}; "
-            "name one with --backend"
+            f"no installed backend declares a throughput on {kind!r}; installed: {available()}; name one with --backend"
         )
     return max(sorted(rates), key=lambda n: rates[n]), rates, notes
 
 
 @dataclass(frozen=True)
 class BackendInfo:
-    """What ``m2oe backends`` prints for one backend: its version and devices, or why it failed."""
+    """What ``m2oe backends`` prints for one backend: its version and devices, or why it failed;
+    and the throughput it declares, which :func:`fastest` reads."""
 
     name: str
     version: str = ""
     devices: tuple[str, ...] = ()
     error: str | None = None
+    throughput: dict[str, Any] | str | None = None  # as declared; a str is the repr of a non-dict
 
 
 @dataclass
@@ -254,7 +267,7 @@ def _answer(probe: _Probe) -> BackendInfo | None:
         return BackendInfo(probe.name, error=answer["error"][:MESSAGE_CHARS])
     version, devices = answer.get("version"), answer.get("devices")
     if isinstance(version, str) and isinstance(devices, list) and all(isinstance(d, str) for d in devices):
-        return BackendInfo(probe.name, version[:MESSAGE_CHARS], tuple(devices))
+        return BackendInfo(probe.name, version[:MESSAGE_CHARS], tuple(devices), throughput=answer.get("throughput"))
     return None
 
 

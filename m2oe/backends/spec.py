@@ -20,6 +20,10 @@ LUNAR_GRAVITY = 1.62
 """m/s², the paper's own code's gravity (Moonbot is a lunar robot)."""
 EARTH_GRAVITY = 9.81
 GRAVITY_NAMES = {"moon": LUNAR_GRAVITY, "earth": EARTH_GRAVITY}
+MAX_GRAVITY = 100.0
+"""m/s², above any planet's surface gravity (Jupiter's is 24.8): a larger value is a typo."""
+MAX_RANDOMIZATION = 10.0
+"""The largest wheel friction coefficient or base-mass factor a world may draw."""
 
 
 def parse_gravity(value: str | float) -> float:
@@ -30,8 +34,10 @@ def parse_gravity(value: str | float) -> float:
         g = float(value)
     except (TypeError, ValueError):
         g = math.nan
-    if not (math.isfinite(g) and g > 0):
-        raise ValueError(f"gravity {value!r} is invalid; expected 'moon', 'earth' or a number of m/s² > 0")
+    if not (math.isfinite(g) and 0 < g <= MAX_GRAVITY):
+        raise ValueError(
+            f"gravity {value!r} is invalid; expected 'moon', 'earth' or a number of m/s² in (0, {MAX_GRAVITY:g}]"
+        )
     return g
 
 
@@ -122,12 +128,12 @@ class PhysicsRandomization:
                 isinstance(value, tuple)
                 and len(value) == 2
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-                and 0 < value[0] <= value[1]
+                and 0 < value[0] <= value[1] <= MAX_RANDOMIZATION
             )
             if not ok:
                 raise ValueError(
                     f"PhysicsRandomization.{name} = {value!r} is invalid; expected a (low, high) "
-                    "pair of finite numbers with 0 < low <= high"
+                    f"pair of numbers with 0 < low <= high <= {MAX_RANDOMIZATION:g}"
                 )
             setattr(self, name, (float(value[0]), float(value[1])))
 
@@ -177,8 +183,10 @@ class SceneSpec:
         if not isinstance(self.decimation, int) or self.decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
         ok = isinstance(self.gravity, (int, float)) and not isinstance(self.gravity, bool)
-        if not (ok and math.isfinite(self.gravity) and self.gravity > 0):
-            raise ValueError(f"gravity must be a finite number of m/s² > 0 (along −z), got {self.gravity!r}")
+        if not (ok and math.isfinite(self.gravity) and 0 < self.gravity <= MAX_GRAVITY):
+            raise ValueError(
+                f"gravity must be a number of m/s² in (0, {MAX_GRAVITY:g}] (along −z), got {self.gravity!r}"
+            )
 
     @property
     def control_dt(self) -> float:

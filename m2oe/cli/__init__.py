@@ -82,8 +82,14 @@ def parse(argv: list[str] | None = None) -> tuple[OneLineParser, argparse.Namesp
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser, args = parse(argv)
     debug = os.environ.get("M2OE_DEBUG", "") not in ("", "0")
+    try:
+        parser, args = parse(argv)  # imports the sub-command's module: torch takes seconds
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print("m2oe: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         checks.validate(args, parser.subcommands[args.command])
         return int(args.func(args) or 0)

@@ -12,7 +12,7 @@ in every sub-command: ``device``, ``backend``, ``out`` (a directory), ``record``
 through a symbolic link), ``morphs``, ``envs`` and the other sizes, ``seed`` and the real-valued
 options (finite, in range).  ``m2oe compose -o`` checks its own path, whose default depends on the
 morphology; ``m2oe train`` checks its memory with its configured sizes
-(:func:`check_training_memory`).
+(:func:`m2oe.cli.memory.check_training_memory`); the memory estimates live in :mod:`m2oe.cli.memory`.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import stat
 from pathlib import Path
 from typing import Any, Sequence
 
+from m2oe.cli.memory import BYTES_PER_FLOAT, check_bytes, check_memory
 from m2oe.core.validation import SEED_RANGE
 
 DEVICE_PATTERN = re.compile(r"cpu|cuda(?::(\d+))?")
@@ -47,14 +48,6 @@ POSITIVE_SIZES = (
 )
 NON_NEGATIVE_SIZES = ("keep_checkpoints",)
 POSITIVE_NUMBERS = ("spacing", "true_friction", "true_mass", "init_friction", "init_mass", "max_minutes", "timeout")
-
-# Rough memory per world, a lower bound rather than a measurement: it counts what every backend
-# must hold (per-body kinematics and dynamics, dense per-robot mass matrices and their factors)
-# and, for training, the rollout storage.  Real use is higher (contacts, solver buffers, Warp's
-# arenas); the point is to refuse sizes that cannot possibly fit before anything is allocated.
-SIM_BYTES_PER_BODY = 1024  # 256 float32 per body: poses, velocities, inertias, forces, Jacobian rows
-SIM_BYTES_PER_DOF_SQUARED = 16  # four dense nv x nv float32 arrays (mass matrix, factor, two work arrays)
-BYTES_PER_FLOAT = 4
 
 
 def flag(parser: argparse.ArgumentParser, dest: str) -> str:
@@ -165,99 +158,25 @@ def check_output_file(option: str, value: Path | str, suffixes: Sequence[str], f
     return path
 
 
-def estimated_bytes(morphologies: Sequence[Any], num_worlds: int, rollout_steps: int) -> int:
-    """A lower bound on the memory ``num_worlds`` worlds of ``morphologies`` take (see the constants)."""
-    from m2oe.core.task.observations import obs_dim  # here: torch, which `m2oe --help` does not need
+def check_distinct_outputs(outputs: Sequence[tuple[str, Path]], inputs: Sequence[Path]) -> None:
+    """Refuse output files of one command that name one file (one would be lost), the file the
+    command reads, or a checkpoint's name in a run directory (the run's next resume would take it)."""
+    from m2oe.core.learn.checkpoint import CHECKPOINT_PATTERN, holds_run
 
-    max_modules = max(m.num_modules for m in morphologies)
-    per_world = 0
-    for m in morphologies:
-        dofs = m.action_dim + 6  # the joints and the floating base
-        per_world += SIM_BYTES_PER_BODY * len(m.body_paths) + SIM_BYTES_PER_DOF_SQUARED * dofs * dofs
-        token_floats = max_modules * (obs_dim(m) // m.num_modules)  # padded to M_max, as the batch is
-        action_floats = max_modules * (m.action_dim // m.num_modules)
-        per_world += (
-            rollout_steps * BYTES_PER_FLOAT * (2 * token_floats + 2 * action_floats)
-        )  # actor + critic, action + mean
-    return per_world * num_worlds
-
-
-def available_bytes(device: str) -> int:
-    """Free memory of ``device``: the GPU's free memory, or the host's MemAvailable plus free swap."""
-    if device.startswith("cuda"):
-        import torch
-
-        free, _ = torch.cuda.mem_get_info(torch.device(device))
-        return int(free)
-    fields = {}
-    with open("/proc/meminfo") as f:
-        for line in f:
-            key, _, rest = line.partition(":")
-            fields[key] = int(rest.split()[0]) * 1024
-    return fields.get("MemAvailable", 0) + fields.get("SwapFree", 0)
-
-
-def check_bytes(option: str, value: Any, need: int, device: str, what: str = "needs", advice: str = "") -> None:
-    """Refuse ``option value`` when what it needs (``need`` bytes, a lower bound) exceeds ``device``'s
-    free memory; the message says ``what`` needs it and ends with ``advice``."""
-    try:
-        free = available_bytes(device)
-    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
-        return
-    if need > free:
-        gib = 2.0**30
-        raise ValueError(
-            f"{option} {value}: {what} at least {need / gib:.1f} GiB, but {device} has {free / gib:.1f} GiB free{advice}"
-        )
-
-
-def check_memory(option: str, num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int) -> None:
-    """Refuse ``num_worlds`` when even the lower-bound estimate exceeds the device's free memory."""
-    need = estimated_bytes(morphologies, num_worlds, rollout_steps)
-    what = f"{len(morphologies)} morphologies x {num_worlds} worlds need"
-    check_bytes(option, num_worlds, need, device, what, "; use fewer worlds")
-
-
-def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic: bool) -> int:
-    """What the policy of ``policy_cfg`` takes in training (weights, gradients and Adam's two
-    moments, float32), counted on torch's meta device: nothing is allocated, so a
-    ``gate_ff_dim`` of 10^11 is measured, not tried."""
-    import torch
-
-    from m2oe.core.learn.policies import build_actor_critic
-    from m2oe.core.task.observations import CRITIC_OBS_DIM, GENERAL_OBS_DIM, MODULE_OBS_DIM
-    from m2oe.morph import JOINTS_PER_MODULE
-
-    dims = {
-        "max_modules": max(m.num_modules for m in morphologies),
-        "module_obs_dim": MODULE_OBS_DIM,
-        "general_obs_dim": GENERAL_OBS_DIM,
-        "action_dim": JOINTS_PER_MODULE,
-        "critic_obs_dim": CRITIC_OBS_DIM if privileged_critic else 0,
-    }
-    with torch.device("meta"), torch.random.fork_rng(devices=[]):
-        model = build_actor_critic(policy_cfg, **dims)
-    return 4 * BYTES_PER_FLOAT * sum(p.numel() for p in model.parameters())
-
-
-def check_training_memory(
-    num_worlds: int, morphologies: Sequence[Any], device: str, rollout_steps: int, policy_memory: int
-) -> None:
-    """Refuse a training run whose configured sizes (worlds, ``runner.num_steps_per_env``, the
-    policy's widths) need more than the device's free memory even by the lower-bound estimate."""
-    rollout = estimated_bytes(morphologies, num_worlds, rollout_steps)
-    try:
-        free = available_bytes(device)
-    except (OSError, RuntimeError):  # no /proc (not Linux) or no CUDA query: nothing to compare with
-        return
-    if rollout + policy_memory > free:
-        gib = 2.0**30
-        raise ValueError(
-            f"this run needs at least {(rollout + policy_memory) / gib:.1f} GiB ({num_worlds} worlds x "
-            f"{rollout_steps} rollout steps: {rollout / gib:.1f} GiB; the policy: {policy_memory / gib:.1f} GiB), "
-            f"but {device} has {free / gib:.1f} GiB free; use fewer --envs, a smaller runner.num_steps_per_env "
-            "or a smaller policy"
-        )
+    read = {Path(p).resolve(): p for p in inputs}
+    seen: dict[Path, str] = {}
+    for option, value in outputs:
+        path = Path(value).resolve()
+        if path in seen:
+            raise ValueError(f"{option} {str(value)!r} is also {seen[path]}'s file; give each output its own name")
+        seen[path] = option
+        if path in read:
+            raise ValueError(f"{option} {str(value)!r} is the file this command reads; choose another name")
+        if CHECKPOINT_PATTERN.fullmatch(path.name) and holds_run(path.parent):
+            raise ValueError(
+                f"{option} {str(value)!r} is named as a checkpoint of the run in {str(path.parent)!r}, which "
+                "a resume would take for the run's own; choose another name"
+            )
 
 
 def check_morphs(option: str, values: Sequence[str]) -> list[Any]:
@@ -267,9 +186,12 @@ def check_morphs(option: str, values: Sequence[str]) -> list[Any]:
     out = []
     for value in values:
         try:
-            out.append(morphology_from_string(value))
+            morphology = morphology_from_string(value)
         except ValueError as exc:
             raise ValueError(f"{option} {value!r}: {exc}") from exc
+        if morphology.name in [m.name for m in out]:
+            raise ValueError(f"{option} {value!r}: morphology {morphology.name!r} is named twice; name each once")
+        out.append(morphology)
     return out
 
 
@@ -308,6 +230,12 @@ def validate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     if values.get("video") is not None:  # its formats are the video writer's to check
         video = check_new_file(flag(parser, "video"), values["video"], force=bool(values.get("force")))
         _writable_directory(flag(parser, "video"), video, video.parent)
+    given = [
+        (flag(parser, dest), values[dest]) for dest, _ in (*outputs, ("video", ())) if values.get(dest) is not None
+    ]
+    if given:
+        read = values.get("checkpoints") or [values[k] for k in ("checkpoint", "trajectory") if values.get(k)]
+        check_distinct_outputs(given, read)
     morphs = check_morphs(flag(parser, "morphs"), values["morphs"]) if values.get("morphs") else None
     if values.get("onnx_batch") is not None:  # its inputs alone, a lower bound: 10^9 robots once ran out of memory
         from m2oe.core.task.observations import GENERAL_OBS_DIM, MODULE_OBS_DIM

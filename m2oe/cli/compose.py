@@ -37,7 +37,7 @@ def _run(args: argparse.Namespace) -> int:
     output = args.output
     if output is None:
         output = str(check_new_file("the default output (-o)", f"{morphology.name}.usda", args.force))
-    out = morphology.save(output, flatten=args.flatten)
+    out = morphology.save(output, flatten=args.flatten, replace=args.force)
     print(
         f"{morphology.name}: {morphology.num_modules} modules, {morphology.topology}, obs {obs_dim(morphology)}, "
         f"actions {morphology.action_dim}, {morphology.total_mass:.1f} kg -> {out}"

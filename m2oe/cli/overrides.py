@@ -27,7 +27,9 @@ import dataclasses
 import difflib
 import json
 import sys
+import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -111,9 +113,22 @@ def _check_sections(cls: type, data: Any, path: str) -> None:
     for f in dataclasses.fields(cls):
         options = typing.get_args(hints[f.name]) or (hints[f.name],)
         sub = next((t for t in options if dataclasses.is_dataclass(t)), None)
+        if sub is None and isinstance(data[f.name], (list, dict)) and not _container(hints[f.name]):
+            raise ValueError(
+                f"{path}.{f.name} = {data[f.name]!r} is invalid; expected a single value, not a "
+                f"{type(data[f.name]).__name__}"
+            )
         if sub is None or (data[f.name] is None and type(None) in options):
             continue
         _check_sections(sub, data[f.name], f"{path}.{f.name}")
+
+
+def _container(hint: Any) -> bool:
+    """Whether a field of type ``hint`` may hold a list, tuple or mapping (or anything)."""
+    kind = typing.get_origin(hint) or hint
+    if kind is typing.Union or kind is types.UnionType:
+        return any(map(_container, typing.get_args(hint)))
+    return hint is Any or (isinstance(kind, type) and issubclass(kind, (list, tuple, dict, Mapping)))
 
 
 def apply(configs: dict[str, Any], layers: Sequence[Layer]) -> dict[str, Any]:
@@ -128,6 +143,10 @@ def apply(configs: dict[str, Any], layers: Sequence[Layer]) -> dict[str, Any]:
             raise ValueError(_unknown_key(source, exc)) from exc
         except OmegaConfBaseException as exc:
             raise ValueError(f"{source}: {_one_line(exc)}") from exc
+        except TypeError as exc:  # a list where a section goes (`ppo=[1]`): OmegaConf cannot merge them
+            raise ValueError(
+                f"{source}: {_one_line(exc)}; a section is set by its keys, e.g. ppo.entropy_coef=0.001"
+            ) from exc
     try:
         plain = OmegaConf.to_container(merged, resolve=True)
     except OmegaConfBaseException as exc:  # a ${...} that names no key

@@ -19,8 +19,9 @@ import fcntl
 import json
 import os
 import time
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Iterator
 
 from m2oe.core.learn.checkpoint import TEMP_PATTERN, holds_run, newest_intact_checkpoint, set_aside
 
@@ -83,7 +84,7 @@ def load_run_config(run_dir: Path) -> dict[str, Any]:
         raise ValueError(f"--resume {str(run_dir)!r} is not a run directory (no config.json)")
     try:
         saved = json.loads(config_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"--resume {str(run_dir)!r}: config.json is not valid JSON ({exc})") from exc
     if not isinstance(saved, dict):
         raise ValueError(
@@ -175,3 +176,15 @@ class RunLock:
             run_dir.rmdir()
         self._file.close()  # closing releases the flock
         self._file = None
+
+
+@contextmanager
+def locked_tree(path: Path) -> Iterator[None]:
+    """Hold the lock of every run directory in ``path`` (``path`` included, links not followed)
+    for the duration: a run that another process trains anywhere in it is refused, naming it,
+    before ``--force`` moves ``path`` aside."""
+    with ExitStack() as locks:
+        for folder, _, files in os.walk(path):
+            if LOCK_NAME in files:
+                locks.enter_context(RunLock(Path(folder)))
+        yield

@@ -26,14 +26,23 @@ from typing import Any
 
 import torch
 
-from m2oe.backends.base import LUNAR_GRAVITY
+from m2oe.backends.spec import LUNAR_GRAVITY, MAX_GRAVITY
 from m2oe.cli import overrides
-from m2oe.cli.checks import check_backend, check_morphs, check_training_memory, gravity_argument, policy_bytes
-from m2oe.cli.rundir import RunLock, check_new_run_dir, default_run_dir, load_run_config, move_aside, resume_checkpoint
+from m2oe.cli.checks import check_backend, check_morphs, check_output_dir, gravity_argument
+from m2oe.cli.memory import check_training_memory, policy_bytes
+from m2oe.cli.rundir import (
+    RunLock,
+    check_new_run_dir,
+    default_run_dir,
+    load_run_config,
+    locked_tree,
+    move_aside,
+    resume_checkpoint,
+)
 from m2oe.core.learn.checkpoint import check_compatible, checkpoint_path, load_checkpoint, remove_interrupted_writes
 from m2oe.core.learn.config import LOGGERS, POLICY_KINDS, PolicyConfig, PPOConfig, RunnerConfig, from_dict
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
-from m2oe.core.validation import from_fields
+from m2oe.core.validation import finite, from_fields
 
 PAPER_MORPHS = ["minimal", "dragon", "tricycle"]
 PAPER_NUM_ENVS = 2048
@@ -250,10 +259,8 @@ def _check_options(opts: dict[str, Any], resumed: Path | None) -> list[Any]:
         raise ValueError(f"--envs {envs!r}{where}: expected a positive integer")
     if not (isinstance(morphs, list) and morphs and all(isinstance(m, str) for m in morphs)):
         raise ValueError(f"--morphs {morphs!r}{where}: expected a list of morphology names")
-    if not (
-        isinstance(gravity, (int, float)) and not isinstance(gravity, bool) and math.isfinite(gravity) and gravity > 0
-    ):
-        raise ValueError(f"--gravity {gravity!r}{where}: expected m/s² > 0")
+    if not (finite(gravity) and 0 < gravity <= MAX_GRAVITY):
+        raise ValueError(f"--gravity {gravity!r}{where}: expected m/s² in (0, {MAX_GRAVITY:g}]")
     if not isinstance(opts["backend"], str):
         raise ValueError(f"--backend {opts['backend']!r}{where}: expected a backend's name")
     check_backend("--backend", opts["backend"])
@@ -271,7 +278,7 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
             )
         if args.force:
             raise ValueError("--force moves an existing --out directory aside; it does not combine with --resume")
-        return args.resume
+        return check_output_dir("--resume", args.resume)  # a run continues only where it may write
     if args.resume_from_intact:
         raise ValueError("--resume-from-intact applies only with --resume RUN_DIR")
     if args.out is not None:
@@ -280,9 +287,10 @@ def _run_dir(args: argparse.Namespace, policy: str, dist: Distributed) -> Path:
     return Path(dist.all_gather_object(str(default_run_dir(policy)))[0])
 
 
-def _fastest_backend(device: str, dist: Distributed) -> str:
-    """The backend that declares the most worlds/s on ``device`` (:func:`m2oe.backends.registry.fastest`),
-    said in one line with what every backend declared."""
+def _fastest_backends(device: str, dist: Distributed) -> list[str]:
+    """The backends that declare a throughput on ``device`` (:func:`m2oe.backends.registry.fastest`),
+    fastest first, said in one line with what every backend declared; each one left out is one
+    line naming it."""
     from m2oe.backends.registry import fastest
 
     name, rates, notes = fastest(device)
@@ -291,20 +299,45 @@ def _fastest_backend(device: str, dist: Distributed) -> str:
             print(note)
         declared = ", ".join(f"{n} {r:,.0f}" for n, r in sorted(rates.items(), key=lambda kv: -kv[1]))
         print(f"backend: {name}, the fastest declared on {device} (worlds/s: {declared}); --backend picks another")
-    return name
+    return sorted(rates, key=lambda n: (-rates[n], n))
 
 
-def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphs: list[str], dist: Distributed) -> None:
-    """Refuse, before a scene is built, what Runner.load would refuse only after."""
-    from m2oe.morph import morphology_from_string
+def _build_on_first(candidates: list[str], opts: dict[str, Any], device: str, task_cfg: Any, dist: Distributed) -> Any:
+    """The env on the first of the ``candidates`` backends that builds the scene: one whose build
+    fails is left out with one line naming it, and the next-fastest is tried (the last one's
+    failure is the run's).  ``opts["backend"]`` becomes the one that built."""
+
+    def build(backend: str) -> Any:
+        env = build_env(opts["morphs"], opts["envs"], backend, device, task_cfg, opts["gravity"])
+        opts["backend"] = backend
+        return env
+
+    for backend, following in zip(candidates, candidates[1:]):
+        try:
+            return build(backend)
+        except Exception as exc:  # the plugin's failure, whatever it is: the next backend may build
+            if dist.is_main:
+                why = " ".join(str(exc).split())[:300]
+                print(
+                    f"left out {backend!r}: it failed to build the scene ({type(exc).__name__}: {why}); trying {following!r}"
+                )
+    return build(candidates[-1])
+
+
+def _check_resumable(checkpoint: Path, policy_cfg: PolicyConfig, morphologies: list[Any], dist: Distributed) -> None:
+    """Refuse, before a scene is built, what Runner.load would refuse only after: another policy,
+    morphology set or process count, or weights and a normalizer that do not fit the
+    policy the checkpoint's own config describes."""
+    from m2oe.core.eval.inference import load_trained_policy
 
     ckpt = load_checkpoint(checkpoint)
-    check_compatible(ckpt, policy_cfg, [morphology_from_string(m).name for m in morphs], checkpoint)
+    check_compatible(ckpt, policy_cfg, [m.name for m in morphologies], checkpoint)
     if ckpt["world_size"] != dist.world_size:
         raise ValueError(
             f"checkpoint {checkpoint} was written by {ckpt['world_size']} process(es), but this run has "
             f"{dist.world_size}; resume with the same number"
         )
+    load_trained_policy(checkpoint)
 
 
 def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: ExitStack) -> None:
@@ -314,7 +347,7 @@ def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: E
     if not dist.is_main:
         return
     if args.force and run_dir.is_dir():
-        with RunLock(run_dir):
+        with locked_tree(run_dir):
             moved = move_aside(run_dir)
         if moved is not None:
             print(f"moved the existing {run_dir} aside to {moved}")
@@ -368,20 +401,27 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     dist = from_environment(device)
     device = rank_device(device, dist)
 
-    if opts["backend"] is None:
-        opts["backend"] = _fastest_backend(device, dist)
+    candidates = [opts["backend"]] if opts["backend"] is not None else _fastest_backends(device, dist)
+    opts["backend"] = candidates[0]
     morphologies = _check_options(opts, args.resume)
     policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations.privileged_critic)
     check_training_memory(opts["envs"], morphologies, device, runner_cfg.num_steps_per_env, policy_memory)
+    transitions = opts["envs"] * len(morphologies) * runner_cfg.num_steps_per_env
+    if ppo_cfg.num_mini_batches > transitions:
+        raise ValueError(
+            f"ppo.num_mini_batches {ppo_cfg.num_mini_batches}: a rollout of {opts['envs']} worlds x "
+            f"{len(morphologies)} morphologies x {runner_cfg.num_steps_per_env} steps holds {transitions} "
+            "transitions, too few for that many minibatches; use fewer, or more --envs or runner.num_steps_per_env"
+        )
 
     run_dir = _run_dir(args, opts["policy"], dist)
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
     checkpoint = None
     if args.resume is not None:
         checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
-        _check_resumable(checkpoint, policy_cfg, opts["morphs"], dist)
+        _check_resumable(checkpoint, policy_cfg, morphologies, dist)
     task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
-    env = build_env(opts["morphs"], opts["envs"], opts["backend"], device, task_cfg, opts["gravity"])
+    env = _build_on_first(candidates, opts, device, task_cfg, dist)
     train_record = {**opts, "device": device, "task": asdict(task_cfg)}
     try:
         callbacks = []

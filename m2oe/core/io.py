@@ -3,7 +3,9 @@
 Every file m2oe writes (checkpoints, configs, logs, tables, plots, exports, videos) goes through a
 temporary file in the target's own directory (``.<name>.<random>.tmp``), fsynced and renamed
 over the target, and is given a normal file's mode (the process's umask), not the private one
-``mkstemp`` makes.  A read-only target is refused: its owner marked it as not to be changed.
+``mkstemp`` makes.  A read-only target is refused: its owner marked it as not to be changed.  A
+write that fails (a full disk: ``OSError``, or torch's writer's ``RuntimeError``) is one
+``OSError`` naming the file, its temporary file removed and the target unchanged.
 """
 
 from __future__ import annotations
@@ -35,6 +37,12 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
         with open(tmp, "rb") as written:
             os.fsync(written.fileno())
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:  # a full disk or file-size limit; torch's writer says RuntimeError
+        Path(tmp).unlink(missing_ok=True)
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[-1][:200]
+        raise OSError(
+            f"could not write {str(path)!r} ({why}; is the disk full?); the file there before, if any, is unchanged"
+        ) from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -35,6 +35,13 @@ def positive(owner: str, name: str, value: Any) -> None:
     check(owner, name, value, finite(value) and value > 0, "a finite number > 0")
 
 
+def positive_at_most(owner: str, name: str, value: Any, high: float) -> None:
+    """``value`` in (0, ``high``]: where physics or the method bounds a number, a value far past
+    the bound (a learning rate of 1e30, gravity of 1e308) is a typo, not an experiment."""
+    ok = finite(value) and 0 < value <= high
+    check(owner, name, value, ok, f"a finite number in (0, {high:g}]")
+
+
 def non_negative(owner: str, name: str, value: Any) -> None:
     check(owner, name, value, finite(value) and value >= 0, "a finite number >= 0")
 

@@ -144,7 +144,7 @@ class Morphology:
             f"action_dim={self.action_dim}, mass={self.total_mass:.1f} kg)"
         )
 
-    def save(self, path: str | os.PathLike, flatten: bool = False) -> Path:
+    def save(self, path: str | os.PathLike, flatten: bool = False, replace: bool = True) -> Path:
         """Write the stage to ``path`` (``.usda`` text, ``.usdc`` binary, ``.usd`` either) atomically.
 
         The module assets are copied into a folder beside ``path`` named after it
@@ -154,9 +154,11 @@ class Morphology:
         stage instead (no references, variants resolved).  Files get the process's normal umask
         mode.  Refused with a ``ValueError`` before anything is written: another extension, a
         missing or unwritable directory, a directory or a read-only file as target, a file where
-        the asset folder goes, a module asset that needs other files.
+        the asset folder goes, a module asset that needs other files, an asset folder or copy that
+        is a symbolic link (nothing is written through a link), and, with ``replace=False``, an
+        asset copy that exists already.
         """
-        return write_stage(self.stage, path, flatten)
+        return write_stage(self.stage, path, flatten, replace)
 
 
 def _default_topology(count: int) -> str:

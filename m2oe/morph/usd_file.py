@@ -44,6 +44,10 @@ def assets_folder(path: Path) -> Path:
 
 def _check_assets_folder(path: Path) -> Path:
     folder = assets_folder(path)
+    if folder.is_symlink():
+        raise ValueError(
+            f"module asset folder {str(folder)!r} of {str(path)!r} is a symbolic link; m2oe writes no file through a link"
+        )
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"{str(folder)!r} is a file, but {str(path)!r} needs it as the folder of its module assets")
     if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):
@@ -77,7 +81,16 @@ def _write_atomically(path: Path, write: Callable[[str], object]) -> None:
             os.unlink(tmp)
 
 
-def write_stage(stage: Usd.Stage, path: str | os.PathLike, flatten: bool = False) -> Path:
+def _check_asset_copy(target: Path, replace: bool) -> None:
+    if target.is_symlink():
+        raise ValueError(f"module asset copy {str(target)!r} is a symbolic link; m2oe writes no file through a link")
+    if target.exists() and not replace:
+        raise ValueError(
+            f"module asset copy {str(target)!r} exists; choose another name, or pass --force to replace it"
+        )
+
+
+def write_stage(stage: Usd.Stage, path: str | os.PathLike, flatten: bool = False, replace: bool = True) -> Path:
     """:meth:`m2oe.morph.Morphology.save`'s work: see its docstring."""
     path = check_usd_output(path)
     if flatten:
@@ -94,7 +107,9 @@ def write_stage(stage: Usd.Stage, path: str | os.PathLike, flatten: bool = False
             raise ValueError(f"module assets {str(copies[source.name])!r} and {str(source)!r} share a file name")
         return f"./{folder.name}/{source.name}"
 
-    UsdUtils.ModifyAssetPaths(layer, localize)  # every check done before any file is written
+    UsdUtils.ModifyAssetPaths(layer, localize)
+    for name in copies:  # every check done before any file is written
+        _check_asset_copy(folder / name, replace)
     if copies:
         folder.mkdir(exist_ok=True)
     for name, source in copies.items():

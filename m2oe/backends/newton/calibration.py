@@ -175,6 +175,11 @@ class Recording:
             raise ValueError(f"--trajectory {str(path)!r} holds one array (.npy); expected an .npz of named arrays")
         with loaded:
             data = dict(loaded)
+        not_arrays = [k for k, v in data.items() if not isinstance(v, np.ndarray)]
+        if not_arrays:  # a zip of other files (a checkpoint): numpy hands back their bytes
+            raise ValueError(
+                f"--trajectory {str(path)!r}: {not_arrays[0]!r} is no .npy array; expected an .npz of named arrays"
+            )
         bad = [k for k, v in data.items() if not _real(v) and k not in ("morphology", "body")]
         if bad:
             raise ValueError(

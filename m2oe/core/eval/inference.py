@@ -11,6 +11,7 @@ from typing import Any
 
 import torch
 
+from m2oe.backends.spec import MAX_GRAVITY
 from m2oe.core.io import atomic_torch_save
 from m2oe.core.learn.checkpoint import UnsafeCheckpointError, contents_problem, latest_checkpoint, load_checkpoint
 from m2oe.core.learn.config import PolicyConfig, from_dict
@@ -113,7 +114,7 @@ def _training_record(checkpoint_path: Path, checkpoint: dict[str, Any]) -> dict[
         return {}
     try:
         saved = json.loads(config.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(
             f"{str(config)!r}, beside checkpoint {checkpoint_path.name}, is not valid JSON ({exc})"
         ) from exc
@@ -131,8 +132,10 @@ def _checked_record(path: Path, record: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(
             f"the morphologies recorded for checkpoint {str(path)!r} are {morphs!r}; expected a list of strings"
         )
-    if gravity is not None and not (finite(gravity) and gravity > 0):
-        raise ValueError(f"the gravity recorded for checkpoint {str(path)!r} is {gravity!r}; expected m/s² > 0")
+    if gravity is not None and not (finite(gravity) and 0 < gravity <= MAX_GRAVITY):
+        raise ValueError(
+            f"the gravity recorded for checkpoint {str(path)!r} is {gravity!r}; expected m/s² in (0, {MAX_GRAVITY:g}]"
+        )
     return record
 
 

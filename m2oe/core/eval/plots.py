@@ -71,11 +71,20 @@ def load_run(run_dir: Path | str) -> RunCurves:
     for needed in (config_path, progress_path):
         if not needed.exists():
             raise ValueError(f"{str(run_dir)!r} is not a run directory of `m2oe train`: it has no {needed.name}")
-    config = json.loads(config_path.read_text())
-    with progress_path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        config = json.loads(config_path.read_text())
+        with progress_path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, csv.Error) as exc:
+        raise ValueError(f"{str(run_dir)!r}: its config.json or progress.csv cannot be read ({exc})") from exc
     if not rows:
         raise ValueError(f"{str(progress_path)!r} holds no iteration yet")
+    if not (
+        isinstance(config, dict)
+        and isinstance(config.get("morph_names"), list)
+        and isinstance(config.get("policy"), dict)
+    ):
+        raise ValueError(f"{str(config_path)!r} is not the object `m2oe train` writes (morph_names, policy)")
     morphs = list(config["morph_names"])
 
     def column(key: str) -> np.ndarray:

@@ -100,13 +100,28 @@ def table_csv(results: list[EvalResult]) -> str:
     return buffer.getvalue()
 
 
+def digest(text: str) -> str:
+    """Ten hex digits of ``text``'s SHA-1: distinct texts give distinct names in practice."""
+    return hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
 def name_part(items: list[str], noun: str, limit: int = 60) -> str:
-    """``items`` joined by ``+`` for a file name, file-name-safe; past ``limit`` characters their
-    count and a digest instead (still one name per distinct list)."""
+    """``items`` joined by ``+`` for a file name, file-name-safe; where that changed an item
+    (``实验一`` and ``实验二`` both become ``-``) a digest of the items is added, and past ``limit``
+    characters their count and the digest replace them: one name per distinct list."""
+    raw = "+".join(items)
     joined = "+".join(re.sub(r"[^A-Za-z0-9._-]+", "-", item) for item in items)
-    if len(joined) <= limit:
-        return joined
-    return f"{len(items)}{noun}-{hashlib.sha1(joined.encode()).hexdigest()[:10]}"
+    if len(joined) > limit:
+        return f"{len(items)}{noun}-{digest(raw)}"
+    return joined if joined == raw else f"{joined}-{digest(raw)}"
+
+
+def checkpoints_part(checkpoints: list[str]) -> str:
+    """The checkpoints by run directory and file (``m2oe-20261213.model_000060``), readable, and a
+    digest of their resolved paths: ``x/run/model_000002.pt`` and ``y/run/model_000002.pt`` differ."""
+    paths = [Path(c).resolve() for c in checkpoints]
+    names = [f"{p.parent.name}.{p.stem}" if p.parent.name else p.stem for p in paths]
+    return f"{name_part(names, 'checkpoints', limit=48)}-{digest(chr(0).join(map(str, paths)))[:8]}"
 
 
 def output_stem(
@@ -121,12 +136,11 @@ def output_stem(
     """``<prefix>_<terrain>_<morphologies>_<policy kinds>_<checkpoints>_<envs>x<steps>_g<gravity>_<backend>[_seed<N>]``:
     one file name per distinct evaluation, so that evaluations of another terrain, morphology set,
     policy, checkpoint, size, gravity or backend written into one directory never overwrite each
-    other (the same evaluation again replaces its own files).  Checkpoints are named by their run
-    directory and file (``m2oe-20261213.model_000060``): two runs' checkpoints share file names."""
-    names = [f"{p.parent.name}.{p.stem}" if p.parent.name else p.stem for p in map(Path, checkpoints)]
+    other (the same evaluation again replaces its own files).  Checkpoints are named by
+    :func:`checkpoints_part`, gravity by the shortest text that reads back as the same float."""
     stem = (
         f"{prefix}_{protocol.terrain}_{name_part(morph_names, 'morphs')}_{name_part(sorted(set(kinds)), 'kinds')}"
-        f"_{name_part(names, 'checkpoints')}_{protocol.num_worlds}x{protocol.num_steps}_g{gravity:g}"
+        f"_{checkpoints_part(checkpoints)}_{protocol.num_worlds}x{protocol.num_steps}_g{float(gravity)!r}"
         f"_{name_part([backend], 'backends')}"
     )
     return stem if protocol.seed == 0 else f"{stem}_seed{protocol.seed}"

@@ -14,10 +14,12 @@ found by :func:`checkpoint_problem`, which says why it cannot be resumed from.
 
 from __future__ import annotations
 
+import math
 import pickle
 import random
 import re
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -116,9 +118,40 @@ FIELD_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
 }
 
 
+class NonFiniteStateError(ValueError):
+    """A checkpoint about to be written holds a non-finite number (a diverged run)."""
+
+
+def nonfinite_entry(value: Any, where: str) -> tuple[str, str] | None:
+    """The first entry of ``value`` (nested dicts, lists and tuples of tensors and numbers), named
+    by its dotted path under ``where``, that holds a non-finite number (NaN, inf) or a tensor that
+    is not a dense one of real numbers (meta, sparse): ``(path, what is wrong)``, or None."""
+    if isinstance(value, torch.Tensor):
+        if value.layout != torch.strided or value.is_meta or value.is_quantized:
+            return where, f"is a {'meta' if value.is_meta else str(value.layout)} tensor, not a dense one"
+        if not (value.is_floating_point() or value.is_complex()):
+            return None
+        bad = int((~torch.isfinite(value)).sum())
+        return (where, f"holds {bad:,} non-finite values (NaN or inf: the run diverged)") if bad else None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else (where, f"is {value!r}")
+    if isinstance(value, dict):
+        items: Any = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = nonfinite_entry(item, f"{where}.{key}" if where else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 def contents_problem(ckpt: Any, keys: tuple[str, ...]) -> str | None:
     """Why the loaded ``ckpt`` is not what ``m2oe train`` writes (for the entries ``keys``), or None;
-    non-finite weights (NaN, inf: a diverged run) count as damage too."""
+    a non-finite number anywhere in them (weights, optimizer state, learning rate, normalizer, env
+    state: a diverged run) counts as damage too, named by its entry."""
     if not isinstance(ckpt, dict):
         return f"it is not a checkpoint of `m2oe train` (it holds a {type(ckpt).__name__}, not a dict)"
     missing = [k for k in keys if k not in ckpt]
@@ -129,11 +162,9 @@ def contents_problem(ckpt: Any, keys: tuple[str, ...]) -> str | None:
         if not ok(ckpt[key]):
             shown = repr(ckpt[key])
             return f"its {key!r} is {shown if len(shown) < 60 else shown[:57] + '...'}; expected {expected}"
-    for key in ("model", "normalizer"):
-        tensors = [t for t in (ckpt.get(key) or {}).values() if t.is_floating_point()] if key in keys else []
-        bad = sum(int((~torch.isfinite(t)).sum()) for t in tensors)
-        if bad:
-            return f"its {key} holds {bad:,} non-finite values (NaN or inf: the run diverged)"
+    found = nonfinite_entry({k: ckpt[k] for k in keys}, "")
+    if found is not None:
+        return f"its {found[0]} {found[1]}"
     return None
 
 
@@ -248,10 +279,25 @@ class UnsafeCheckpointError(ValueError):
 LEGACY_SAFE_GLOBALS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType]
 
 
+def _torchscript_archive(path: Path | str) -> bool:
+    """Whether ``path`` is a zip of TorchScript code (``torch.jit.save``'s ``code/`` and
+    ``constants.pkl``), which ``torch.load`` would hand to ``torch.jit.load``."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(name.endswith("/constants.pkl") for name in archive.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def load_checkpoint(path: Path | str) -> Any:
     """Read a checkpoint or exported policy with ``torch.load(weights_only=True)``: plain data and
     tensors only, so a file that holds code (a pickle whose ``__reduce__`` calls ``os.system``) is
     refused, before anything in it runs, with :class:`UnsafeCheckpointError`."""
+    if _torchscript_archive(path):
+        raise ValueError(
+            f"{str(path)!r} is a TorchScript module (as `m2oe play --export-jit` writes), not a checkpoint "
+            "of `m2oe train`; load it with torch.jit.load"
+        )
     try:
         with torch.serialization.safe_globals(LEGACY_SAFE_GLOBALS), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Detected pickle protocol")  # a plain pickle: refused below

@@ -23,6 +23,7 @@ from m2oe.core.validation import (
     integer,
     non_negative,
     positive,
+    positive_at_most,
     positive_int,
     unit_interval,
     valid_seed,
@@ -31,6 +32,9 @@ from m2oe.core.validation import (
 POLICY_KINDS: tuple[str, ...] = tuple(POLICIES)
 LOGGERS = ("tensorboard", "wandb")
 """Where training metrics go besides progress.csv: TensorBoard alone, or TensorBoard and Weights & Biases."""
+MAX_LEARNING_RATE = 1.0
+"""Adam's step moves every weight by about the learning rate: above 1 a single step leaves the
+policy's unit-scale initialization behind (1e30 once took every weight to 1e30 and the std to inf)."""
 
 
 def _layer_sizes(owner: str, name: str, value: Any) -> None:
@@ -176,7 +180,7 @@ class PPOConfig:
         non_negative(o, "value_loss_coef", self.value_loss_coef)
         non_negative(o, "entropy_coef", self.entropy_coef)
         non_negative(o, "load_balance_coef", self.load_balance_coef)
-        positive(o, "learning_rate", self.learning_rate)
+        positive_at_most(o, "learning_rate", self.learning_rate, MAX_LEARNING_RATE)
         positive(o, "max_grad_norm", self.max_grad_norm)
         check(
             o,
@@ -187,13 +191,13 @@ class PPOConfig:
         )
         check(o, "schedule", self.schedule, self.schedule in ("adaptive", "fixed"), "'adaptive' or 'fixed'")
         positive(o, "desired_kl", self.desired_kl)
-        positive(o, "min_learning_rate", self.min_learning_rate)
+        positive_at_most(o, "min_learning_rate", self.min_learning_rate, MAX_LEARNING_RATE)
         check(
             o,
             "max_learning_rate",
             self.max_learning_rate,
-            finite(self.max_learning_rate) and self.max_learning_rate >= self.min_learning_rate,
-            f"a finite number >= min_learning_rate = {self.min_learning_rate}",
+            finite(self.max_learning_rate) and self.min_learning_rate <= self.max_learning_rate <= MAX_LEARNING_RATE,
+            f"a finite number in [min_learning_rate = {self.min_learning_rate}, {MAX_LEARNING_RATE:g}]",
         )
         if self.noise_std_final is not None:
             positive(o, "noise_std_final", self.noise_std_final)

@@ -28,10 +28,13 @@ class CsvLog:
         """Reload the rows of a resumed run, dropping those after the checkpoint's iteration."""
         if not self.path.exists():
             return
-        with self.path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            self.columns = list(reader.fieldnames or [])
-            self.rows = [r for r in reader if _whole(r) and int(r["iteration"]) <= up_to_iteration]
+        try:
+            with self.path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                self.columns = list(reader.fieldnames or [])
+                self.rows = [r for r in reader if _whole(r) and int(r["iteration"]) <= up_to_iteration]
+        except csv.Error as exc:  # a field over csv's 128 KiB limit, a NUL byte: not a log m2oe wrote
+            raise ValueError(f"{str(self.path)!r} is not a progress log of `m2oe train` ({exc})") from exc
         self._rewrite()
 
     def append(self, row: dict[str, Any]) -> None:

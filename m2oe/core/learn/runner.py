@@ -33,11 +33,13 @@ from tqdm import tqdm
 from m2oe.core.io import atomic_torch_save, atomic_write_text
 from m2oe.core.learn.callbacks import RunnerCallback
 from m2oe.core.learn.checkpoint import (
+    NonFiniteStateError,
     capture_rng_state,
     check_compatible,
     checkpoint_path,
     holds_run,
     load_checkpoint,
+    nonfinite_entry,
     prune_checkpoints,
     restore_rng_state,
 )
@@ -277,12 +279,13 @@ class Runner:
         self, signals: "StopSignals", deadline: float | None, max_minutes: float | None, nonfinite_run: int
     ) -> str | None:
         """Why to stop after this iteration (agreed by every rank), or None to go on.  Updates that
-        refuse non-finite steps ``MAX_NONFINITE_UPDATES`` iterations in a row stop the run: the
-        refused steps never reached the weights, so the checkpoint written then is finite."""
+        refuse non-finite steps ``MAX_NONFINITE_UPDATES`` iterations in a row stop the run; the
+        checkpoint written then is checked finite in full by :meth:`save`, as every checkpoint is."""
         if nonfinite_run >= MAX_NONFINITE_UPDATES:  # the losses, hence this count, agree on every rank
             return (
                 f"{NONFINITE_STOP}: the PPO update refused a non-finite loss or gradient in {nonfinite_run} "
-                "iterations in a row (see policy/nonfinite_steps); the weights are finite, look for "
+                "iterations in a row (see policy/nonfinite_steps); the checkpoint written now was checked finite "
+                "in full (weights, optimizer state, learning rate, normalizer, env and RNG state); look for "
                 "non-finite observations or rewards, or lower ppo.learning_rate"
             )
         local = signals.received is not None or (deadline is not None and time.monotonic() >= deadline)
@@ -375,25 +378,32 @@ class Runner:
         )
 
     def save(self, path: Path | str) -> None:
-        """Write a checkpoint (collective under torch.distributed: every rank must call it)."""
+        """Write a checkpoint (collective under torch.distributed: every rank must call it).  One
+        with a non-finite number anywhere in it is not written (:class:`NonFiniteStateError`), so
+        that the newest checkpoint on disk is always one a resume can continue from."""
         local_states = self.dist.all_gather_object(self._local_state())
         if not self.dist.is_main:
             return
-        atomic_torch_save(
-            {
-                "iteration": self.iteration,
-                "policy_kind": self.policy_cfg.kind,
-                "policy_config": to_dict(self.policy_cfg),
-                "morph_names": self.morph_names,
-                "dims": self.dims,
-                "model": self.policy.state_dict(),
-                "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
-                "ppo": self.ppo.state_dict(),
-                "world_size": self.dist.world_size,
-                "local_states": local_states,
-            },
-            path,
-        )
+        checkpoint = {
+            "iteration": self.iteration,
+            "policy_kind": self.policy_cfg.kind,
+            "policy_config": to_dict(self.policy_cfg),
+            "morph_names": self.morph_names,
+            "dims": self.dims,
+            "model": self.policy.state_dict(),
+            "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
+            "ppo": self.ppo.state_dict(),
+            "world_size": self.dist.world_size,
+            "local_states": local_states,
+        }
+        found = nonfinite_entry(checkpoint, "")
+        if found is not None:
+            raise NonFiniteStateError(
+                f"not writing checkpoint {str(path)!r}: its {found[0]} {found[1]}; the run's earlier "
+                "checkpoints are kept and the newest of them stays the latest (lower ppo.learning_rate, "
+                "or look for non-finite observations or rewards)"
+            )
+        atomic_torch_save(checkpoint, path)
 
     def load(self, path: Path | str) -> None:
         """Continue from a checkpoint of a run with the same policy and morphologies."""
@@ -404,15 +414,18 @@ class Runner:
                 f"checkpoint {path} was written by {ckpt['world_size']} process(es), "
                 f"but this run has {self.dist.world_size}; resume with the same number"
             )
-        self.policy.load_state_dict(ckpt["model"])
         if (ckpt["normalizer"] is None) != (self.normalizer is None):
             raise ValueError(
                 f"checkpoint {path} has empirical_normalization={ckpt['normalizer'] is not None}, "
                 f"but this run has {self.normalizer is not None}"
             )
-        if self.normalizer is not None:
-            self.normalizer.load_state_dict(ckpt["normalizer"])
-        self.ppo.load_state_dict(ckpt["ppo"])
+        try:
+            self.policy.load_state_dict(ckpt["model"])
+            if self.normalizer is not None:
+                self.normalizer.load_state_dict(ckpt["normalizer"])
+            self.ppo.load_state_dict(ckpt["ppo"])
+        except (RuntimeError, KeyError) as exc:  # other shapes or keys: another task's sizes
+            raise ValueError(f"checkpoint {path} does not fit this run's policy: {' '.join(str(exc).split())}") from exc
         self.iteration = int(ckpt["iteration"])
         local = ckpt["local_states"][self.dist.rank]
         self.stats.load_state_dict(local["episodes"])
