@@ -19,7 +19,7 @@ import m2oe.cli.train as train_cli
 from m2oe.cli import main
 from m2oe.core.io import atomic_torch_save
 from m2oe.core.learn.callbacks import RunnerCallback
-from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
+from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint, nonfinite_entry
 from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
 from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report
@@ -479,8 +479,9 @@ def test_nonfinite_updates_stop_the_run_with_finite_weights(tmp_path: Path) -> N
     rows = runner.learn(max_iterations=50)
     assert [r["policy/nonfinite_steps"] for r in rows] == [4.0, 4.0, 4.0]  # every step refused, 3 in a row
     assert runner.stop_reason.startswith(NONFINITE_STOP)
+    assert "checked finite in full (weights, optimizer state, learning rate, normalizer, env" in runner.stop_reason
     saved = torch.load(checkpoint_path(tmp_path, 3), weights_only=True)
-    assert all(torch.isfinite(v).all() for v in saved["model"].values())
+    assert nonfinite_entry(saved, "") is None  # every entry, not the weights alone
 
 
 def test_the_fastest_backend_is_chosen_by_what_backends_declare(monkeypatch) -> None:
