@@ -484,36 +484,26 @@ def test_nonfinite_updates_stop_the_run_with_finite_weights(tmp_path: Path) -> N
     assert nonfinite_entry(saved, "") is None  # every entry, not the weights alone
 
 
-def test_the_fastest_backend_is_chosen_by_what_backends_declare(monkeypatch) -> None:
-    """No name is written into the choice: a third backend that declares more on the CPU wins, one
-    that declares nothing there is never picked, one that fails to import is left out and named."""
-    from importlib import metadata
+def test_the_fastest_backend_is_chosen_by_what_backends_declare(tmp_path: Path, monkeypatch) -> None:
+    """No name is written into the choice: the backend that declares the most on the device wins,
+    one that declares nothing there is never picked, one that fails to import is left out and
+    named.  Only these backends are registered, so the test holds whatever else is installed."""
+    from test_backend_choice import register_plugins
 
     from m2oe.backends import registry
-    from m2oe.backends.base import Backend
 
-    class Quick(Backend):
-        throughput = {"cpu": 1e9}
-
-    class GpuOnly(Backend):
-        throughput = {"cuda": 1e12}
-
-    classes = {"quick": Quick, "gpuonly": GpuOnly}
-    real = registry.registrations()
-    eps = {n: metadata.EntryPoint(n, f"tests:{n}", registry.ENTRY_POINT_GROUP) for n in (*classes, "broken")}
-    fake = registry.Registrations({**real.entry_points, **eps}, {}, [])
-    monkeypatch.setattr(registry, "registrations", lambda: fake)
-    load = registry.load_entry_point
-
-    def load_fake(ep):
-        if ep.name == "broken":
-            raise registry.BackendLoadError("backend 'broken' failed to import: ImportError: no")
-        return classes[ep.name] if ep.name in classes else load(ep)
-
-    monkeypatch.setattr(registry, "load_entry_point", load_fake)
+    plugins = {
+        "quick": ('{"cpu": 1e9}', ""),
+        "slow": ('{"cpu": 130.0, "cuda": 5.0}', ""),
+        "gpuonly": ('{"cuda": 1e12}', ""),
+        "broken": ('{"cpu": 1e12}', "raise ImportError('no')"),
+    }
+    register_plugins(tmp_path, monkeypatch, plugins)
     name, rates, notes = registry.fastest("cpu")
-    assert name == "quick" and "gpuonly" not in rates and rates["mujoco"] > rates["newton"]
-    assert notes == ["left out 'broken': backend 'broken' failed to import: ImportError: no"]
+    assert (name, rates) == ("quick", {"quick": 1e9, "slow": 130.0})
+    assert (
+        len(notes) == 1 and notes[0].startswith("left out 'broken': backend 'broken'") and "ImportError: no" in notes[0]
+    )
     assert registry.fastest("cuda:0")[0] == "gpuonly"
     with pytest.raises(registry.BackendNotFoundError, match="no installed backend declares a throughput on 'mps'"):
         registry.fastest("mps")
