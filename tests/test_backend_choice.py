@@ -10,10 +10,13 @@ import textwrap
 from importlib import metadata
 from pathlib import Path
 
+import pytest
 from test_reliability import SMALL, small_env_of, train
 
 import m2oe.cli.train as train_cli
 from m2oe.backends import registry
+
+pytestmark = [pytest.mark.slow, pytest.mark.subprocess]
 
 PLUGIN = """
 import os, signal, sys, time

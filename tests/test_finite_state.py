@@ -20,6 +20,8 @@ from test_untrusted_files import edited, status_and_line, trained  # noqa: F401 
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import NonFiniteStateError, checkpoint_path, checkpoints
 
+pytestmark = pytest.mark.slow
+
 
 def _first_moment(ppo: dict) -> dict:
     state = next(iter(ppo["optimizer"]["state"].values()))

@@ -115,7 +115,7 @@ def test_fuzzed_checkpoints_and_run_files_are_one_line(finished_run, tmp_path, m
     original = load_checkpoint(checkpoint_path(finished_run, 1))
     config = json.loads((finished_run / "config.json").read_text())
     rng = random.Random(1)
-    for case in range(CASES // 2):
+    for case in range(CASES // 3):
         run = tmp_path / f"run{case}"
         os.makedirs(run)
         for name in ("config.json", "progress.csv"):

@@ -10,10 +10,12 @@ import os
 import pytest
 from test_reliability import SMALL, one_error_line, small_env, train  # noqa: F401 (fixture)
 
-import m2oe.core.learn.checkpoint as checkpoint_module
+import m2oe.core.io as io_module
 from m2oe.cli import main
 from m2oe.cli.rundir import RunLock
 from m2oe.core.learn.checkpoint import checkpoint_path, checkpoints
+
+pytestmark = pytest.mark.slow
 
 
 def test_force_onto_a_directory_holding_a_running_run_moves_nothing(tmp_path, small_env, capsys):  # noqa: F811
@@ -83,7 +85,7 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_last_checkpoint_stays_l
             raise OSError(28, "No space left on device")
         real_fsync(fd)
 
-    monkeypatch.setattr(checkpoint_module.os, "fsync", fsync)
+    monkeypatch.setattr(io_module.os, "fsync", fsync)
     assert train(*SMALL, "--iterations", "6", "--out", str(tmp_path / "run")) == 2
     errors = [line for line in capsys.readouterr().err.splitlines() if "m2oe" in line or "Traceback" in line]
     assert len(errors) == 1, errors  # besides the progress bar's lines

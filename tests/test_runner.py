@@ -484,6 +484,7 @@ def test_nonfinite_updates_stop_the_run_with_finite_weights(tmp_path: Path) -> N
     assert nonfinite_entry(saved, "") is None  # every entry, not the weights alone
 
 
+@pytest.mark.subprocess
 def test_the_fastest_backend_is_chosen_by_what_backends_declare(tmp_path: Path, monkeypatch) -> None:
     """No name is written into the choice: the backend that declares the most on the device wins,
     one that declares nothing there is never picked, one that fails to import is left out and
