@@ -1,7 +1,7 @@
 """Every config field can be set without editing code: ``m2oe train --set KEY=VALUE``, ``--config
 FILE`` (TOML or YAML) and ``--print-config`` (:mod:`m2oe.cli.overrides`).
 
-The configs are checked through the parser and :func:`m2oe.cli.train.build_configs`, so no scene is
+The configs are checked through the parser and :func:`m2oe.cli.train_config.build_configs`, so no scene is
 built; the run that checks config.json trains test_runner's small env for two iterations."""
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import yaml
 from test_reliability import SMALL, small_env_of
 
 import m2oe.cli.train as train_cli
+import m2oe.cli.train_config as train_config
 from m2oe.cli import main, parse
 from m2oe.core.task.config import FixedCommand
 
@@ -28,7 +29,7 @@ ISSUE_EXAMPLE = [
 def configs_of(*argv: str) -> dict:
     """The configs ``m2oe train ARGV`` would train with (a new run, as on a GPU: no CPU defaults)."""
     _, args = parse(["train", *argv])
-    return train_cli.build_configs(args, {}, on_cpu=False)
+    return train_config.build_configs(args, {}, on_cpu=False)
 
 
 @pytest.fixture
@@ -95,7 +96,7 @@ def test_print_config_parses_and_reads_back(tmp_path: Path, capsys, no_scene):
     data = yaml.safe_load(printed)
     assert sorted(data) == ["morphs", "policy", "ppo", "runner", "task"]
     assert data["task"]["actions"]["arm_scale"] == 0.2 and data["policy"]["gate_temperature"] == 0.5
-    assert data["runner"]["max_iterations"] == train_cli.CPU_ITERATIONS  # resolved: the CPU run's defaults too
+    assert data["runner"]["max_iterations"] == train_config.CPU_ITERATIONS  # resolved: the CPU run's defaults too
     (tmp_path / "printed.yaml").write_text(printed)
     assert main(["train", "--device", "cpu", "--print-config", "--config", str(tmp_path / "printed.yaml")]) == 0
     assert capsys.readouterr().out == printed  # what it prints is a config file that reproduces the run

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import m2oe.cli.train as train_cli
+import m2oe.cli.train_config as train_config
 from m2oe.backends import TerrainSpec
 from m2oe.cli import main, parse
 from m2oe.cli.eval import protocol_from
@@ -154,7 +155,7 @@ def test_a_broken_plugin_is_left_out_and_named_in_one_line(tmp_path, monkeypatch
 
 def configs_of(*argv: str) -> dict:
     _, args = parse(["train", *argv])
-    return train_cli.build_configs(args, {}, on_cpu=False)
+    return train_config.build_configs(args, {}, on_cpu=False)
 
 
 def test_train_takes_any_terrain_from_the_option_or_a_config_key():

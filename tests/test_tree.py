@@ -119,7 +119,7 @@ def test_the_zeroshot_suite_stands_still_on_both_backends(backend):
 
 
 def test_random_k_is_drawn_from_the_run_seed_and_kept():
-    from m2oe.cli.train import drawn_morphs
+    from m2oe.cli.train_config import drawn_morphs
 
     dist = MorphDistribution()
     drawn = drawn_morphs(["random:4"], dist, 7)
