@@ -118,10 +118,9 @@ class Runner:
         }
         self.policy = build_actor_critic(policy_cfg, **network_dims(self.dims)).to(self.device)
         self.dist.broadcast_module(self.policy)
+        obs_dims = (env.module_obs_dim, env.general_obs_dim, critic_dim)
         self.normalizer = (
-            ObservationNormalizer(env.module_obs_dim, env.general_obs_dim, critic_dim).to(self.device)
-            if runner_cfg.empirical_normalization
-            else None
+            ObservationNormalizer(*obs_dims).to(self.device) if runner_cfg.empirical_normalization else None
         )
         self.ppo = PPO(self.policy, ppo_cfg, self.dist)
         self.storage = RolloutStorage(
