@@ -13,8 +13,18 @@ A reading the state does not gather comes from the scene's robot groups:
 
 The config holds the function as ``"package.module:function"``, so a term can be named from a TOML
 or YAML file or ``--set`` and is recorded in ``config.json``; a Python config may pass the function
-itself (it must be importable by that name: defined at a module's top level).  Parameters the config
-leaves out take the function's defaults, so the resolved config lists every one.  Each parameter is
+itself (it must be importable by that name: defined at a module's top level).  A reward term may
+also name a function that a package registers in the entry-point group ``m2oe.rewards``, by its
+entry-point name (``func = "upright"``)::
+
+    [project.entry-points."m2oe.rewards"]
+    upright = "my_package.rewards:upright_bonus"
+
+As for backends and terrains (:mod:`m2oe.backends.registry`), naming a reward imports that plugin
+alone, anything its import raises is one ``ValueError`` line naming it, and a name two plugins
+register is refused until one is uninstalled.
+
+Parameters the config leaves out take the function's defaults, so the resolved config lists every one.  Each parameter is
 checked against the function's annotation (``float``, ``int``, ``bool``, ``str``, ``tuple``,
 ``Literal[...]``), and ``Annotated[T, validator]`` adds a validator ``(owner, name, value)`` of
 :mod:`m2oe.core.validation`'s kind.
@@ -30,11 +40,26 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable
 
+from m2oe.backends.registry import registrations
 from m2oe.core.validation import check, finite, from_fields
+
+REWARDS_GROUP = "m2oe.rewards"
+
+
+def _registered(name: str) -> Any:
+    regs = registrations(REWARDS_GROUP, "reward")
+    if name in regs.refused:
+        raise LookupError(regs.refused[name])
+    if name not in regs.entry_points:
+        raise LookupError(f"no reward is registered as {name!r} in {REWARDS_GROUP}: {sorted(regs.entry_points)}")
+    return regs.entry_points[name].load()
 
 
 @lru_cache(maxsize=None)
 def _import(ref: str) -> Any:
+    """What ``ref`` names: ``"package.module:attribute"``, or a name registered in ``m2oe.rewards``."""
+    if ":" not in ref:
+        return _registered(ref)
     module, _, name = ref.partition(":")
     target: Any = importlib.import_module(module)
     for part in name.split("."):
@@ -42,13 +67,19 @@ def _import(ref: str) -> Any:
     return target
 
 
-def resolve(owner: str, ref: str) -> Callable[..., Any]:
-    """The function ``ref`` (``"package.module:function"``) names; one ``ValueError`` line if none."""
+def resolve(owner: str, ref: str, registered: bool = False) -> Callable[..., Any]:
+    """The function ``ref`` (``"package.module:function"``, or where ``registered`` the name of an
+    ``m2oe.rewards`` entry point) names; one ``ValueError`` line if none."""
     expected = "'package.module:function', an importable function"
-    check(owner, "func", ref, isinstance(ref, str) and ref.count(":") == 1 and all(ref.split(":")), expected)
+    if registered:
+        expected += f", or the name of a function registered in {REWARDS_GROUP}"
+    named = isinstance(ref, str) and registered and ref.isidentifier()
+    check(owner, "func", ref, named or isinstance(ref, str) and ref.count(":") == 1 and all(ref.split(":")), expected)
     try:
         fn = _import(ref)
-    except Exception as exc:  # a module that fails to import, whatever it raises
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # a module that fails to import, whatever it raises (SystemExit too)
         raise ValueError(
             f"{owner}.func = {ref!r} cannot be imported ({type(exc).__name__}: {exc}); expected {expected}"
         ) from None
@@ -56,10 +87,10 @@ def resolve(owner: str, ref: str) -> Callable[..., Any]:
     return fn
 
 
-def reference(owner: str, func: Callable[..., Any] | str) -> str:
-    """``func`` as the ``"module:function"`` string that resolves back to it."""
+def reference(owner: str, func: Callable[..., Any] | str, registered: bool = False) -> str:
+    """``func`` as the ``"module:function"`` string (or the registered name) that resolves back to it."""
     if isinstance(func, str):
-        resolve(owner, func)
+        resolve(owner, func, registered)
         return func
     ref = f"{getattr(func, '__module__', '?')}:{getattr(func, '__qualname__', '?')}"
     try:
@@ -115,15 +146,17 @@ def term_params(owner: str, fn: Callable[..., Any], params: Any) -> dict[str, An
     return out
 
 
-def _function_and_params(owner: str, func: str | Callable[..., Any], params: Any) -> tuple[str, dict[str, Any]]:
-    ref = reference(owner, func)
-    return ref, term_params(owner, resolve(owner, ref), params)
+def _function_and_params(
+    owner: str, func: str | Callable[..., Any], params: Any, registered: bool = False
+) -> tuple[str, dict[str, Any]]:
+    ref = reference(owner, func, registered)
+    return ref, term_params(owner, resolve(owner, ref, registered), params)
 
 
 @dataclass
 class RewardTerm:
     """One reward term: ``weight · func(state, **params) · dt``.  A zero weight switches it off (it is
-    then neither computed nor reported)."""
+    then neither computed nor reported).  ``func`` may be the name of an ``m2oe.rewards`` entry point."""
 
     func: str | Callable[..., Any]
     weight: float = 1.0
@@ -131,7 +164,7 @@ class RewardTerm:
 
     def __post_init__(self) -> None:
         o = "RewardTerm"
-        self.func, self.params = _function_and_params(o, self.func, self.params)
+        self.func, self.params = _function_and_params(o, self.func, self.params, registered=True)
         check(o, "weight", self.weight, finite(self.weight), "a finite number")
         self.weight = float(self.weight)
 
