@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,10 +25,11 @@ DOC = ROOT / "docs" / "extending.md"
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> dict[str, str]:
     """The environment of a process that sees the example installed (in a ``--target`` directory,
-    so this venv is left as it was)."""
-    target = tmp_path_factory.mktemp("site")
+    so this venv is left as it was), built from a copy (so the checkout is too)."""
+    source, target = tmp_path_factory.mktemp("src") / "plugin", tmp_path_factory.mktemp("site")
+    shutil.copytree(PLUGIN, source, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info", "build"))
     pip = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--target", str(target)]
-    done = subprocess.run([*pip, str(PLUGIN)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*pip, str(source)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(target), os.environ.get("PYTHONPATH")]))}
 
