@@ -24,8 +24,10 @@ import m2oe.cli.train as train_cli
 import m2oe.core.eval.evaluation as evaluation
 from m2oe.cli import main
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
-from m2oe.core.learn.config import PolicyConfig, PPOConfig, RunnerConfig
+from m2oe.core.learn.config import PPOConfig, RunnerConfig
+from m2oe.core.learn.policies import policy_config
 from m2oe.core.task.config import TaskConfig
+from m2oe.morph.distribution import MorphDistribution
 
 CASES = 25
 VALUES = ["nan", "inf", "-inf", "-1", "0", "1e30", "1e308", "[1]", "{a: 1}", "null", "true", "x", "''", "[[[]]]",
@@ -49,7 +51,13 @@ def leaves(value: Any, prefix: str) -> list[str]:
 
 
 def set_keys() -> list[str]:
-    sections = {"policy": PolicyConfig(), "ppo": PPOConfig(), "runner": RunnerConfig(), "task": TaskConfig()}
+    sections = {
+        "policy": policy_config("m2oe"),
+        "ppo": PPOConfig(),
+        "runner": RunnerConfig(),
+        "task": TaskConfig(),
+        "morphs": MorphDistribution(),
+    }
     return [key for name, cfg in sections.items() for key in leaves(dataclasses.asdict(cfg), name)]
 
 
