@@ -69,7 +69,7 @@ def test_a_backend_that_fails_to_build_is_left_out_for_the_next_fastest(tmp_path
     register_plugins(tmp_path, monkeypatch, {"quick": ('{"cpu": 1e9}', ""), "steady": ('{"cpu": 10.0}', "")})
     built = []
 
-    def build_env(morphs, num_worlds, backend, *args):
+    def build_env(morphs, num_worlds, backend, *args, **kwargs):
         built.append(backend)
         if backend == "quick":
             raise RuntimeError("the plugin's build() failed")

@@ -127,7 +127,10 @@ def test_the_sweep_runs_every_command_and_measures_the_speed_it_asks_for(flat_sc
     cells = dict(zip(head.strip("| ").split(" | "), row.strip("| ").split(" | ")))
     assert cells["v_x"] == f"{fast.lin_vel_x:.3f}" and cells["v_x last 5 s"] == f"{fast.steady_lin_vel_x:.3f}"
     assert cells["ω_z"] == f"{fast.ang_vel_z:.3f}" and cells["Falls"] == f"0/{PROTOCOL.num_worlds}"
-    assert md.name.startswith("sweep_flat_minimal+dragon+tricycle_wheels_") and md.stem.endswith("0.6-0-w0.3-push")
+    assert (
+        md.name.startswith("sweep_flat_minimal+dragon+tricycle_wheels_")
+        and "_0.2-0-h0+0.6-0-h0+0.6-0-w0.3-push" in md.stem
+    )
 
 
 @pytest.mark.sim

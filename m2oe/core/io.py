@@ -4,8 +4,9 @@ Every file m2oe writes (checkpoints, configs, logs, tables, plots, exports, vide
 temporary file in the target's own directory (``.<name>.<random>.tmp``), fsynced and renamed
 over the target, and is given a normal file's mode (the process's umask), not the private one
 ``mkstemp`` makes.  A read-only target is refused: its owner marked it as not to be changed.  A
-write that fails (a full disk: ``OSError``, or torch's writer's ``RuntimeError``) is one
-``OSError`` naming the file, its temporary file removed and the target unchanged.
+write that fails (a full disk: ``OSError``, which torch's writer raises as ``RuntimeError``) is one
+``OSError`` naming the file, its temporary file removed and the target unchanged; any other error
+of the writer is its own, raised as it is.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
         with open(tmp, "rb") as written:
             os.fsync(written.fileno())
         os.replace(tmp, path)
-    except (OSError, RuntimeError) as exc:  # a full disk or file-size limit; torch's writer says RuntimeError
+    except OSError as exc:  # a full disk or file-size limit
         Path(tmp).unlink(missing_ok=True)
         why = (str(exc).strip().splitlines() or [type(exc).__name__])[-1][:200]
         raise OSError(
@@ -66,4 +67,11 @@ def atomic_write_text(path: Path | str, text: str) -> None:
 
 def atomic_torch_save(obj: Any, path: Path | str) -> None:
     """``torch.save`` with the same all-or-nothing guarantee."""
-    atomic_write(path, lambda f: torch.save(obj, f))
+
+    def write(f: IO[bytes]) -> None:
+        try:
+            torch.save(obj, f)
+        except RuntimeError as exc:  # torch's writer reports a full disk as a RuntimeError
+            raise OSError(str(exc)) from exc
+
+    atomic_write(path, write)
