@@ -105,6 +105,19 @@ def test_learning_curve_band_is_the_spread_across_seeds(tmp_path):
     assert len(axes[0].collections) == 1  # one band for the two seeds
 
 
+def test_each_run_draws_every_seed_as_its_own_line(tmp_path):
+    """``each_run``: one line per seed, labelled by its run directory, holding that seed's curve."""
+    runs = [load_run(write_run(tmp_path / f"m2oe-s{s}", "m2oe", s, iterations=10)) for s in range(3)]
+    axes = learning_curves_figure(runs, span=1, each_run=True).axes
+    lines = axes[0].lines
+    assert [line.get_label() for line in lines] == ["m2oe-s0", "m2oe-s1", "m2oe-s2"]
+    for line, run in zip(lines, runs):
+        y = line.get_data()[1]
+        raw = run.metrics["return"]["minimal"]
+        assert np.allclose(y[np.isfinite(raw)], raw[np.isfinite(raw)])
+    assert not axes[0].collections  # no band
+
+
 def test_load_run_refuses_a_directory_without_logs(tmp_path):
     with pytest.raises(ValueError, match="no config.json"):
         load_run(tmp_path)

@@ -1,7 +1,7 @@
 """``m2oe report RUN_DIR [RUN_DIR …]``: the paper's figures from training runs.
 
 * ``learning_curves.png`` (Fig. 5) from every run's ``progress.csv``; runs of one policy kind
-  (seeds) are drawn as mean ± 1 std in one colour.
+  (seeds) are drawn as mean ± 1 std in one colour, or with ``--each-run`` one line per run.
 * ``expert_utilization.png`` (Fig. 6) and ``gate_queries_tsne.png`` (Fig. 7) from an M2oE
   checkpoint (``--checkpoint``, else the latest checkpoint of the first M2oE run given), measured
   over test episodes of the evaluation protocol (on a CPU 16 envs × 1000 steps unless
@@ -27,6 +27,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--span", type=int, default=50, help="EMA span of the learning curves (default: the paper's 50)")
     p.add_argument(
         "--checkpoint", type=Path, help="M2oE checkpoint for Fig. 6 and 7 (default: the first M2oE run's latest)"
+    )
+    p.add_argument(
+        "--each-run", action="store_true", help="one line per run (each seed's curve) instead of mean ± std per policy"
     )
     p.add_argument("--no-gates", action="store_true", help="only the learning curves (no test episodes)")
     add_protocol_arguments(p)
@@ -54,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     names = [r.run_dir.name for r in runs]
     own = len(runs) == 1 and Path(out).resolve() == runs[0].run_dir.resolve()  # a run's own figure, in its directory
     curves = "learning_curves" if own else f"learning_curves_{name_part(names, 'runs')}"
-    written = [save_figure(learning_curves_figure(runs, args.span), out / f"{curves}.png")]
+    curves += "_each_run" if args.each_run else ""
+    written = [save_figure(learning_curves_figure(runs, args.span, args.each_run), out / f"{curves}.png")]
     checkpoint = args.checkpoint
     if checkpoint is None:
         checkpoint = next((r.run_dir for r in runs if policy_spec(r.policy_kind).has_gates), None)

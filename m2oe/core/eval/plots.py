@@ -108,34 +108,41 @@ def _policy_band(
     return np.asarray(common), stacked.mean(axis=0), stacked.std(axis=0)
 
 
-def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN) -> Figure:
+def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN, each_run: bool = False) -> Figure:
     """Fig. 5: one column per morphology, rows for return and the two tracking errors; one colour
-    per policy kind, mean ± 1 std across its runs (seeds).  A panel where a kind has no curve (no
-    episode of that morphology ended in its runs, as in a short run) says so."""
+    per policy kind, mean ± 1 std across its runs (seeds), or with ``each_run`` one line per run
+    (every seed's own curve).  A panel where a curve is missing (no episode of that morphology
+    ended in its runs, as in a short run) says so."""
     if not runs:
         raise ValueError("learning curves need at least one run directory")
-    kinds = list(dict.fromkeys(r.policy_kind for r in runs))
+    if each_run:
+        groups = {r.run_dir.name: [r] for r in runs}
+    else:
+        groups = {
+            kind: [r for r in runs if r.policy_kind == kind] for kind in dict.fromkeys(r.policy_kind for r in runs)
+        }
     morphs = list(dict.fromkeys(m for r in runs for m in r.morph_names))
-    colors = {kind: f"C{i}" for i, kind in enumerate(kinds)}
+    colors = {label: f"C{i}" for i, label in enumerate(groups)}
     fig = Figure(figsize=(4.0 * len(morphs), 2.8 * len(CURVE_METRICS)), layout="constrained")
     axes = fig.subplots(len(CURVE_METRICS), len(morphs), squeeze=False, sharex=True)
     for col, morph in enumerate(morphs):
         axes[0, col].set_title(morph.replace("_", " ").title())
         for row, (metric, label) in enumerate(CURVE_METRICS.items()):
             ax = axes[row, col]
-            none_ended = []  # kinds with no curve here: no episode of this morphology ended in their runs
-            for kind in kinds:
-                group = [r for r in runs if r.policy_kind == kind and morph in r.morph_names]
+            none_ended = []  # groups with no curve here: no episode of this morphology ended in their runs
+            for name, members in groups.items():
+                group = [r for r in members if morph in r.morph_names]
                 if not group:
                     continue
                 x, mean, std = _policy_band(group, metric, morph, span)
                 if not np.isfinite(mean).any():
-                    none_ended.append(kind)
-                ax.plot(x, mean, color=colors[kind], label=f"{kind} ({len(group)} run{'s' if len(group) > 1 else ''})")
+                    none_ended.append(name)
+                legend = name if each_run else f"{name} ({len(group)} run{'s' if len(group) > 1 else ''})"
+                ax.plot(x, mean, color=colors[name], label=legend)
                 if len(group) > 1:
-                    ax.fill_between(x, mean - std, mean + std, color=colors[kind], alpha=0.25, linewidth=0)
+                    ax.fill_between(x, mean - std, mean + std, color=colors[name], alpha=0.25, linewidth=0)
             if none_ended:
-                note = "\n".join(f"{kind}: no {morph} episode ended" for kind in none_ended)
+                note = "\n".join(f"{name}: no {morph} episode ended" for name in none_ended)
                 ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.35")
             ax.grid(alpha=0.3)
             if col == 0:
