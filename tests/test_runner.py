@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import signal
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -370,6 +371,16 @@ def test_the_report_says_where_no_episode_ended_instead_of_nan() -> None:
     assert "nan" not in report.lower()
     assert "| a | fall share | 0.75 | – | – |" in report and "(–: no episode ended in that window)" in report
     assert "fall share did not rise (0.75 → –)" in report
+
+
+def test_a_window_without_rollout_metrics_reports_without_a_warning() -> None:
+    """Iterations whose rollout columns are empty (no robot of a morphology stepped) give "–", not
+    numpy's "Mean of empty slice"."""
+    rows = [{"iteration": i, "rollout/episodes/a": 0, "rollout/falls/a": 0} for i in (1, 2)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report = training_report(rows, ["a"], "T", window=1)
+    assert "nan" not in report.lower()
 
 
 def test_save_every_help_names_the_real_default(capsys) -> None:

@@ -75,11 +75,17 @@ def _cell(row: dict[str, Any], key: str) -> float:
     return math.nan if value is None or value == "" else float(value)
 
 
+def _nanmean(values: list[float]) -> float:
+    """The mean of the finite ``values``, NaN (without numpy's warning) where there are none."""
+    finite = [v for v in values if math.isfinite(v)]
+    return sum(finite) / len(finite) if finite else math.nan
+
+
 def window_summary(rows: list[dict[str, Any]], morph: str) -> dict[str, float]:
     """Over consecutive iterations ``rows``: per-step rollout reward and tracking errors (means of
     the iterations' means) and the fall share (falls / ended episodes, NaN if none ended)."""
     out = {
-        name: float(np.nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows]))
+        name: _nanmean([_cell(r, f"rollout/{name}/{morph}") for r in rows])
         for name in ("reward", "lin_vel_error", "ang_vel_error")
     }
     episodes = float(np.nansum([_cell(r, f"rollout/episodes/{morph}") for r in rows]))
@@ -138,7 +144,7 @@ def training_report(rows: list[dict[str, Any]], morph_names: list[str], title: s
         falls_ok = not (b["fall_share"] > a["fall_share"])  # NaN (no episode ended) is not a rise
         verdicts.append(
             f"- {morph}: per-step reward {'rose' if rose else 'did not rise'} "
-            f"({a['reward']:.4g} → {b['reward']:.4g}); fall share "
+            f"({_shown(a['reward'], '.4g')} → {_shown(b['reward'], '.4g')}); fall share "
             f"{'did not rise' if falls_ok else 'rose'} ({_shown(a['fall_share'], '.3g')} → {_shown(b['fall_share'], '.3g')})"
         )
     return "\n".join(lines + ["", *verdicts]) + "\n"
