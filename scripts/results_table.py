@@ -29,14 +29,22 @@ PAPER_AVERAGE = {
 
 
 def read(paths: list[Path]) -> tuple[list[str], dict[str, dict[str, dict[str, str]]]]:
-    """``(morphologies in file order, {model: {morphology or 'average': row}})``."""
+    """``(morphologies in file order, {model: {morphology or 'average': row}})``; a model label
+    that several checkpoints share (one kind evaluated one run at a time) is told apart by the
+    checkpoint's run directory, as `m2oe eval` labels the runs of a kind evaluated together."""
     morphs: list[str] = []
+    rows = [row for path in paths for row in csv.DictReader(path.open())]
+    checkpoints: dict[str, set[str]] = {}
+    for row in rows:
+        checkpoints.setdefault(row["model"], set()).add(row["checkpoint"])
     table: dict[str, dict[str, dict[str, str]]] = {}
-    for path in paths:
-        for row in csv.DictReader(path.open()):
-            if row["morphology"] != "average" and row["morphology"] not in morphs:
-                morphs.append(row["morphology"])
-            table.setdefault(row["model"], {})[row["morphology"]] = row
+    for row in rows:
+        if row["morphology"] != "average" and row["morphology"] not in morphs:
+            morphs.append(row["morphology"])
+        model = row["model"]
+        if len(checkpoints[model]) > 1:
+            model = f"{model} ({Path(row['checkpoint']).parent.name})"
+        table.setdefault(model, {})[row["morphology"]] = row
     return morphs, table
 
 
