@@ -3,8 +3,9 @@
 # morphologies"): M2oE and the Transformer on K morphologies drawn with `--morphs random:K` from
 # the training distribution (module counts 1-6, chains, stars and trees, arm, wheel and limb
 # modules, yaws 0 and 180), which never draws the held-out suite.  Every run has the preset runs'
-# robot budget, 192 robots (K morphologies x 192/K worlds), seed 0, 1500 iterations, the CPU
-# training defaults on the fastest CPU backend, one thread, in results/zeroshot/P-kK:
+# robot budget, 192 robots (K morphologies x 192/K worlds), seed 0, 1500 iterations and the
+# polish of the Table III runs (400 more, scripts/lane.sh), the CPU training defaults on the
+# fastest CPU backend, one thread, in results/zeroshot/P-kK:
 #
 #   transformer-k12 and m2oe-k12   the comparison (16 worlds x 12 morphologies)
 #   m2oe-k3, -k6, -k24             with m2oe-k12, the scaling curve (64, 32 and 8 worlds)
@@ -17,6 +18,9 @@
 cd "$(dirname "$0")/.."
 runs_dir=results/zeroshot
 iterations=1500
+polish_iterations=400
+polish=(ppo.noise_anneal_start=0.0 ppo.min_learning_rate=2e-4 task.rewards.track_lin_vel_xy.params.sigma=0.25
+  task.rewards.track_ang_vel_z.params.sigma=0.25)
 robots=192
 lanes=("m2oe-k12 m2oe-k3 m2oe-k24" "transformer-k12 m2oe-k6")
 start_run() {
