@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Table III of the three-seed runs (scripts/table3_seeds.sh) at the paper's size, 64 worlds x 3000
-# control steps, each run's checkpoint at ITERATION evaluated on its own (about 25 minutes a
+# control steps, each run's checkpoint at ITERATION (1900: polished; 1500: stage 1, kept in
+# results/table3-seeds/stage1/) evaluated on its own (about 25 minutes a
 # policy on Newton's CPU path), with the paper's command (0.8, 0) m/s along world X, deterministic
 # actions and no randomization.  A run already evaluated at that size on that backend is skipped,
 # so two of these can share the runs between them (one a core: taskset -c 0 ...).  Then:
 #
-#   python scripts/results_table.py results/table3-seeds/eval/*_64x3000_g1.62_newton.csv --paper --seeds
+#   python scripts/results_table.py results/table3-seeds/eval/*.model_001900-*_64x3000_g1.62_newton.csv --paper --seeds
 #
 # usage: scripts/table3_seeds_eval.sh ITERATION newton|mujoco [RUN ...]   (default: all nine runs)
 set -euo pipefail
@@ -21,6 +22,7 @@ runs=("$@")
 model=$(printf 'model_%06d' "$iteration")
 for run in "${runs[@]}"; do
   checkpoint=results/table3-seeds/$run/$model.pt
+  [ -f "$checkpoint" ] || checkpoint=results/table3-seeds/stage1/$run/$model.pt
   [ -f "$checkpoint" ] || { echo "$run: no $model.pt yet, skipped"; continue; }
   compgen -G "$out/*_$run.$model-*_64x3000_*_$backend.csv" > /dev/null && { echo "$run: evaluated"; continue; }
   .venv/bin/m2oe eval "$checkpoint" --backend "$backend" --envs 64 --steps 3000 --device cpu --out "$out"
