@@ -103,9 +103,20 @@ def test_committed_runs_and_shipped_policies_load_to_the_same_task(path: Path) -
         task = from_fields(TaskConfig, record)
     else:
         task = load_trained_policy(path).task
-    assert task is not None and task.rewards == TaskConfig().rewards
-    assert task.terminations == TaskConfig().terminations
+    assert task is not None and task.terminations == TaskConfig().terminations
+    if path.suffix == ".json" and (path.parent / "model_001900.pt").exists():  # resumed with the polish's σ
+        assert task.rewards == polished(TaskConfig().rewards)
+        return
+    assert task.rewards == TaskConfig().rewards
     assert_rewards(task, FIXTURE["rewards"]["default"]["terms"])
+
+
+def polished(rewards: dict[str, RewardTerm]) -> dict[str, RewardTerm]:
+    """``rewards`` with both tracking kernels at the polish's σ = 0.25 (scripts/lane.sh)."""
+    sharper = dict(rewards)
+    for name in ("track_lin_vel_xy", "track_ang_vel_z"):
+        sharper[name] = dataclasses.replace(rewards[name], params={**rewards[name].params, "sigma": 0.25})
+    return sharper
 
 
 def upright(s: TaskState, threshold: float = 0.99) -> torch.Tensor:
