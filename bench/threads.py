@@ -6,8 +6,9 @@ against the bare physics rate of as many threads, at the main job's size.
 
 For each thread count, back to back: the bare rate, ``scene.step()`` of the training scene (the
 three presets, physics randomization on, standing at their held default targets) on the fastest
-CPU backend, best of ``--rounds`` rounds of 20 steps; then ``m2oe train --threads N`` with the CPU
-defaults into a temporary run directory, and the medians of ``progress.csv``'s timing columns over
+CPU backend, in one process, best of ``--rounds`` rounds of 20 steps; then ``m2oe train --threads
+N`` with the CPU defaults into a temporary run directory (as many processes as share the worlds
+evenly, ``m2oe/cli/ranks.py``), and the medians of rank 0's ``progress.csv`` timing columns over
 iterations 5 to the last (the first ones warm up).  Rates count robots: every world holds one
 robot of each preset.  A script, not a timed test; ``bench/RESULTS.md`` holds its numbers, with the
 load average printed beside them (other work on a shared machine slows threads most).

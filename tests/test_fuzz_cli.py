@@ -96,7 +96,19 @@ def finished_run(tmp_path_factory) -> Path:
     patch = pytest.MonkeyPatch()
     patch.setattr(train_cli, "build_env", small_env_of)
     try:
-        argv = ["train", "--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu"]
+        argv = [
+            "train",
+            "--policy",
+            "jointmlp",
+            "--morphs",
+            "minimal",
+            "--envs",
+            "2",
+            "--device",
+            "cpu",
+            "--threads",
+            "1",
+        ]
         assert main([*argv, "--backend", "newton", "--iterations", "1", "--out", str(run)]) == 0
     finally:
         patch.undo()

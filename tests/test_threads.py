@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,8 +18,10 @@ from test_reliability import SMALL, small_env_of, small_without
 from test_runner import read_csv
 
 import m2oe.cli.train as train_cli
+import m2oe.cli.train_config as train_config
 from m2oe.backends.base import usable_cores
 from m2oe.cli import main
+from m2oe.cli.ranks import cpu_ranks
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 
 UNPINNED = small_without("--threads")  # these tests choose the thread count
@@ -27,7 +31,29 @@ def _threads(run: Path) -> int:
     return json.loads((run / "config.json").read_text())["runner"]["threads"]
 
 
-def test_threads_default_to_every_core_are_kept_on_resume_and_old_runs_resume_on_one(tmp_path, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "threads, envs, processes", [(1, 64, 1), (2, 64, 2), (6, 64, 4), (16, 64, 16), (4, 3, 3), (8, 7, 7), (3, 2, 2)]
+)
+def test_a_cpu_run_trains_in_the_most_processes_that_share_its_worlds_evenly(threads, envs, processes) -> None:
+    assert cpu_ranks(threads, envs) == processes
+
+
+def test_threads_default_to_every_core_in_one_process_a_core(tmp_path, monkeypatch, capsys) -> None:
+    """Four usable cores and six worlds: three processes of two worlds and one thread each."""
+    launched = []
+    monkeypatch.setattr(train_config, "usable_cores", lambda: 4)
+    monkeypatch.setattr(train_cli, "usable_cores", lambda: 4)
+    monkeypatch.setattr(train_cli, "launch", lambda args, processes: launched.append((args, processes)) or 0)
+    monkeypatch.setattr(train_cli, "build_env", lambda *a, **k: pytest.fail("the launcher built a scene"))
+    six = [*UNPINNED[: UNPINNED.index("--envs")], "--envs", "6", *UNPINNED[UNPINNED.index("--envs") + 2 :]]
+    assert main(["train", *six, "--iterations", "1", "--out", str(tmp_path / "run")]) == 0
+    ((args, processes),) = launched
+    assert processes == 3 and args.envs == 6 and args.threads is None  # the ranks resolve them as this did
+    assert "threads: 4 of 4 usable cores, in 3 processes of 2 worlds each" in capsys.readouterr().out
+    assert not (tmp_path / "run").exists()  # rank 0 writes it
+
+
+def test_threads_are_kept_on_resume_and_old_runs_resume_on_one(tmp_path, monkeypatch) -> None:
     built = []
 
     def env_on(*args, threads=None, **kwargs):
@@ -35,9 +61,8 @@ def test_threads_default_to_every_core_are_kept_on_resume_and_old_runs_resume_on
         return small_env_of(*args, **kwargs)
 
     monkeypatch.setattr(train_cli, "build_env", env_on)
-    every, one = tmp_path / "every", tmp_path / "one"
-    assert main(["train", *UNPINNED, "--iterations", "1", "--out", str(every)]) == 0
-    assert _threads(every) == built[-1] == torch.get_num_threads() == usable_cores()
+    monkeypatch.setattr(train_cli, "launch", lambda *a: pytest.fail("a run of one thread started processes"))
+    one = tmp_path / "one"
     assert main(["train", *UNPINNED, "--iterations", "1", "--threads", "1", "--out", str(one)]) == 0
     assert _threads(one) == built[-1] == torch.get_num_threads() == 1
 
@@ -45,11 +70,23 @@ def test_threads_default_to_every_core_are_kept_on_resume_and_old_runs_resume_on
     assert main(["train", "--resume", str(one), "--iterations", "2"]) == 0
     assert _threads(one) == built[-1] == torch.get_num_threads() == 1  # the run's own, not the default
 
-    config = json.loads((every / "config.json").read_text())
+    config = json.loads((one / "config.json").read_text())
     del config["runner"]["threads"]  # a run from before the setting
-    (every / "config.json").write_text(json.dumps(config))
-    assert main(["train", "--resume", str(every), "--iterations", "2"]) == 0
-    assert _threads(every) == built[-1] == torch.get_num_threads() == 1
+    (one / "config.json").write_text(json.dumps(config))
+    torch.set_num_threads(usable_cores())
+    assert main(["train", "--resume", str(one), "--iterations", "3"]) == 0
+    assert _threads(one) == built[-1] == torch.get_num_threads() == 1
+
+
+def test_a_run_of_torchrun_ranks_is_not_resumed_as_one_process(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.setattr(train_cli, "build_env", small_env_of)
+    run = tmp_path / "run"
+    assert main(["train", *SMALL, "--iterations", "1", "--out", str(run)]) == 0
+    config = json.loads((run / "config.json").read_text())
+    config["world_size"] = 2  # as torchrun --nproc-per-node 2 writes it
+    (run / "config.json").write_text(json.dumps(config))
+    assert main(["train", "--resume", str(run), "--iterations", "2"]) == 2
+    assert "trained under torchrun in 2 processes; resume it the same way" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -74,7 +111,7 @@ def test_a_thread_count_this_process_cannot_run_is_one_line(argv, expected, monk
 def test_a_resumed_run_with_more_threads_than_cores_names_its_config(tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.setattr(train_cli, "build_env", small_env_of)
     run = tmp_path / "run"
-    assert main(["train", *UNPINNED, "--iterations", "1", "--out", str(run)]) == 0
+    assert main(["train", *SMALL, "--iterations", "1", "--out", str(run)]) == 0
     config = json.loads((run / "config.json").read_text())
     config["runner"]["threads"] = usable_cores() + 1  # trained on a larger machine
     (run / "config.json").write_text(json.dumps(config))
@@ -86,15 +123,18 @@ def test_a_resumed_run_with_more_threads_than_cores_names_its_config(tmp_path, m
 
 @pytest.mark.slow
 @pytest.mark.sim
+@pytest.mark.subprocess
 @pytest.mark.skipif(usable_cores() < 2, reason="needs two usable cores")
-def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> None:
-    """On the MuJoCo plugin, its worlds and torch on two threads: progress rows and weights equal."""
+def test_two_runs_of_one_seed_in_two_processes_are_the_same_and_resume_and_stop_together(tmp_path, capfd) -> None:
+    """Two threads on the MuJoCo plugin: two processes of 4 worlds each.  Two runs of one seed have
+    equal progress rows and weights; a resume continues in two processes, and SIGTERM to the
+    launcher stops both after the same iteration, with a checkpoint of both ranks."""
     pytest.importorskip("m2oe_mujoco")
-    args = ["train", "--backend", "mujoco", "--device", "cpu", "--envs", "8", "--iterations", "2", "--threads", "2"]
-    args += ["--set", "runner.num_steps_per_env=8"]  # 8 x 3 x 8 transitions: 4 minibatches of 48
+    args = ["train", "--backend", "mujoco", "--device", "cpu", "--envs", "8", "--threads", "2"]
+    args += ["--set", "runner.num_steps_per_env=8"]  # 4 x 3 x 8 transitions a rank: 4 minibatches of 24
     for name in ("a", "b"):
-        assert main([*args, "--seed", "5", "--out", str(tmp_path / name)]) == 0
-    assert "threads: 2 of " in capsys.readouterr().out
+        assert main([*args, "--iterations", "2", "--seed", "5", "--out", str(tmp_path / name)]) == 0
+    assert "threads: 2 of 2 usable cores, in 2 processes of 4 worlds each" in capfd.readouterr().out
     rows_a, rows_b = (read_csv(tmp_path / name / "progress.csv") for name in ("a", "b"))
     assert len(rows_a) == len(rows_b) == 2
     for a, b in zip(rows_a, rows_b):
@@ -105,6 +145,21 @@ def test_two_runs_of_one_seed_on_two_threads_are_the_same(tmp_path, capsys) -> N
     for name, weight in model_a.items():
         assert torch.equal(weight, model_b[name]), name
     assert not torch.allclose(model_a["log_std"].exp(), torch.tensor(0.3))  # the updates moved it
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert (config["world_size"], config["num_worlds"], config["runner"]["threads"]) == (2, 8, 2)
+
+    run = tmp_path / "a"
+    command = [sys.executable, "-m", "m2oe.cli", "train", "--resume", str(run), "--iterations", "10000"]
+    resumed = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while len(read_csv(run / "progress.csv")) < 4 and time.monotonic() < deadline and resumed.poll() is None:
+        time.sleep(0.5)
+    resumed.send_signal(signal.SIGTERM)
+    assert resumed.wait(timeout=120) == 143, resumed.stderr.read()
+    rows = read_csv(run / "progress.csv")
+    assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1)) and len(rows) >= 4
+    checkpoint = load_checkpoint(checkpoint_path(run, len(rows)))  # the iteration both ranks stopped after
+    assert checkpoint["world_size"] == 2 and len(checkpoint["local_states"]) == 2
 
 
 @pytest.mark.subprocess

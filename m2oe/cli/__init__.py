@@ -98,6 +98,18 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     try:
         checks.validate(args, parser.subcommands[args.command])
+    except USER_ERRORS as exc:
+        if debug:
+            raise
+        print(f"m2oe {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    return run_command(args)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run a parsed, checked sub-command; the errors a user can cause end it with one line."""
+    debug = os.environ.get("M2OE_DEBUG", "") not in ("", "0")
+    try:
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
         if debug:

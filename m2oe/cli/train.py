@@ -2,7 +2,8 @@
 
 This is glue only: the scene comes from ``m2oe.backends.load(name).build(SceneSpec(...))``, the
 env is :class:`m2oe.core.task.env.MultiMorphEnv`, and :class:`m2oe.core.learn.runner.Runner` does the rest.
-Under ``torchrun`` every rank builds its own scene (seeded by rank) on its own GPU.
+Under ``torchrun`` every rank builds its own scene (seeded by rank) on its own GPU; on the CPU a
+run of several threads starts its own ranks, one a core, splitting ``--envs`` (:mod:`m2oe.cli.ranks`).
 
 ``--resume RUN_DIR`` continues the run in ``RUN_DIR`` from its latest checkpoint.  Options not
 given on the command line are taken from the run's ``config.json``; options that are given must
@@ -17,6 +18,7 @@ before a scene is built.
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import signal
 from contextlib import ExitStack
@@ -31,6 +33,7 @@ from m2oe.backends.spec import LUNAR_GRAVITY, MAX_GRAVITY
 from m2oe.cli import overrides
 from m2oe.cli.checks import check_backend, check_morphs, check_output_dir, gravity_argument
 from m2oe.cli.memory import check_recording_memory, check_training_memory, policy_bytes
+from m2oe.cli.ranks import cpu_ranks, launch
 from m2oe.cli.rundir import (
     RunLock,
     check_new_run_dir,
@@ -266,14 +269,20 @@ def _fastest_backends(device: str, dist: Distributed) -> list[str]:
 
 
 def _build_on_first(
-    candidates: list[str], opts: dict[str, Any], device: str, task_cfg: Any, dist: Distributed, threads: int
+    candidates: list[str],
+    opts: dict[str, Any],
+    worlds: int,
+    device: str,
+    task_cfg: Any,
+    dist: Distributed,
+    threads: int,
 ) -> Any:
-    """The env on the first of the ``candidates`` backends that builds the scene: one whose build
+    """The env of ``worlds`` worlds on the first of the ``candidates`` backends that builds the scene: one whose build
     fails is left out with one line naming it, and the next-fastest is tried (the last one's
     failure is the run's).  ``opts["backend"]`` becomes the one that built."""
 
     def build(backend: str) -> Any:
-        env = build_env(opts["morphs"], opts["envs"], backend, device, task_cfg, opts["gravity"], threads=threads)
+        env = build_env(opts["morphs"], worlds, backend, device, task_cfg, opts["gravity"], threads=threads)
         opts["backend"] = backend
         return env
 
@@ -309,11 +318,26 @@ def _claim(run_dir: Path, args: argparse.Namespace, dist: Distributed, claims: E
 
 def run(args: argparse.Namespace) -> int:
     """``m2oe train``; the run directory stays locked until training ends, however it ends."""
+    launch_args = copy.deepcopy(args)  # what the ranks of a run in several processes start from
     with ExitStack() as claims:
-        return _train(args, claims)
+        return _train(args, launch_args, claims)
 
 
-def _train(args: argparse.Namespace, claims: ExitStack) -> int:
+def _processes(saved: dict[str, Any], threads: int, envs: int, resumed: Path | None) -> int:
+    """How many processes a CPU run started here trains in (:mod:`m2oe.cli.ranks`): as many as
+    its threads share its worlds evenly; a resumed run, as many as it had."""
+    if not saved:
+        return cpu_ranks(threads, envs)
+    processes = int(saved.get("world_size", 1))
+    if processes > 1 and not saved.get("train", {}).get("split_worlds", False):
+        raise ValueError(
+            f"--resume {str(resumed)!r}: the run was trained under torchrun in {processes} processes; "
+            f"resume it the same way (torchrun --nproc-per-node {processes} -m m2oe.cli train --resume ...)"
+        )
+    return processes
+
+
+def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: ExitStack) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
     from m2oe.backends.standing import check_morphologies
     from m2oe.core.learn.runner import Runner
@@ -348,10 +372,17 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
     opts["morphs"] = drawn_morphs(opts["morphs"], distribution, opts["seed"])
     dist = from_environment(device)
     device = rank_device(device, dist)
-
     candidates = [opts["backend"]] if opts["backend"] is not None else _fastest_backends(device, dist)
     opts["backend"] = candidates[0]
     morphologies = _check_options(opts, args.resume)
+    split = getattr(args, "split_worlds", False)  # a rank m2oe started: --envs counts every rank's worlds
+    processes = dist.world_size
+    if on_cpu and not dist.enabled:
+        processes = _processes(saved, runner_cfg.threads, opts["envs"], args.resume)
+    if split and opts["envs"] % processes:
+        raise ValueError(f"--envs {opts['envs']}: expected a multiple of the run's {processes} processes")
+    worlds = opts["envs"] // processes if split or not dist.enabled else opts["envs"]  # this process's
+    threads = max(1, runner_cfg.threads // processes)  # this process's
     check_morphologies(morphologies, device=device, gravity=opts["gravity"], known_good=known_good_names())
     policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations.privileged_critic)
     check_training_memory(opts["envs"], morphologies, device, runner_cfg.num_steps_per_env, policy_memory)
@@ -359,13 +390,19 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         from m2oe.viz.video import STRIDE
 
         check_recording_memory("runner.video_steps", runner_cfg.video_steps, morphologies, 1 / STRIDE)
-    transitions = opts["envs"] * len(morphologies) * runner_cfg.num_steps_per_env
+    transitions = worlds * len(morphologies) * runner_cfg.num_steps_per_env
     if ppo_cfg.num_mini_batches > transitions:
         raise ValueError(
-            f"ppo.num_mini_batches {ppo_cfg.num_mini_batches}: a rollout of {opts['envs']} worlds x "
+            f"ppo.num_mini_batches {ppo_cfg.num_mini_batches}: a rollout of {worlds} worlds x "
             f"{len(morphologies)} morphologies x {runner_cfg.num_steps_per_env} steps holds {transitions} "
             "transitions, too few for that many minibatches; use fewer, or more --envs or runner.num_steps_per_env"
         )
+    if dist.is_main and not split:
+        spread = f", in {processes} processes of {worlds} worlds each" if processes > 1 else ""
+        print(f"threads: {runner_cfg.threads} of {usable_cores()} usable cores{spread}; --threads N pins the run to N")
+    if processes > 1 and not split and not dist.enabled:
+        _run_dir(args, opts["policy"], dist)  # its refusals here, once, before the ranks start
+        return launch(launch_args, processes)
 
     run_dir = _run_dir(args, opts["policy"], dist)
     _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
@@ -374,10 +411,10 @@ def _train(args: argparse.Namespace, claims: ExitStack) -> int:
         checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
         check_resumable(checkpoint, configs, morphologies, dist.world_size, run_dir)
     task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
-    if dist.is_main:
-        print(f"threads: {runner_cfg.threads} of {usable_cores()} usable cores; --threads N pins the run to N")
-    env = _build_on_first(candidates, opts, device, task_cfg, dist, threads=runner_cfg.threads)
+    env = _build_on_first(candidates, opts, worlds, device, task_cfg, dist, threads=threads)
     train_record = {**opts, "device": device, "task": asdict(task_cfg), "distribution": asdict(distribution)}
+    if split:
+        train_record["split_worlds"] = True
     try:
         callbacks = []
         if runner_cfg.video_interval > 0:

@@ -120,9 +120,11 @@ class RunnerConfig:
     is rendered into ``videos/`` and logged: ``m2oe train`` then gives the runner the callback
     :class:`m2oe.viz.clips.TrainingClips`.
 
-    ``threads`` is how many CPU threads torch uses in this run (None: leave torch's setting);
-    ``m2oe train`` resolves None to every usable core, records the number and steps the simulator
-    on as many.  One seed and one thread count give the same run, bit for bit on a CPU.
+    ``threads`` is how many CPU threads this run uses, shared by its processes (None: leave
+    torch's setting); ``m2oe train`` resolves None to every usable core, records the number, and on
+    the CPU trains in as many processes as share the worlds evenly (:mod:`m2oe.cli.ranks`), each
+    stepping its simulator and torch on its share of the threads.  One seed and one thread count
+    give the same run, bit for bit on a CPU.
     """
 
     num_steps_per_env: int = 24

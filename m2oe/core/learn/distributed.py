@@ -43,18 +43,21 @@ class Distributed:
     def all_reduce_mean(self, tensor: torch.Tensor) -> torch.Tensor:
         return self.all_reduce_sum(tensor) / self.world_size if self.enabled else tensor
 
-    def average_gradients(self, parameters: Iterable[nn.Parameter]) -> None:
-        """Replace every gradient by its mean over ranks, in one flat all-reduce."""
+    def average_gradients(self, parameters: Iterable[nn.Parameter], extras: torch.Tensor) -> torch.Tensor:
+        """Replace every gradient by its mean over ranks and return the mean of ``extras`` (a 1-D
+        tensor of per-rank numbers), all in one flat all-reduce: on a CPU every collective costs a
+        round trip between processes, so a minibatch step makes one."""
         if not self.enabled:
-            return
+            return extras
         grads = [p.grad for p in parameters if p.grad is not None]
-        flat = torch.cat([g.flatten() for g in grads])
+        flat = torch.cat([*(g.flatten() for g in grads), extras.to(grads[0].dtype)])
         dist.all_reduce(flat, op=dist.ReduceOp.SUM)
         flat /= self.world_size
         offset = 0
         for g in grads:
             g.copy_(flat[offset : offset + g.numel()].view_as(g))
             offset += g.numel()
+        return flat[offset:].to(extras.dtype)
 
     def broadcast_module(self, module: nn.Module) -> None:
         """Copy rank 0's parameters and buffers to every rank."""

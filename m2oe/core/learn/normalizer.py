@@ -3,19 +3,19 @@
 Module tokens are normalized per feature over *real* modules only (padding would drag every
 statistic towards zero and make them depend on the morphology mix); padded tokens come out as
 zeros.  The statistics are buffers, so they travel in checkpoints with the policy.  Under
-torch.distributed the batch statistics are summed over ranks before they are merged, so every
-rank normalizes identically.
+torch.distributed every rank merges its own batches during a rollout, and at its end the ranks
+merge the sum of every rank's batch statistics into the statistics they started it with, so that
+they leave every rollout with the same statistics, after one collective instead of one a step
+(:meth:`m2oe.core.learn.runner.Runner.collect`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from torch import nn
-
-Reduce = Callable[[torch.Tensor], torch.Tensor]
 
 
 class RunningMeanStd(nn.Module):
@@ -30,20 +30,23 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor, reduce_sum: Reduce | None = None, rows: torch.Tensor | None = None) -> None:
-        """Merge the rows of ``x`` ``[N, dim]`` (only those where the bool ``rows`` ``[N]`` is set,
-        if given); ``reduce_sum`` sums a tensor over ranks.  Branch-free, so that a rollout step
-        never waits for the device: a batch without rows leaves the statistics as they are."""
+    def batch_stats(self, x: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """``[count, Σx, Σx²]`` of the rows of ``x`` ``[N, dim]`` (only those where the bool ``rows``
+        ``[N]`` is set, if given), in float64: what :meth:`merge` takes, summable over ranks."""
         x = x.to(torch.float64)
         if rows is not None:
             x = torch.where(rows[:, None], x, 0.0)
             weight = rows.to(torch.float64)
         else:
             weight = x.new_ones(x.shape[0])
-        stats = torch.cat([weight.sum().reshape(1), x.sum(0), (x * x).sum(0)])
-        if reduce_sum is not None:
-            stats = reduce_sum(stats)
-        n, total, total_sq = stats[0], stats[1 : 1 + x.shape[1]], stats[1 + x.shape[1] :]
+        return torch.cat([weight.sum().reshape(1), x.sum(0), (x * x).sum(0)])
+
+    @torch.no_grad()
+    def merge(self, stats: torch.Tensor) -> None:
+        """Merge a batch's :meth:`batch_stats`.  Branch-free, so that a rollout step never waits for
+        the device: a batch without rows leaves the statistics as they are."""
+        dim = self.mean.shape[0]
+        n, total, total_sq = stats[0], stats[1 : 1 + dim], stats[1 + dim :]
         batch_mean = total / n.clamp_min(1.0)
         batch_var = (total_sq / n.clamp_min(1.0) - batch_mean**2).clamp_min(0.0)
         new_count = self.count + n
@@ -70,13 +73,29 @@ class ObservationNormalizer(nn.Module):
         self.general = RunningMeanStd(general_obs_dim)
         self.critic = RunningMeanStd(critic_obs_dim) if critic_obs_dim > 0 else None
 
+    def _parts(self) -> list[RunningMeanStd]:
+        return [self.tokens, self.general] + ([self.critic] if self.critic is not None else [])
+
     @torch.no_grad()
-    def update(self, obs: Any, reduce_sum: Reduce | None = None) -> None:
-        """Add a batch of observations (any dataclass with ``tokens``/``general``/``mask``/``critic``)."""
-        self.tokens.update(obs.tokens.flatten(0, 1), reduce_sum, rows=obs.mask.flatten())
-        self.general.update(obs.general, reduce_sum)
+    def batch_stats(self, obs: Any) -> torch.Tensor:
+        """The statistics of a batch of observations (any dataclass with ``tokens``/``general``/
+        ``mask``/``critic``), of all parts in one tensor: what :meth:`merge` takes, summable over ranks."""
+        parts = [self.tokens.batch_stats(obs.tokens.flatten(0, 1), rows=obs.mask.flatten())]
+        parts.append(self.general.batch_stats(obs.general))
         if self.critic is not None:
-            self.critic.update(obs.critic, reduce_sum)
+            parts.append(self.critic.batch_stats(obs.critic))
+        return torch.cat(parts)
+
+    @torch.no_grad()
+    def merge(self, stats: torch.Tensor) -> None:
+        """Merge the :meth:`batch_stats` of one batch, or the sum of several batches' (over ranks)."""
+        sizes = [1 + 2 * part.mean.shape[0] for part in self._parts()]
+        for part, part_stats in zip(self._parts(), stats.split(sizes)):
+            part.merge(part_stats)
+
+    def update(self, obs: Any) -> None:
+        """Add a batch of observations."""
+        self.merge(self.batch_stats(obs))
 
     def forward(self, obs: Any) -> Any:
         """The same observations, normalized, with padded tokens set to zero."""

@@ -124,18 +124,19 @@ class PPO:
         last_epoch = (c.num_learning_epochs - 1) * c.num_mini_batches
         for step, batch in enumerate(storage.mini_batches(c.num_mini_batches, c.num_learning_epochs)):
             ev = self.policy.evaluate(batch, batch.actions, batch.blocks)
+            kl = zero
             if adaptive and step >= last_epoch:
                 with torch.no_grad():
                     kl = gaussian_kl(batch.mean, old_std, ev.mean, self.policy.std, batch.mask).mean()
-                    last_epoch_kl = last_epoch_kl + self.dist.all_reduce_mean(kl) / c.num_mini_batches
             terms = self.losses(batch, ev)
             loss = self.total_loss(terms)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            self.dist.average_gradients(params)
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm)
-            local_bad = (~(torch.isfinite(loss) & torch.isfinite(grad_norm))).to(torch.float32)
-            skipped = (self.dist.all_reduce_sum(local_bad) > 0).to(torch.float32)  # alike on every rank
+            local = torch.stack([kl.detach(), (~torch.isfinite(loss)).to(torch.float32)])
+            kl, bad_loss = self.dist.average_gradients(params, local)  # both alike on every rank now
+            last_epoch_kl = last_epoch_kl + kl / c.num_mini_batches
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm)  # of the averaged gradients
+            skipped = ((bad_loss > 0) | ~torch.isfinite(grad_norm)).to(torch.float32)
             self.optimizer.found_inf = skipped  # the fused Adam skips the step
             self.optimizer.step()
             for name, term in terms.items():

@@ -18,6 +18,7 @@ the resumed run repeats the uninterrupted one bit for bit (on CPU).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -102,8 +103,8 @@ class Runner:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.device = torch.device(env.device)
         self.morph_names = list(env.morph_names)
-        if runner_cfg.threads is not None:
-            torch.set_num_threads(runner_cfg.threads)
+        if runner_cfg.threads is not None:  # the run's, shared by its processes
+            torch.set_num_threads(max(1, runner_cfg.threads // self.dist.world_size))
         seed_everything(runner_cfg.seed + self.dist.rank)
 
         self.obs = env.reset()
@@ -145,11 +146,14 @@ class Runner:
         self.stop_reason: str | None = None  # why the last learn() ended early, if it did
 
     # --- the loop -----------------------------------------------------------------------------
-    def _normalized(self, obs: Any, update: bool) -> Any:
+    def _normalized(self, obs: Any, pending: torch.Tensor | None = None) -> Any:
+        """``obs`` normalized; with ``pending``, merged into the statistics first and added to it."""
         if self.normalizer is None:
             return obs
-        if update:
-            self.normalizer.update(obs, self.dist.all_reduce_sum)
+        if pending is not None:
+            stats = self.normalizer.batch_stats(obs)
+            self.normalizer.merge(stats)
+            pending += stats
         return self.normalizer(obs)
 
     @torch.no_grad()
@@ -157,8 +161,11 @@ class Runner:
         """Fill the storage with ``num_steps_per_env`` steps of every env and compute GAE."""
         counts = {"nonfinite_resets": 0, "nonfinite_actions": 0, "limited_targets": 0}  # summed on the device
         gamma = self.ppo_cfg.gamma
+        synced = self.normalizer is not None and self.dist.enabled
+        start = copy.deepcopy(self.normalizer.state_dict()) if synced else None  # the statistics every rank shares
+        pending = None if self.normalizer is None else torch.zeros_like(self.normalizer.batch_stats(self.obs))
         for _ in range(self.cfg.num_steps_per_env):
-            obs = self._normalized(self.obs, update=True)
+            obs = self._normalized(self.obs, pending)
             actions, log_prob, value, mean, out = self.policy.act(obs)
             self.obs, rewards, dones, extras = self.env.step(actions)
             for callback in self._hooked:
@@ -173,9 +180,12 @@ class Runner:
             if time_outs is not None:  # a timeout is not a terminal state: bootstrap its value
                 rewards = rewards + gamma * value * time_outs.to(rewards.dtype)
             self.storage.add(obs, actions, log_prob, value, mean, rewards, dones)
-        last = self._normalized(self.obs, update=False)
+        last = self._normalized(self.obs)
         last_values = self.policy.critic(last.tokens, last.general, last.mask, last.critic)
         self.storage.compute_returns(last_values, gamma, self.ppo_cfg.lam)
+        if synced:  # every rank's rollout, merged alike on every rank
+            self.normalizer.load_state_dict(start)
+            self.normalizer.merge(self.dist.all_reduce_sum(pending))
         totals = self.dist.all_reduce_sum(
             torch.stack([torch.as_tensor(v, device=self.device) for v in counts.values()]).to(torch.float32)
         ).tolist()
@@ -278,8 +288,10 @@ class Runner:
 
     def _refuse_another_runs_dir(self) -> None:
         """A new run (iteration 0) writing into a directory that holds a run would truncate its
-        progress log and mix its checkpoints with the old run's: refused before anything is written."""
-        if self.run_dir is not None and self.iteration == 0 and holds_run(self.run_dir):
+        progress log and mix its checkpoints with the old run's: refused before anything is written.
+        The main rank, which writes it, looks; every rank learns the answer before it writes."""
+        held = self.dist.is_main and self.run_dir is not None and self.iteration == 0 and holds_run(self.run_dir)
+        if float(self.dist.all_reduce_sum(torch.tensor(float(held), device=self.device))) > 0:
             raise ValueError(
                 f"run directory {str(self.run_dir)!r} already holds a run; give a new or empty directory, "
                 "or load() one of its checkpoints to continue it"
@@ -332,8 +344,8 @@ class Runner:
             "runner": to_dict(self.cfg),
             "morph_names": self.morph_names,
             "dims": self.dims,
-            "num_worlds": int(self.env.num_robots) // len(self.morph_names),
-            "num_robots": int(self.env.num_robots),
+            "num_worlds": int(self.env.num_robots) // len(self.morph_names) * self.dist.world_size,  # every rank's
+            "num_robots": int(self.env.num_robots) * self.dist.world_size,
             "world_size": self.dist.world_size,
             **self.extra_config,
         }
