@@ -5,6 +5,7 @@ and one seed and one thread count give the same run."""
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -20,7 +21,7 @@ from test_runner import read_csv
 import m2oe.cli.train as train_cli
 import m2oe.cli.train_config as train_config
 from m2oe.backends.base import usable_cores
-from m2oe.cli import main
+from m2oe.cli import main, ranks
 from m2oe.cli.ranks import cpu_ranks
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 
@@ -51,6 +52,20 @@ def test_threads_default_to_every_core_in_one_process_a_core(tmp_path, monkeypat
     assert processes == 3 and args.envs == 6 and args.threads is None  # the ranks resolve them as this did
     assert "threads: 4 of 4 usable cores, in 3 processes of 2 worlds each" in capsys.readouterr().out
     assert not (tmp_path / "run").exists()  # rank 0 writes it
+
+
+def test_ranks_left_waiting_on_a_failed_one_are_ended(monkeypatch) -> None:
+    """A collective never returns once a rank has died: the launcher ends the others after a grace."""
+    monkeypatch.setattr(ranks, "FAILED_RANK_GRACE_S", 0.5)
+    fork = multiprocessing.get_context("fork")  # the targets need nothing of this process
+    failed, waiting = fork.Process(target=sys.exit, args=(3,)), fork.Process(target=time.sleep, args=(600,))
+    for p in (failed, waiting):
+        p.start()
+    start = time.monotonic()
+    ranks._wait([failed, waiting])
+    assert time.monotonic() - start < 60
+    assert (failed.exitcode, waiting.exitcode) == (3, -signal.SIGKILL)
+    assert (ranks._exit_status(failed.exitcode), ranks._exit_status(waiting.exitcode)) == (3, 137)
 
 
 def test_threads_are_kept_on_resume_and_old_runs_resume_on_one(tmp_path, monkeypatch) -> None:
