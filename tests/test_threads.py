@@ -23,6 +23,7 @@ import m2oe.cli.train_config as train_config
 from m2oe.backends.base import usable_cores
 from m2oe.cli import main, ranks
 from m2oe.cli.ranks import cpu_ranks
+from m2oe.cli.rundir import RunLock
 from m2oe.core.learn.checkpoint import checkpoint_path, load_checkpoint
 
 UNPINNED = small_without("--threads")  # these tests choose the thread count
@@ -66,6 +67,18 @@ def test_ranks_left_waiting_on_a_failed_one_are_ended(monkeypatch) -> None:
     assert time.monotonic() - start < 60
     assert (failed.exitcode, waiting.exitcode) == (3, -signal.SIGKILL)
     assert (ranks._exit_status(failed.exitcode), ranks._exit_status(waiting.exitcode)) == (3, 137)
+
+
+def test_a_run_in_several_processes_is_refused_in_one_line_before_its_ranks_start(tmp_path, monkeypatch, capsys):
+    """The launcher claims the run directory (the ranks train under its lock): a refusal is its own."""
+    monkeypatch.setattr(train_config, "usable_cores", lambda: 2)
+    monkeypatch.setattr(train_cli, "usable_cores", lambda: 2)
+    monkeypatch.setattr(train_cli, "launch", lambda *a: pytest.fail("the ranks started"))
+    run = tmp_path / "run"
+    with RunLock(run):
+        assert main(["train", *UNPINNED, "--iterations", "1", "--out", str(run)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "is in use by another `m2oe train`" in lines[0], lines
 
 
 def test_threads_are_kept_on_resume_and_old_runs_resume_on_one(tmp_path, monkeypatch) -> None:

@@ -400,16 +400,18 @@ def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: Ex
     if dist.is_main and not split:
         spread = f", in {processes} processes of {worlds} worlds each" if processes > 1 else ""
         print(f"threads: {runner_cfg.threads} of {usable_cores()} usable cores{spread}; --threads N pins the run to N")
-    if processes > 1 and not split and not dist.enabled:
-        _run_dir(args, opts["policy"], dist)  # its refusals here, once, before the ranks start
-        return launch(launch_args, processes)
 
     run_dir = _run_dir(args, opts["policy"], dist)
-    _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
+    if not split:  # the ranks this process starts train under its claim
+        _claim(run_dir, args, dist, claims)  # locked first: no other run may write while checkpoints are chosen
     checkpoint = None
     if args.resume is not None:
         checkpoint = resume_checkpoint(run_dir, args.resume_from_intact, set_aside_damaged=dist.is_main)
-        check_resumable(checkpoint, configs, morphologies, dist.world_size, run_dir)
+        check_resumable(checkpoint, configs, morphologies, processes, run_dir)
+    if processes > 1 and not split and not dist.enabled:  # every refusal above came once, from here
+        if args.resume is None:
+            launch_args.out, launch_args.force = run_dir, False  # claimed, any old run moved aside
+        return launch(launch_args, processes)
     task_cfg = replace(task_cfg, seed=task_cfg.seed + dist.rank)
     env = _build_on_first(candidates, opts, worlds, device, task_cfg, dist, threads=threads)
     train_record = {**opts, "device": device, "task": asdict(task_cfg), "distribution": asdict(distribution)}
