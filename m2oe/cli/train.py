@@ -75,7 +75,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--envs",
         type=int,
-        help="worlds, each holding every morphology "
+        help="worlds, each holding every morphology, of the whole run (under torchrun: of each rank) "
         f"(default: the paper's {PAPER_NUM_ENVS} on a GPU, {CPU_NUM_ENVS} on a CPU)",
     )
     p.add_argument(
@@ -104,7 +104,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--threads",
         type=int,
         metavar="N",
-        help="CPU threads for the simulator and torch, runner.threads; one seed and thread count give "
+        help="CPU threads for the simulator and torch, runner.threads; on the CPU the run trains in as "
+        "many processes as share its worlds evenly, one a core; one seed and thread count give "
         "the same run (default: every core this process may use; a resumed run keeps its own, "
         "1 for runs from before the setting)",
     )
