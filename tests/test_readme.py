@@ -62,7 +62,7 @@ def test_compose_and_backends_commands_run_as_written(command, tmp_path, monkeyp
 
 # Per sub-command: the options set to CPU sizes (replacing the README's values or added).
 CPU_SIZES = {
-    "train": {"--envs": "2", "--iterations": "1", "--device": "cpu"},
+    "train": {"--envs": "2", "--iterations": "1", "--device": "cpu", "--threads": "1"},  # one process
     "eval": {"--envs": "2", "--steps": "3"},
     "report": {"--envs": "2", "--steps": "3"},
     "play": {"--steps": "3"},

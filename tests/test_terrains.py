@@ -216,6 +216,7 @@ def test_a_plugin_terrain_trains_two_iterations_and_a_resume_keeps_it(ridges, tm
     monkeypatch.setattr(train_cli, "build_env", build_env)
     run = tmp_path / "run"
     small = ["--policy", "jointmlp", "--morphs", "minimal", "--envs", "2", "--device", "cpu", "--backend", "mujoco"]
+    small += ["--threads", "1"]  # one process: the terrain plugin and the patched builder are this one's
     assert main(["train", *small, "--terrain", "ridges:height_m=0.15", "--iterations", "2", "--out", str(run)]) == 0
     config = json.loads((run / "config.json").read_text())
     assert config["train"]["task"]["terrain"] == "ridges:height_m=0.15"
