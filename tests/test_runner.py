@@ -26,8 +26,9 @@ from m2oe.core.learn.distributed import Distributed
 from m2oe.core.learn.log import training_report
 from m2oe.core.learn.policies import PolicyConfig, policy_config
 from m2oe.core.learn.ppo import noise_cap
-from m2oe.core.learn.runner import NONFINITE_STOP, Runner
+from m2oe.core.learn.runner import Runner
 from m2oe.core.learn.statistics import MorphologyStatistics
+from m2oe.core.learn.stop import NONFINITE_STOP
 from m2oe.morph import morphology_from_string
 
 

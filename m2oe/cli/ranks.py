@@ -24,6 +24,7 @@ import socket
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 FAILED_RANK_GRACE_S = 60.0  # how long the other ranks may take to notice a failed one and exit
@@ -33,6 +34,20 @@ def cpu_ranks(threads: int, envs: int) -> int:
     """How many processes a CPU run of ``threads`` threads and ``envs`` worlds trains in: the most,
     up to ``threads``, that split the worlds evenly."""
     return max(d for d in range(1, min(threads, envs) + 1) if envs % d == 0)
+
+
+def run_processes(saved: dict[str, Any], threads: int, envs: int, resumed: Path | None) -> int:
+    """How many processes a CPU run started here trains in: as many as its threads share its
+    worlds evenly (``saved``: the resumed run's ``config.json``, which keeps its own)."""
+    if not saved:
+        return cpu_ranks(threads, envs)
+    processes = int(saved.get("world_size", 1))
+    if processes > 1 and not saved.get("train", {}).get("split_worlds", False):
+        raise ValueError(
+            f"--resume {str(resumed)!r}: the run was trained under torchrun in {processes} processes; "
+            f"resume it the same way (torchrun --nproc-per-node {processes} -m m2oe.cli train --resume ...)"
+        )
+    return processes
 
 
 def _free_port() -> int:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import copy
 import math
-import signal
 from contextlib import ExitStack
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -33,7 +32,7 @@ from m2oe.backends.spec import LUNAR_GRAVITY, MAX_GRAVITY
 from m2oe.cli import overrides
 from m2oe.cli.checks import check_backend, check_morphs, check_output_dir, gravity_argument
 from m2oe.cli.memory import check_recording_memory, check_training_memory, policy_bytes
-from m2oe.cli.ranks import cpu_ranks, launch
+from m2oe.cli.ranks import launch, run_processes
 from m2oe.cli.rundir import (
     RunLock,
     check_new_run_dir,
@@ -59,6 +58,7 @@ from m2oe.core.learn.checkpoint import checkpoint_path, remove_interrupted_write
 from m2oe.core.learn.config import LOGGERS, RunnerConfig
 from m2oe.core.learn.distributed import Distributed, from_environment, rank_device
 from m2oe.core.learn.policies import policy_kinds
+from m2oe.core.learn.stop import stop_status
 from m2oe.core.validation import finite
 
 
@@ -324,20 +324,6 @@ def run(args: argparse.Namespace) -> int:
         return _train(args, launch_args, claims)
 
 
-def _processes(saved: dict[str, Any], threads: int, envs: int, resumed: Path | None) -> int:
-    """How many processes a CPU run started here trains in (:mod:`m2oe.cli.ranks`): as many as
-    its threads share its worlds evenly; a resumed run, as many as it had."""
-    if not saved:
-        return cpu_ranks(threads, envs)
-    processes = int(saved.get("world_size", 1))
-    if processes > 1 and not saved.get("train", {}).get("split_worlds", False):
-        raise ValueError(
-            f"--resume {str(resumed)!r}: the run was trained under torchrun in {processes} processes; "
-            f"resume it the same way (torchrun --nproc-per-node {processes} -m m2oe.cli train --resume ...)"
-        )
-    return processes
-
-
 def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: ExitStack) -> int:
     # Imported here: TensorBoard and the USD morphologies are slow to import; `m2oe --help` needs neither.
     from m2oe.backends.standing import check_morphologies
@@ -379,7 +365,7 @@ def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: Ex
     split = getattr(args, "split_worlds", False)  # a rank m2oe started: --envs counts every rank's worlds
     processes = dist.world_size
     if on_cpu and not dist.enabled:
-        processes = _processes(saved, runner_cfg.threads, opts["envs"], args.resume)
+        processes = run_processes(saved, runner_cfg.threads, opts["envs"], args.resume)
     if split and opts["envs"] % processes:
         raise ValueError(f"--envs {opts['envs']}: expected a multiple of the run's {processes} processes")
     worlds = opts["envs"] // processes if split or not dist.enabled else opts["envs"]  # this process's
@@ -450,19 +436,3 @@ def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: Ex
         env.close()
         dist.shutdown()
     return stop_status(runner.stop_reason)
-
-
-def stop_status(stop_reason: str | None) -> int:
-    """The exit status of a run that ended for ``stop_reason``: 0 when it finished or reached
-    ``--max-minutes``, 128 + the signal's number when SIGINT (130) or SIGTERM (143) stopped it, as
-    a shell reports a process that signal ended, so that a script can tell a stopped run from a
-    finished one (the checkpoint and report are written either way); 1 when non-finite updates
-    stopped it."""
-    from m2oe.core.learn.runner import NONFINITE_STOP
-
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        if stop_reason is not None and stop_reason.startswith(signum.name):
-            return 128 + int(signum)
-    if stop_reason is not None and stop_reason.startswith(NONFINITE_STOP):
-        return 1
-    return 0

@@ -59,12 +59,10 @@ from m2oe.core.learn.policies import (
 )
 from m2oe.core.learn.ppo import PPO, noise_cap
 from m2oe.core.learn.statistics import ROLLOUT_COUNTS, ROLLOUT_MEANS, MorphologyStatistics, merged_episode_means
-from m2oe.core.learn.stop import StopSignals
+from m2oe.core.learn.stop import StopSignals, stop_reason
 from m2oe.core.learn.storage import RolloutStorage
 
 OBS_FIELDS = ("tokens", "general", "mask", "critic")
-MAX_NONFINITE_UPDATES = 3
-NONFINITE_STOP = "non-finite updates"  # how a stop_reason for them begins
 
 
 def seed_everything(seed: int) -> None:
@@ -267,7 +265,7 @@ class Runner:
                 bar.set_postfix({m: f"{r:.3f}" for m, r in zip(self.morph_names, returns)}, refresh=False)
                 bar.update(1)
                 nonfinite_run = nonfinite_run + 1 if metrics.get("policy/nonfinite_steps", 0.0) > 0 else 0
-                self.stop_reason = self._stop_reason(signals, deadline, max_minutes, nonfinite_run)
+                self.stop_reason = stop_reason(signals, deadline, max_minutes, nonfinite_run, self.dist, self.device)
                 end = self.iteration == target or self.stop_reason is not None
                 if self.run_dir is not None and (self.iteration % self.cfg.save_interval == 0 or end):
                     self.save(checkpoint_path(self.run_dir, self.iteration))
@@ -296,29 +294,6 @@ class Runner:
                 f"run directory {str(self.run_dir)!r} already holds a run; give a new or empty directory, "
                 "or load() one of its checkpoints to continue it"
             )
-
-    def _stop_reason(
-        self, signals: "StopSignals", deadline: float | None, max_minutes: float | None, nonfinite_run: int
-    ) -> str | None:
-        """Why to stop after this iteration (agreed by every rank), or None to go on.  Updates that
-        refuse non-finite steps ``MAX_NONFINITE_UPDATES`` iterations in a row stop the run; the
-        checkpoint written then is checked finite in full by :meth:`save`, as every checkpoint is."""
-        if nonfinite_run >= MAX_NONFINITE_UPDATES:  # the losses, hence this count, agree on every rank
-            return (
-                f"{NONFINITE_STOP}: the PPO update refused a non-finite loss or gradient in {nonfinite_run} "
-                "iterations in a row (see policy/nonfinite_steps); the checkpoint written now was checked finite "
-                "in full (weights, optimizer state, learning rate, normalizer, env and RNG state); look for "
-                "non-finite observations or rewards, or lower ppo.learning_rate"
-            )
-        local = signals.received is not None or (deadline is not None and time.monotonic() >= deadline)
-        flag = torch.tensor(float(local), device=self.device)
-        if float(self.dist.all_reduce_sum(flag)) == 0.0:
-            return None
-        if signals.received is not None:
-            return f"{signals.received} received"
-        if deadline is not None and time.monotonic() >= deadline:
-            return f"--max-minutes {max_minutes:g} reached"
-        return "another rank asked to stop"
 
     # --- logging ------------------------------------------------------------------------------
     def parameter_summary(self) -> str:
