@@ -144,13 +144,14 @@ class Runner:
         self.stop_reason: str | None = None  # why the last learn() ended early, if it did
 
     # --- the loop -----------------------------------------------------------------------------
-    def _normalized(self, obs: Any, pending: torch.Tensor | None = None) -> Any:
-        """``obs`` normalized; with ``pending``, merged into the statistics first and added to it."""
+    def _observed(self, obs: Any, pending: torch.Tensor | None) -> Any:
+        """``obs`` merged into the statistics, then normalized; under DDP its statistics are also
+        added to ``pending``, the rollout's sum that the ranks merge at its end."""
         if self.normalizer is None:
             return obs
+        stats = self.normalizer.batch_stats(obs)
+        self.normalizer.merge(stats)
         if pending is not None:
-            stats = self.normalizer.batch_stats(obs)
-            self.normalizer.merge(stats)
             pending += stats
         return self.normalizer(obs)
 
@@ -161,9 +162,9 @@ class Runner:
         gamma = self.ppo_cfg.gamma
         synced = self.normalizer is not None and self.dist.enabled
         start = copy.deepcopy(self.normalizer.state_dict()) if synced else None  # the statistics every rank shares
-        pending = None if self.normalizer is None else torch.zeros_like(self.normalizer.batch_stats(self.obs))
+        pending = torch.zeros_like(self.normalizer.batch_stats(self.obs)) if synced else None
         for _ in range(self.cfg.num_steps_per_env):
-            obs = self._normalized(self.obs, pending)
+            obs = self._observed(self.obs, pending)
             actions, log_prob, value, mean, out = self.policy.act(obs)
             self.obs, rewards, dones, extras = self.env.step(actions)
             for callback in self._hooked:
@@ -178,7 +179,7 @@ class Runner:
             if time_outs is not None:  # a timeout is not a terminal state: bootstrap its value
                 rewards = rewards + gamma * value * time_outs.to(rewards.dtype)
             self.storage.add(obs, actions, log_prob, value, mean, rewards, dones)
-        last = self._normalized(self.obs)
+        last = self.obs if self.normalizer is None else self.normalizer(self.obs)
         last_values = self.policy.critic(last.tokens, last.general, last.mask, last.critic)
         self.storage.compute_returns(last_values, gamma, self.ppo_cfg.lam)
         if synced:  # every rank's rollout, merged alike on every rank
