@@ -23,10 +23,9 @@ RECORDED = torch.load(ROOT / "tests" / "data" / "policy_actions.pt", weights_onl
 KEPT = sorted(name for name in RECORDED["actions"] if (ROOT / name).exists())
 
 
-def test_the_shipped_policies_and_every_committed_run_were_recorded() -> None:
+def test_every_committed_version_one_run_was_recorded() -> None:
     committed = {str(p.relative_to(ROOT)) for p in (ROOT / "results" / "table3-cpu").glob("*/model_*.pt")}
-    shipped = {str(p.relative_to(ROOT)) for p in (ROOT / "assets" / "policies").glob("*.pt")}
-    assert len(shipped) == 3 and committed and committed | shipped <= set(KEPT)
+    assert len(committed) == 3 and committed <= set(KEPT)
 
 
 @pytest.mark.parametrize("checkpoint", KEPT)

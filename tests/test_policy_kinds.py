@@ -1,9 +1,9 @@
-"""Each policy kind owns its config: the shipped policies, saved in the earlier flat layout, load to
-their kind's config and give the actions they gave before; kinds come from the registry or from the
-entry-point group ``m2oe.policies``.
+"""Each policy kind owns its config: checkpoints saved in the earlier flat layout (the preset runs of
+``results/table3-cpu/``) load to their kind's config and give the actions they gave before; kinds
+come from the registry or from the entry-point group ``m2oe.policies``.
 
-``fixtures/shipped_policy_actions.pt`` holds the deterministic actions of the three shipped policies
-on 6 fixed observations (1–3 modules), recorded before the policy configs were split by kind."""
+``fixtures/shipped_policy_actions.pt`` holds the deterministic actions of those three policies (then
+shipped) on 6 fixed observations (1–3 modules), recorded before the policy configs were split by kind."""
 
 from __future__ import annotations
 
@@ -33,8 +33,8 @@ FIXTURE = torch.load(Path(__file__).parent / "fixtures" / "shipped_policy_action
 
 
 @pytest.mark.parametrize("kind", ["m2oe", "transformer", "jointmlp"])
-def test_shipped_policies_give_the_recorded_actions(kind: str) -> None:
-    path = ROOT / "assets" / "policies" / f"{kind}.pt"
+def test_flat_layout_policies_give_the_recorded_actions(kind: str) -> None:
+    path = ROOT / "results" / "table3-cpu" / kind / "model_001500.pt"
     ckpt = load_checkpoint(path)
     assert registry.OLD_FLAT_FIELDS <= set(ckpt["policy_config"])  # saved in the flat layout
     trained = load_trained_policy(path)
