@@ -22,6 +22,7 @@ from m2oe.core.eval.evaluation import (
 )
 from m2oe.core.eval.inference import InferenceActor
 from m2oe.core.eval.plots import ema
+from m2oe.core.eval.suite import SuiteResult, suite_csv, suite_markdown
 from m2oe.core.eval.tables import table_csv, table_markdown
 from m2oe.core.learn.normalizer import ObservationNormalizer
 from m2oe.core.learn.policies import ActorOutput, PolicyConfig, build_actor_critic, policy_config
@@ -103,6 +104,26 @@ def test_table_average_is_the_mean_over_morphologies():
     assert float(rows[3]["lin_vel_mae"]) == pytest.approx(avg["lin_vel_mae"])
     assert (rows[3]["falls"], rows[3]["episodes"], rows[3]["env_steps"]) == ("3", "30", "300")
     assert len(rows) == 8
+
+
+def test_the_suite_table_and_csv_give_each_morphology_once_with_the_seen_and_unseen_means():
+    rows = [
+        MorphologyResult(name, lin, 0.1, falls / 4, lin, falls, 4, 100)
+        for name, lin, falls in (("minimal", 0.1, 0), ("chain2_arm", 0.3, 1), ("star3_arm", 0.5, 0))
+    ]
+    modules = {"minimal": 1, "chain2_arm": 2, "star3_arm": 3}
+    result = SuiteResult("m2oe", "run/model_000010.pt", EvalProtocol(4, 25), rows, {"minimal"}, modules, [])
+    md = suite_markdown([result], "zeroshot")
+    assert "| chain2_arm | 2 | unseen | 0.3000 | 0.1000 | 0.2500 (1/4) |" in md
+    assert "| unseen | 2 | 0.4000 | 0.1000 | 0.1250 |" in md and "unseen / seen Lin.: 4.00" in md
+    csv_rows = list(csv.DictReader(io.StringIO(suite_csv([result]))))
+    assert [(r["morphology"], r["modules"], r["seen"]) for r in csv_rows] == [
+        ("minimal", "1", "True"),
+        ("chain2_arm", "2", "False"),
+        ("star3_arm", "3", "False"),
+    ]
+    assert float(csv_rows[2]["lin_vel_mae"]) == 0.5 and csv_rows[1]["falls"] == "1"
+    assert csv_rows[0]["checkpoint"] == "run/model_000010.pt" and csv_rows[0]["num_steps"] == "25"
 
 
 def test_tables_label_repeated_kinds_by_run_and_refuse_mixed_results():

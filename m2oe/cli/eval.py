@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
 def run_suite(args: argparse.Namespace, trained: list[Any], protocol: EvalProtocol, device: str, out_dir: Path) -> int:
     """``--suite``: the suite's table and summary, printed and written to ``out_dir``."""
     from m2oe.core.eval.evaluation import evaluation_scene
-    from m2oe.core.eval.suite import evaluate_suite, suite_markdown
+    from m2oe.core.eval.suite import evaluate_suite, suite_csv, suite_markdown
     from m2oe.core.io import atomic_write_text
     from m2oe.morph.zeroshot import SUITES
 
@@ -219,10 +219,12 @@ def run_suite(args: argparse.Namespace, trained: list[Any], protocol: EvalProtoc
     def build(policies: list[Any], morphs: list[str]) -> Any:
         return evaluation_scene(policies, protocol, morphs, args.backend, device, args.gravity)
 
-    text = suite_markdown(evaluate_suite(trained, protocol, suite, build, progress=True), args.suite)
+    results = evaluate_suite(trained, protocol, suite, build, progress=True)
+    text = suite_markdown(results, args.suite)
     print(text, end="")
     runs = "_".join(f"{Path(c).parent.name}.{Path(c).stem}" for c in args.checkpoints)
-    path = out_dir / f"suite_{args.suite}_{runs}_{protocol.num_worlds}x{protocol.num_steps}_{args.backend}.md"
-    atomic_write_text(path, text)
-    print(f"wrote {path}")
+    stem = f"suite_{args.suite}_{runs}_{protocol.num_worlds}x{protocol.num_steps}_{args.backend}"
+    for path, content in ((out_dir / f"{stem}.md", text), (out_dir / f"{stem}.csv", suite_csv(results))):
+        atomic_write_text(path, content)
+        print(f"wrote {path}")
     return 0

@@ -8,6 +8,9 @@ or module types its tokens do not name) are left out of its rows with one line s
 
 from __future__ import annotations
 
+import csv
+import dataclasses
+import io
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -86,6 +89,36 @@ def evaluate_suite(
 
 def _mean(rows: list[MorphologyResult], key: str) -> float:
     return float(np.mean([getattr(r, key) for r in rows])) if rows else float("nan")
+
+
+CSV_COLUMNS = ("model", "checkpoint", "num_worlds", "num_steps", "morphology", "modules", "seen") + tuple(
+    f.name for f in dataclasses.fields(MorphologyResult) if f.name != "name"
+)
+"""A row per policy and morphology: what a script needs to compare runs (the scaling curve)."""
+
+
+def suite_csv(results: list[SuiteResult]) -> str:
+    """The rows of :func:`suite_markdown`, one per policy and morphology, as CSV."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, CSV_COLUMNS)
+    writer.writeheader()
+    for r in results:
+        for m in r.rows:
+            row = dataclasses.asdict(m)
+            name = row.pop("name")
+            writer.writerow(
+                {
+                    "model": r.policy_kind,
+                    "checkpoint": r.checkpoint,
+                    "num_worlds": r.protocol.num_worlds,
+                    "num_steps": r.protocol.num_steps,
+                    "morphology": name,
+                    "modules": r.modules[name],
+                    "seen": name in r.seen,
+                    **row,
+                }
+            )
+    return buffer.getvalue()
 
 
 def suite_markdown(results: list[SuiteResult], suite_name: str) -> str:
