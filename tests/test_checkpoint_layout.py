@@ -19,8 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RECORDED = torch.load(ROOT / "tests" / "data" / "policy_actions.pt", weights_only=True)
 
 
-# The recording also holds model_001450/1475 of each run, which results/ no longer keeps.
-KEPT = sorted(name for name in RECORDED["actions"] if (ROOT / name).exists())
+# The recording also holds model_001450/1475 of each run, which results/ no longer keeps, and the
+# policies then shipped (the same runs' iteration 1500), which later runs have replaced.
+KEPT = sorted(name for name in RECORDED["actions"] if name.startswith("results/") and (ROOT / name).exists())
 
 
 def test_every_committed_version_one_run_was_recorded() -> None:

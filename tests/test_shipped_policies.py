@@ -16,16 +16,17 @@ pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 POLICIES = Path(__file__).resolve().parents[1] / "assets" / "policies"
 PRESETS = ["minimal", "dragon", "tricycle"]
+ITERATIONS = {"m2oe": 1900, "transformer": 1500, "jointmlp": 1500}  # each run's last iteration
 # Mean |v_x − 0.8| over 2 worlds × 300 steps (6 s from standing, the start-up included) measured
 # for the shipped M2oE policy on Newton, and the margin this test allows above it.
-MEASURED_LIN = {"minimal": 0.210, "dragon": 0.162, "tricycle": 0.094}
-MARGIN = 0.1  # so every preset's mean v_x stays above 0.49 m/s
+MEASURED_LIN = {"minimal": 0.125, "dragon": 0.083, "tricycle": 0.125}
+MARGIN = 0.05  # the target band of the speed-tracking goal
 
 
 @pytest.mark.parametrize("kind", ["m2oe", "transformer", "jointmlp"])
 def test_a_shipped_policy_loads_as_its_kind_with_its_task(kind: str) -> None:
     trained = load_trained_policy(POLICIES / f"{kind}.pt")
-    assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == 1500
+    assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == ITERATIONS[kind]
     assert trained.task is not None and trained.task.randomization is not None  # trained with it on
     assert all(torch.isfinite(p).all() for p in trained.policy.parameters())
 
