@@ -101,10 +101,12 @@ def test_committed_runs_and_shipped_policies_load_to_the_same_task(path: Path) -
         record = json.loads(path.read_text())["train"]["task"]
         assert "weights" in record["rewards"] and "max_tilt" in record["terminations"]  # the old layouts
         task = from_fields(TaskConfig, record)
+        polish = (path.parent / "model_001900.pt").exists()
     else:
-        task = load_trained_policy(path).task
+        trained = load_trained_policy(path)
+        task, polish = trained.task, trained.iteration == 1900
     assert task is not None and task.terminations == TaskConfig().terminations
-    if path.suffix == ".json" and (path.parent / "model_001900.pt").exists():  # resumed with the polish's σ
+    if polish:  # resumed after iteration 1500 with the polish's σ
         assert task.rewards == polished(TaskConfig().rewards)
         return
     assert task.rewards == TaskConfig().rewards
