@@ -16,7 +16,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 POLICIES = Path(__file__).resolve().parents[1] / "assets" / "policies"
 PRESETS = ["minimal", "dragon", "tricycle"]
-ITERATIONS = {"m2oe": 1900, "transformer": 1500, "jointmlp": 1500}  # each run's last iteration
 # Mean |v_x − 0.8| over 2 worlds × 300 steps (6 s from standing, the start-up included) measured
 # for the shipped M2oE policy on Newton, and the margin this test allows above it.
 MEASURED_LIN = {"minimal": 0.125, "dragon": 0.083, "tricycle": 0.125}
@@ -26,7 +25,7 @@ MARGIN = 0.05  # the target band of the speed-tracking goal
 @pytest.mark.parametrize("kind", ["m2oe", "transformer", "jointmlp"])
 def test_a_shipped_policy_loads_as_its_kind_with_its_task(kind: str) -> None:
     trained = load_trained_policy(POLICIES / f"{kind}.pt")
-    assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == ITERATIONS[kind]
+    assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == 1900
     assert trained.task is not None and trained.task.randomization is not None  # trained with it on
     assert all(torch.isfinite(p).all() for p in trained.policy.parameters())
 
