@@ -3,7 +3,7 @@ morphologies"): the held-out suite's error against the number of morphologies ea
 trained on, read from the CSVs that `m2oe eval CKPT --suite zeroshot` writes (one or more
 policies each, all under one protocol).  Prints the table and draws the figure:
 
-    python scripts/zeroshot_scaling.py results/zeroshot/eval/suite_zeroshot_*_16x1000_mujoco.csv \
+    python scripts/zeroshot_scaling.py results/zeroshot-suite/suite_zeroshot_*_16x1000_mujoco.csv \
         --figure docs/figures/zeroshot_scaling.png
 
 A policy's training morphologies are its "seen" rows, so K is their count; unseen Lin. and the
