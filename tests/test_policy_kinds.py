@@ -47,7 +47,13 @@ def test_flat_layout_policies_give_the_recorded_actions(kind: str) -> None:
     check_compatible(ckpt, policy_config_from_dict(ckpt["policy_config"]), ckpt["morph_names"], path)
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "results").rglob("config.json")), ids=lambda p: p.parent.name)
+OLD_LAYOUT_RUNS = sorted(
+    p for runs in ("table3-cpu", "table3-seeds") for p in (ROOT / "results" / runs).rglob("config.json")
+)
+"""Runs committed with the flat policy section (later ones, such as results/zeroshot/, are not)."""
+
+
+@pytest.mark.parametrize("path", OLD_LAYOUT_RUNS, ids=lambda p: p.parent.name)
 def test_committed_runs_policy_sections_load_to_their_kinds_config(path: Path) -> None:
     flat = json.loads(path.read_text())["policy"]
     cfg = policy_config_from_dict(flat)

@@ -91,7 +91,10 @@ def test_termination_terms_give_the_recorded_terminations(name: str) -> None:
     assert fired > 0
 
 
-COMMITTED = sorted((ROOT / "results").rglob("config.json"))
+# The runs committed before the task and policy configs took today's layout (later runs, such as
+# results/zeroshot/, are written in it).
+OLD_LAYOUT_RUNS = ("table3-cpu", "table3-seeds")
+COMMITTED = sorted(p for runs in OLD_LAYOUT_RUNS for p in (ROOT / "results" / runs).rglob("config.json"))
 SHIPPED = sorted((ROOT / "assets" / "policies").glob("*.pt"))
 
 
