@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The held-out zero-shot suite (m2oe/morph/zeroshot.py) for the procedural runs of
+# scripts/zeroshot_runs.sh: each run's checkpoint at ITERATION (1900: polished; 1500: stage 1,
+# kept in results/zeroshot/stage1/) on its own, 16 worlds x 1000 control steps per morphology, the
+# three presets (seen by every run) and the 19 unseen trees, on BACKEND (mujoco: about 4 minutes a
+# run on one core; newton: the summary rows).  A run already evaluated at that size on that backend
+# is skipped, so two of these can share the runs between them (one a core: taskset -c 0 ...).
+# Then:
+#
+#   python scripts/zeroshot_scaling.py results/zeroshot-suite/*_16x1000_mujoco.csv --figure docs/figures/zeroshot_scaling.png
+#
+# usage: scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]   (default: every run started)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+usage="usage: scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
+iteration=${1:?$usage}
+backend=${2:?$usage}
+shift 2
+[[ $backend == newton || $backend == mujoco ]] || { echo "$usage" >&2; exit 2; }
+out=results/zeroshot-suite
+runs=("$@")
+[ ${#runs[@]} -gt 0 ] || runs=(m2oe-k3 m2oe-k6 m2oe-k12 m2oe-k24 transformer-k12)
+model=$(printf 'model_%06d' "$iteration")
+for run in "${runs[@]}"; do
+  checkpoint=results/zeroshot/$run/$model.pt
+  [ -f "$checkpoint" ] || checkpoint=results/zeroshot/stage1/$run/$model.pt
+  [ -f "$checkpoint" ] || { echo "$run: no $model.pt yet, skipped"; continue; }
+  [ -f "$out/suite_zeroshot_$run.${model}_16x1000_$backend.csv" ] && { echo "$run: evaluated"; continue; }
+  .venv/bin/m2oe eval "$checkpoint" --suite zeroshot --backend "$backend" --envs 16 --steps 1000 --device cpu --out "$out"
+done
