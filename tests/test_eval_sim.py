@@ -21,15 +21,18 @@ from m2oe.cli import main
 from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate, evaluation_env
 from m2oe.core.eval.inference import check_drivable, load_trained_policy
 from m2oe.core.eval.tables import write_tables
+from m2oe.core.learn.checkpoint import load_checkpoint
 from m2oe.core.learn.config import PPOConfig, RunnerConfig
 from m2oe.core.learn.runner import Runner
 from m2oe.core.task.config import TaskConfig
 from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import morphology_from_string
+from m2oe.morph.distribution import MorphDistribution
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 PROTOCOL = EvalProtocol(num_worlds=2, num_steps=12)
+DISTRIBUTION = MorphDistribution(module_types=("arm", "wheel", "limb"))
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +43,7 @@ def runs(flat_scene, tmp_path_factory):
     out = {}
     for kind in ("m2oe", "jointmlp"):
         run_dir = tmp_path_factory.mktemp(kind)
-        record = {"train": {"morphs": env.morph_names, "task": asdict(task)}}
+        record = {"train": {"morphs": env.morph_names, "task": asdict(task), "distribution": asdict(DISTRIBUTION)}}
         runner = Runner(
             env,
             small_policy(kind),
@@ -274,6 +277,7 @@ def test_an_exported_policy_loads_alone_and_acts_as_its_checkpoint(runs, tmp_pat
     full, alone = load_trained_policy(runs["m2oe"]), load_trained_policy(out)
     assert (alone.kind, alone.iteration, alone.train_morphs) == (full.kind, full.iteration, full.train_morphs)
     assert alone.task == full.task and alone.gravity == full.gravity
+    assert MorphDistribution(**load_checkpoint(out)["train"]["distribution"]) == DISTRIBUTION
     assert out.stat().st_size < sorted(runs["m2oe"].glob("model_*.pt"))[-1].stat().st_size / 2
     tokens, general = torch.randn(4, 3, 33), torch.randn(4, 12)
     mask = torch.tensor([[True, False, False], [True, True, False], [True, True, True], [True, True, True]])

@@ -156,7 +156,8 @@ def _checked_record(path: Path, record: dict[str, Any]) -> dict[str, Any]:
 
 def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
     """Write the policy of ``checkpoint`` (a file or run directory) alone, atomically: weights,
-    normalizer and iteration, with the run's ``train`` record (morphologies, task, gravity) embedded,
+    normalizer and iteration, with the run's ``train`` record (morphologies, the distribution a
+    ``random:K`` run drew them from, task, gravity) embedded,
     so that the file loads without its run directory.  The optimizer, RNG and env states of a
     training checkpoint are left out: a few hundred kB instead of megabytes."""
     path = _resolve_checkpoint(checkpoint)
@@ -168,7 +169,9 @@ def save_policy(checkpoint: Path | str, out: Path | str) -> Path:
         raise ValueError(f"checkpoint {str(path)!r} cannot be exported: {problem}")
     record = _checked_record(path, _training_record(path, ckpt))
     slim = {k: ckpt[k] for k in (*CHECKPOINT_KEYS, "iteration") if k in ckpt}
-    slim["train"] = {k: record[k] for k in ("morphs", "task", "gravity", "policy", "envs", "seed") if k in record}
+    slim["train"] = {
+        k: record[k] for k in ("morphs", "distribution", "task", "gravity", "policy", "envs", "seed") if k in record
+    }
     atomic_torch_save(slim, out)
     return Path(out)
 
