@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The held-out zero-shot suite (m2oe/morph/zeroshot.py) for the procedural runs of
 # scripts/zeroshot_runs.sh: each run's checkpoint at ITERATION (1900: polished; 1500: stage 1,
-# kept in results/zeroshot/stage1/) on its own, 16 worlds x 1000 control steps per morphology, the
-# three presets (seen by every run) and the 19 unseen trees, on BACKEND (mujoco: about 4 minutes a
-# run on one core; newton: the summary rows).  A run already evaluated at that size on that backend
-# is skipped, so two of these can share the runs between them (one a core: taskset -c 0 ...).
-# Then:
+# kept in results/zeroshot/stage1/) on its own, 16 worlds x 1000 control steps per morphology, on
+# BACKEND (mujoco: about 6 minutes a run on one core; newton: the summary rows): its training
+# morphologies ("seen") and the 19 held-out trees ("unseen"), then the three presets, which a
+# run may not have drawn, for the comparison with the preset-trained M2oE.  A run already
+# evaluated at that size on that backend is skipped, so two of these can share the runs between
+# them (one a core: taskset -c 0 ...).  Then:
 #
 #   python scripts/zeroshot_scaling.py results/zeroshot-suite/*_16x1000_mujoco.csv --figure docs/figures/zeroshot_scaling.png
 #
@@ -25,6 +26,15 @@ for run in "${runs[@]}"; do
   checkpoint=results/zeroshot/$run/$model.pt
   [ -f "$checkpoint" ] || checkpoint=results/zeroshot/stage1/$run/$model.pt
   [ -f "$checkpoint" ] || { echo "$run: no $model.pt yet, skipped"; continue; }
-  [ -f "$out/suite_zeroshot_$run.${model}_16x1000_$backend.csv" ] && { echo "$run: evaluated"; continue; }
-  .venv/bin/m2oe eval "$checkpoint" --suite zeroshot --backend "$backend" --envs 16 --steps 1000 --device cpu --out "$out"
+  if [ -f "$out/suite_zeroshot_$run.${model}_16x1000_$backend.csv" ]; then
+    echo "$run: suite evaluated"
+  else
+    .venv/bin/m2oe eval "$checkpoint" --suite zeroshot --backend "$backend" --envs 16 --steps 1000 --device cpu --out "$out"
+  fi
+  if compgen -G "$out/*_minimal+dragon+tricycle_*_$run.$model-*_16x1000_*_$backend.csv" > /dev/null; then
+    echo "$run: presets evaluated"
+  else
+    .venv/bin/m2oe eval "$checkpoint" --morphs minimal dragon tricycle --backend "$backend" --envs 16 --steps 1000 \
+      --device cpu --out "$out"
+  fi
 done
