@@ -14,9 +14,15 @@
 # run keeps one checkpoint (its latest), config.json (the drawn morphologies with it), progress.csv
 # and report.md: what a resume needs.
 #
-# usage: scripts/zeroshot_runs.sh 0|1 MINUTES     (pin a lane to a core: taskset -c 0 ...)
+# With ROLLING=velocity the runs' wheel_rolling term holds the wheels' mean rolling velocity, sign
+# and direction included, to the command (docs/fidelity.md) instead of their speed alone, and they
+# go in results/zeroshot-velocity/P-kK.
+#
+# usage: [ROLLING=speed|velocity] scripts/zeroshot_runs.sh 0|1 MINUTES     (pin a lane to a core: taskset -c 0 ...)
 cd "$(dirname "$0")/.."
-runs_dir=results/zeroshot
+rolling=${ROLLING:-speed}
+[[ $rolling == speed || $rolling == velocity ]] || { echo "ROLLING=$rolling: expected speed or velocity" >&2; exit 2; }
+runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")
 iterations=1500
 polish_iterations=400
 polish=(ppo.noise_anneal_start=0.0 ppo.min_learning_rate=2e-4 task.rewards.track_lin_vel_xy.params.sigma=0.25
@@ -27,6 +33,7 @@ start_run() {
   local policy=${1%-k*} morphs=${1##*-k}
   .venv/bin/m2oe train --policy "$policy" --morphs "random:$morphs" --envs $((robots / morphs)) --seed 0 \
     --iterations "$iterations" --threads 1 --max-minutes "$3" --out "$2" \
-    --set 'morphs.module_types=[arm,wheel,limb]' runner.keep_checkpoints=1 runner.save_interval=25
+    --set 'morphs.module_types=[arm,wheel,limb]' runner.keep_checkpoints=1 runner.save_interval=25 \
+    "task.rewards.wheel_rolling.params.mode=$rolling"
 }
 source scripts/lane.sh "$@"

@@ -34,11 +34,12 @@ FIXTURE = torch.load(Path(__file__).parent / "fixtures" / "task_terms_table_ii.p
 
 def state(recorded: dict) -> TaskState:
     """A recorded state; its morphologies are of ``arm`` modules (7 limb joints, then 2 wheels),
-    recorded before the batch named each joint's kind."""
+    recorded before the batch named each joint's kind or held the wheels' directions."""
     fields = {k: v for k, v in recorded.items() if k not in ("robot", "morph")}
     morph = dict(recorded["morph"])
     real, slot = morph["mask"].unsqueeze(-1), torch.arange(morph["default_joint_pos"].shape[-1])
     morph.update(limb_joint=real & (slot < 7), wheel_joint=real & (slot >= 7), module_type=real[..., :0].float())
+    morph.setdefault("wheel_direction", torch.zeros(*morph["default_joint_pos"].shape, 2))
     return TaskState(RobotState(**recorded["robot"]), MorphologyBatch(**morph), **fields)
 
 

@@ -57,6 +57,8 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
     base = torch.zeros(E, fields["undesired_contact_force"].shape[1], dtype=torch.bool)
     base[:, 0] = True  # the first undesired-contact body is the base
     slots = torch.arange(9)
+    wheels = torch.zeros(E, M, 9, 2)  # every module's wheels roll it along +x
+    wheels[..., 7:, 0] = 1.0
     morph = MorphologyBatch(
         mask=mask,
         limb_joint=mask.unsqueeze(-1) & (slots < 7),
@@ -67,6 +69,7 @@ def make_state(E: int = 4, modules: tuple[int, ...] = (1, 2, 3, 3), **robot: tor
         wheel_radius=0.25 * mask.float(),
         entry_joint=entry,
         base_contact=base,
+        wheel_direction=wheels * mask[..., None, None],
     )
     zeros = torch.zeros(E, M, 9)
     return TaskState(RobotState(**fields), morph, torch.zeros(E, 3), zeros.clone(), zeros.clone(), zeros.clone(), 0.02)
@@ -149,6 +152,18 @@ def test_wheel_rolling_averages_over_real_wheels_only() -> None:
     s.robot.joint_vel[0, 0, 7:] = 4.0
     s.robot.joint_vel[1, 0, 7:] = 4.0  # second env: module 1's wheels still → mean rim 0.5
     torch.testing.assert_close(rw.wheel_rolling(s), torch.tensor([1.0, 0.5]))
+
+
+def test_velocity_wheel_rolling_pays_only_for_rolling_the_commanded_way() -> None:
+    s = make_state(E=4, modules=(1, 1, 2, 1))
+    s.command[:, 0] = 0.5
+    s.robot.joint_vel[..., 7:] = torch.tensor([2.0, -2.0, 2.0, 0.0]).view(-1, 1, 1)  # rim ±0.5 m/s
+    s.morph.wheel_direction[2, 1, 7:] = torch.tensor([-1.0, 0.0])  # env 2's second module faces backwards
+    s.robot.joint_vel[3, 0, 7:] = torch.tensor([-2.0, 2.0])  # env 3 turns in place
+    torch.testing.assert_close(rw.wheel_rolling(s, mode="velocity"), torch.tensor([0.0, 1.0, 0.5, 0.5]))
+    torch.testing.assert_close(rw.wheel_rolling(s)[:3], torch.zeros(3))  # "speed" cannot tell the three apart
+    s.command[:, :2] = torch.tensor([0.0, 0.5])  # sideways: no wheel here rolls that way
+    torch.testing.assert_close(rw.wheel_rolling(s, mode="velocity")[0], torch.tensor(0.5**0.5))
 
 
 # --- body motion ----------------------------------------------------------------------------------

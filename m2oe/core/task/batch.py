@@ -14,6 +14,7 @@ from m2oe.core.task.layout import TokenLayout
 from m2oe.core.task.state import MorphologyBatch
 from m2oe.morph import Morphology
 from m2oe.morph.modules import module_type
+from m2oe.morph.rolling import wheel_directions
 
 BASE_LINKS = (2, 3)
 """A limb's middle links (``link3``, ``link4``): with the root body, the bodies whose ground contact
@@ -38,6 +39,7 @@ def morphology_batch(
     default_q = torch.zeros(E, M, J, device=device)
     height = torch.zeros(E, device=device)
     radius = torch.zeros(E, M, device=device)
+    rolling = torch.zeros(E, M, J, 2, device=device)
     contact_bodies = max(len(g.morphology.undesired_contact_bodies) for g, _ in group_rows)
     base = torch.zeros(E, contact_bodies, dtype=torch.bool, device=device)
     for g, rows in group_rows:
@@ -47,6 +49,8 @@ def morphology_batch(
         default_q[rows, :m, : q.shape[1]] = q
         height[rows] = float(morph.default_root_pos[2])
         radius[rows, :m] = torch.tensor([mod.wheel_radius for mod in morph.modules], device=device)
+        directions = torch.as_tensor(wheel_directions(morph), dtype=torch.float32, device=device)
+        rolling[rows, :m, : directions.shape[1]] = directions
         for k, mod in enumerate(morph.modules):
             for j, kind in enumerate(mod.joint_kinds):
                 (limb if kind == "limb" else wheel)[rows, k, j] = True
@@ -67,6 +71,7 @@ def morphology_batch(
         wheel_radius=radius,
         entry_joint=entry,
         base_contact=base,
+        wheel_direction=rolling,
     )
 
 

@@ -88,7 +88,7 @@ def initial_pose(
     return torch.exp(-(offset.sum(dim=(1, 2)) / count / scale).square())
 
 
-def wheel_rolling(s: TaskState, mode: Literal["speed", "table"] = "speed") -> torch.Tensor:
+def wheel_rolling(s: TaskState, mode: Literal["speed", "table", "velocity"] = "speed") -> torch.Tensor:
     """Wheel rim speed against the commanded speed, over the ``N_wheel`` wheel joints (``2M`` for
     ``arm`` modules), each at its module's wheel radius.
 
@@ -96,14 +96,21 @@ def wheel_rolling(s: TaskState, mode: Literal["speed", "table"] = "speed") -> to
     the wheels roll as fast as the command asks.  The magnitudes are needed because a wheel's spin
     sign depends on how its module is turned (Tricycle's modules face opposite ways), and the outer
     magnitude because Table II's signed difference, with weight −1, would pay for spinning wheels
-    backwards.  ``"table"``: Table II's ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.
+    backwards; so it pays as well for driving backwards at the commanded speed.  ``"table"``: Table
+    II's ``mean_i ω_i r_i − ‖v_cmd^xy‖`` as printed.  ``"velocity"``: ``‖mean_i ω_i r_i d_i −
+    v_cmd^xy‖`` with ``d_i`` the direction in the root frame in which wheel ``i`` rolls the robot
+    (:func:`m2oe.morph.rolling.wheel_directions`), so that the wheels' mean rolling velocity, sign
+    and direction included, is held to the command; wheels turning the robot in place cancel.
     """
     wheels = s.morph.wheel_joint
+    count = wheels.flatten(1).sum(dim=1).clamp_min(1).to(s.robot.joint_vel.dtype)
     rim = s.robot.joint_vel * s.morph.wheel_radius.unsqueeze(-1) * wheels.to(s.robot.joint_vel.dtype)  # m/s
+    if mode == "velocity":
+        rolling = (rim.unsqueeze(-1) * s.morph.wheel_direction).sum(dim=(1, 2)) / count.unsqueeze(-1)
+        return torch.linalg.vector_norm(rolling - s.command[:, :2], dim=-1)
     if mode == "speed":
         rim = rim.abs()
-    mean_rim = rim.sum(dim=(1, 2)) / wheels.flatten(1).sum(dim=1).clamp_min(1).to(rim.dtype)
-    difference = mean_rim - torch.linalg.vector_norm(s.command[:, :2], dim=-1)
+    difference = rim.sum(dim=(1, 2)) / count - torch.linalg.vector_norm(s.command[:, :2], dim=-1)
     return difference.abs() if mode == "speed" else difference
 
 

@@ -49,6 +49,7 @@ class MorphologyBatch:
     wheel_radius: torch.Tensor  # [E, M] m (zero for padding)
     entry_joint: torch.Tensor  # [E, M, J] bool: the limb joint nearest the robot's root, per module
     base_contact: torch.Tensor  # [E, B_max] bool: which undesired-contact bodies are base bodies
+    wheel_direction: torch.Tensor  # [E, M, J, 2]: where a wheel slot's positive spin rolls the robot, root frame
 
     @property
     def joint_mask(self) -> torch.Tensor:

@@ -23,12 +23,12 @@ import math
 import numpy as np
 import pytest
 import torch
-from pxr import Usd, UsdGeom
 
 from m2oe.backends import EARTH_GRAVITY, LUNAR_GRAVITY, SceneSpec, TerrainSpec, load
 from m2oe.cli.train import build_env
 from m2oe.core.task.config import ResetsConfig, TaskConfig
 from m2oe.morph import DRAGON, MINIMAL, TRICYCLE
+from m2oe.morph.rolling import wheel_directions
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
@@ -43,16 +43,8 @@ STILL_TORQUE_TOL = 2.5  # N·m, holding the default pose (loads up to ~100 N·m)
 
 
 def _forward_sign(morphology) -> torch.Tensor:
-    """+1 or -1 per module: the sign of its wheel module's +x along the root's +x at the default pose."""
-    stage = morphology.stage
-
-    def x_axis(path: str) -> np.ndarray:
-        return np.array(
-            UsdGeom.Xformable(stage.GetPrimAtPath(path)).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
-        )[0, :3]
-
-    root_x = x_axis(morphology.root_body)
-    return torch.tensor([float(np.sign(x_axis(m.base_body) @ root_x)) for m in morphology.modules])
+    """+1 or -1 per module: the sign along the root's +x in which a positive wheel speed rolls it."""
+    return torch.tensor(np.sign(wheel_directions(morphology)[:, 7, 0]), dtype=torch.float32)
 
 
 def _targets(morphology, t: float) -> torch.Tensor:
