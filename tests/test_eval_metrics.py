@@ -112,9 +112,10 @@ def test_the_suite_table_and_csv_give_each_morphology_once_with_the_seen_and_uns
         for name, lin, falls in (("minimal", 0.1, 0), ("chain2_arm", 0.3, 1), ("star3_arm", 0.5, 0))
     ]
     modules = {"minimal": 1, "chain2_arm": 2, "star3_arm": 3}
-    result = SuiteResult("m2oe", "run/model_000010.pt", EvalProtocol(4, 25), rows, {"minimal"}, modules, [])
+    driven = {"minimal": 0.7, "chain2_arm": 0.5, "star3_arm": 0.3}
+    result = SuiteResult("m2oe", "run/model_000010.pt", EvalProtocol(4, 25), rows, {"minimal"}, modules, [], driven)
     md = suite_markdown([result], "zeroshot")
-    assert "| chain2_arm | 2 | unseen | 0.3000 | 0.1000 | 0.2500 (1/4) |" in md
+    assert "| chain2_arm | 2 | unseen | 0.3000 | 0.1000 | 0.500 | 0.2500 (1/4) |" in md
     assert "| unseen | 2 | 0.4000 | 0.1000 | 0.1250 |" in md and "unseen / seen Lin.: 4.00" in md
     csv_rows = list(csv.DictReader(io.StringIO(suite_csv([result]))))
     assert [(r["morphology"], r["modules"], r["seen"]) for r in csv_rows] == [
@@ -123,6 +124,7 @@ def test_the_suite_table_and_csv_give_each_morphology_once_with_the_seen_and_uns
         ("star3_arm", "3", "False"),
     ]
     assert float(csv_rows[2]["lin_vel_mae"]) == 0.5 and csv_rows[1]["falls"] == "1"
+    assert [float(r["lin_vel_x"]) for r in csv_rows] == [0.7, 0.5, 0.3]
     assert csv_rows[0]["checkpoint"] == "run/model_000010.pt" and csv_rows[0]["num_steps"] == "25"
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from m2oe.core.eval.evaluation import EvalProtocol, MorphologyResult, evaluate, evaluation_env
 from m2oe.core.eval.inference import TrainedPolicy
+from m2oe.core.eval.sweep import VelocityStatistics, steady_from
 
 SUITE_BATCH = 8
 """Morphologies per evaluation scene: each is a terrain layer of every world."""
@@ -25,7 +26,10 @@ SUITE_BATCH = 8
 
 @dataclass
 class SuiteResult:
-    """One policy's rows: each morphology's result, and which of them it was trained on."""
+    """One policy's rows: each morphology's result, and which of them it was trained on.
+
+    ``lin_vel_x`` is the mean root-frame v_x each morphology drove at (m/s): under a forward
+    command, a Lin. above the command's speed is a robot driving backwards, and the sign shows it."""
 
     policy_kind: str
     checkpoint: str
@@ -34,6 +38,7 @@ class SuiteResult:
     seen: set[str]
     modules: dict[str, int]
     refused: list[str]
+    lin_vel_x: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 def suite_rows(trained: TrainedPolicy, morphs: list[str], max_modules: int | None) -> tuple[list[str], list[str]]:
@@ -75,15 +80,19 @@ def evaluate_suite(
         limit = t.max_modules if t.spec.fixed_module_count else None
         morphs, refused = suite_rows(t, list(t.train_morphs) + list(suite), limit)
         rows: list[MorphologyResult] = []
+        lin_vel_x: dict[str, float] = {}
         for start in range(0, len(morphs), batch):
             scene = build_scene([t], morphs[start : start + batch])
             try:
-                rows += evaluate(evaluation_env(scene, t, protocol), t, protocol, progress=progress).morphologies
+                env = evaluation_env(scene, t, protocol)
+                speeds = VelocityStatistics(env.morph_ids, env.morph_names, steady_from(protocol, env.dt))
+                rows += evaluate(env, t, protocol, progress=progress, observers=(speeds,)).morphologies
+                lin_vel_x.update((v.name, v.lin_vel_x) for v in speeds.results())
             finally:
                 scene.close()
         seen = {morphology_from_string(m).name for m in t.train_morphs}
         modules = {morphology_from_string(m).name: morphology_from_string(m).num_modules for m in morphs}
-        out.append(SuiteResult(t.kind, str(t.path), protocol, rows, seen, modules, refused))
+        out.append(SuiteResult(t.kind, str(t.path), protocol, rows, seen, modules, refused, lin_vel_x))
     return out
 
 
@@ -91,8 +100,10 @@ def _mean(rows: list[MorphologyResult], key: str) -> float:
     return float(np.mean([getattr(r, key) for r in rows])) if rows else float("nan")
 
 
-CSV_COLUMNS = ("model", "checkpoint", "num_worlds", "num_steps", "morphology", "modules", "seen") + tuple(
-    f.name for f in dataclasses.fields(MorphologyResult) if f.name != "name"
+CSV_COLUMNS = (
+    ("model", "checkpoint", "num_worlds", "num_steps", "morphology", "modules", "seen")
+    + tuple(f.name for f in dataclasses.fields(MorphologyResult) if f.name != "name")
+    + ("lin_vel_x",)
 )
 """A row per policy and morphology: what a script needs to compare runs (the scaling curve)."""
 
@@ -116,6 +127,7 @@ def suite_csv(results: list[SuiteResult]) -> str:
                     "modules": r.modules[name],
                     "seen": name in r.seen,
                     **row,
+                    "lin_vel_x": r.lin_vel_x.get(name, float("nan")),
                 }
             )
     return buffer.getvalue()
@@ -128,18 +140,19 @@ def suite_markdown(results: list[SuiteResult], suite_name: str) -> str:
         f"# Zero-shot suite `{suite_name}`",
         "",
         f"{p.num_worlds} envs per morphology, {p.num_steps} control steps, command {p.command.describe()}, "
-        f"{p.terrain} terrain. Lin. = mean |v_x* − v_x| (m/s), Ang. = mean |ω_z* − ω_z| (rad/s); seen = trained on.",
+        f"{p.terrain} terrain. Lin. = mean |v_x* − v_x| (m/s), Ang. = mean |ω_z* − ω_z| (rad/s), v_x = the mean v_x "
+        "driven (m/s, root frame); seen = trained on.",
     ]
     for r in results:
         lines += ["", f"## {r.policy_kind}: `{r.checkpoint}`", ""]
         lines += [
-            "| morphology | modules | seen | Lin. | Ang. | fall share (falls/episodes) |",
-            "|---|---|---|---|---|---|",
+            "| morphology | modules | seen | Lin. | Ang. | v_x | fall share (falls/episodes) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for m in r.rows:
             lines.append(
                 f"| {m.name} | {r.modules[m.name]} | {'seen' if m.name in r.seen else 'unseen'} | {m.lin_vel_mae:.4f} | "
-                f"{m.ang_vel_mae:.4f} | {m.fall_rate:.4f} ({m.falls}/{m.episodes}) |"
+                f"{m.ang_vel_mae:.4f} | {r.lin_vel_x.get(m.name, float('nan')):.3f} | {m.fall_rate:.4f} ({m.falls}/{m.episodes}) |"
             )
         seen = [m for m in r.rows if m.name in r.seen]
         unseen = [m for m in r.rows if m.name not in r.seen]
