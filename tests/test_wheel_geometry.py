@@ -28,7 +28,6 @@ def test_each_wheel_rolls_along_its_modules_facing() -> None:
     assert not cart[1].any()
 
 
-@pytest.mark.slow
 @pytest.mark.sim
 def test_rolling_each_wheel_along_the_command_moves_the_robot_as_commanded() -> None:
     morphologies = [compose_tree(REVERSED), TRICYCLE, compose_tree(MIXED)]
