@@ -28,30 +28,51 @@ def test_each_wheel_rolls_along_its_modules_facing() -> None:
     assert not cart[1].any()
 
 
-@pytest.mark.sim
-def test_rolling_each_wheel_along_the_command_moves_the_robot_as_commanded() -> None:
-    morphologies = [compose_tree(REVERSED), TRICYCLE, compose_tree(MIXED)]
-    scene = load("mujoco").build(SceneSpec(morphologies, num_worlds=len(COMMANDS), gravity=LUNAR_GRAVITY))
+def hand_drive(morphologies: list, commands: torch.Tensor, seconds: float = 2.0) -> dict[str, tuple]:
+    """Each morphology's mean root-frame ``(v_x, v_y)`` over the last half of ``seconds`` and its
+    largest tilt (rad), one world per command, its wheels spun at the command's component along
+    each one's rolling direction and its limbs held in the standing pose (MuJoCo plugin)."""
+    scene = load("mujoco").build(SceneSpec(morphologies, num_worlds=len(commands), gravity=LUNAR_GRAVITY))
     targets = {}
     for g in scene.groups:
         morph, J = g.morphology, g.num_joints
         directions = torch.zeros(morph.num_modules, J, 2)
         directions[:, : morph.joints_per_module] = torch.as_tensor(wheel_directions(morph), dtype=torch.float32)
         radius = torch.tensor([m.wheel_radius for m in morph.modules]).clamp_min(1e-6).view(1, -1, 1)
-        spin = (directions * COMMANDS[:, None, None, :]).sum(dim=-1) / radius  # rad/s, [E, M, J]
+        spin = (directions * commands[:, None, None, :]).sum(dim=-1) / radius  # rad/s, [E, M, J]
         pose = torch.zeros(morph.num_modules, J)
         pose[:, : morph.joints_per_module] = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32)
-        wheel = directions.any(dim=-1)
-        targets[g] = torch.where(wheel, spin, pose)
-    steps = round(2.0 / scene.control_dt)
-    velocity = {g: torch.zeros(len(COMMANDS), 2) for g in scene.groups}
+        targets[g] = torch.where(directions.any(dim=-1), spin, pose)
+    steps = round(seconds / scene.control_dt)
+    velocity = {g: torch.zeros(len(commands), 2) for g in scene.groups}
+    tilt = {g: torch.zeros(len(commands)) for g in scene.groups}
     for k in range(steps):
         for g in scene.groups:
             g.set_targets(targets[g])
         scene.step()
         for g in scene.groups:
-            if k >= steps // 2:  # the last second, once up to speed
+            if k >= steps // 2:  # the second half, once up to speed
                 velocity[g] += g.root_lin_vel_b[:, :2] / (steps - steps // 2)
+            tilt[g] = torch.maximum(tilt[g], torch.acos((-g.projected_gravity_b[:, 2]).clamp(-1.0, 1.0)))
+    driven = {g.morphology.name: (velocity[g], tilt[g]) for g in scene.groups}
     scene.close()
-    for g, v in velocity.items():
-        torch.testing.assert_close(v, COMMANDS, atol=0.05, rtol=0, msg=lambda m: f"{g.morphology.name}: {m}")
+    return driven
+
+
+@pytest.mark.sim
+def test_rolling_each_wheel_along_the_command_moves_the_robot_as_commanded() -> None:
+    morphologies = [compose_tree(REVERSED), TRICYCLE, compose_tree(MIXED)]
+    driven = hand_drive(morphologies, COMMANDS)
+    assert list(driven) == [m.name for m in morphologies]
+    for name, (velocity, tilt) in driven.items():
+        torch.testing.assert_close(velocity, COMMANDS, atol=0.05, rtol=0, msg=lambda m: f"{name}: {m}")
+        assert (tilt < 0.1).all(), name
+
+
+@pytest.mark.sim
+def test_the_turned_single_module_tips_over_when_its_wheels_drive_it_in_its_standing_pose() -> None:
+    """``arm@90`` of the zero-shot suite stands (its standing check) but cannot be driven by its
+    wheels alone: its limb end, turned to the side, trips it at any speed, so a policy must move the
+    limb to drive it (docs/results.md)."""
+    ((_, tilt),) = hand_drive([compose_tree("arm@90")], COMMANDS[:1] / 2).values()
+    assert tilt.item() > 1.0
