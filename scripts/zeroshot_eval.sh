@@ -10,21 +10,27 @@
 #
 #   python scripts/zeroshot_scaling.py results/zeroshot-suite/*_16x1000_mujoco.csv --figure docs/figures/zeroshot_scaling.png
 #
-# usage: scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]   (default: every run started)
+# With ROLLING=velocity, the runs of `ROLLING=velocity scripts/zeroshot_runs.sh`: from
+# results/zeroshot-velocity/ into results/zeroshot-velocity-suite/.
+#
+# usage: [ROLLING=speed|velocity] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]   (default: every run started)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
+usage="usage: [ROLLING=speed|velocity] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
+rolling=${ROLLING:-speed}
+[[ $rolling == speed || $rolling == velocity ]] || { echo "$usage" >&2; exit 2; }
+runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")
 iteration=${1:?$usage}
 backend=${2:?$usage}
 shift 2
 [[ $backend == newton || $backend == mujoco ]] || { echo "$usage" >&2; exit 2; }
-out=results/zeroshot-suite
+out=$runs_dir-suite
 runs=("$@")
 [ ${#runs[@]} -gt 0 ] || runs=(m2oe-k3 m2oe-k6 m2oe-k12 m2oe-k24 transformer-k12)
 model=$(printf 'model_%06d' "$iteration")
 for run in "${runs[@]}"; do
-  checkpoint=results/zeroshot/$run/$model.pt
-  [ -f "$checkpoint" ] || checkpoint=results/zeroshot/stage1/$run/$model.pt
+  checkpoint=$runs_dir/$run/$model.pt
+  [ -f "$checkpoint" ] || checkpoint=$runs_dir/stage1/$run/$model.pt
   [ -f "$checkpoint" ] || { echo "$run: no $model.pt yet, skipped"; continue; }
   if [ -f "$out/suite_zeroshot_$run.${model}_16x1000_$backend.csv" ]; then
     echo "$run: suite evaluated"
