@@ -42,7 +42,8 @@ def hand_drive(morphologies: list, commands: torch.Tensor, seconds: float = 2.0)
         spin = (directions * commands[:, None, None, :]).sum(dim=-1) / radius  # rad/s, [E, M, J]
         pose = torch.zeros(morph.num_modules, J)
         pose[:, : morph.joints_per_module] = torch.as_tensor(morph.default_joint_pos, dtype=torch.float32)
-        targets[g] = torch.where(directions.any(dim=-1), spin, pose)
+        _, wheel = g.joint_masks()
+        targets[g] = torch.where(torch.as_tensor(wheel), spin, pose)
     steps = round(seconds / scene.control_dt)
     velocity = {g: torch.zeros(len(commands), 2) for g in scene.groups}
     tilt = {g: torch.zeros(len(commands)) for g in scene.groups}
