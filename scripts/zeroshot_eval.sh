@@ -10,16 +10,15 @@
 #
 #   python scripts/zeroshot_scaling.py results/zeroshot-suite/*_16x1000_mujoco.csv --figure docs/figures/zeroshot_scaling.png
 #
-# With ROLLING=velocity, the runs of `ROLLING=velocity scripts/zeroshot_runs.sh`: from
-# results/zeroshot-velocity/ into results/zeroshot-velocity-suite/.
+# With ROLLING and ROLLING_DIRECTION, the runs of that variant of scripts/zeroshot_runs.sh: e.g.
+# ROLLING=velocity from results/zeroshot-velocity/ into results/zeroshot-velocity-suite/.
 #
-# usage: [ROLLING=speed|velocity] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]   (default: every run started)
+# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]
+#        (default: every run started)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: [ROLLING=speed|velocity] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
-rolling=${ROLLING:-speed}
-[[ $rolling == speed || $rolling == velocity ]] || { echo "$usage" >&2; exit 2; }
-runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")
+usage="usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
+source scripts/zeroshot_variant.sh
 iteration=${1:?$usage}
 backend=${2:?$usage}
 shift 2

@@ -16,13 +16,14 @@
 #
 # With ROLLING=velocity the runs' wheel_rolling term holds the wheels' mean rolling velocity, sign
 # and direction included, to the command (docs/fidelity.md) instead of their speed alone, and they
-# go in results/zeroshot-velocity/P-kK.
+# go in results/zeroshot-velocity/P-kK; with ROLLING_DIRECTION=1 as well, their tokens hold where
+# each module's wheels roll the robot, in results/zeroshot-velocity-direction/P-kK
+# (scripts/zeroshot_variant.sh).
 #
-# usage: [ROLLING=speed|velocity] scripts/zeroshot_runs.sh 0|1 MINUTES     (pin a lane to a core: taskset -c 0 ...)
+# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] scripts/zeroshot_runs.sh 0|1 MINUTES
+#        (pin a lane to a core: taskset -c 0 ...)
 cd "$(dirname "$0")/.."
-rolling=${ROLLING:-speed}
-[[ $rolling == speed || $rolling == velocity ]] || { echo "ROLLING=$rolling: expected speed or velocity" >&2; exit 2; }
-runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")
+source scripts/zeroshot_variant.sh
 iterations=1500
 polish_iterations=400
 polish=(ppo.noise_anneal_start=0.0 ppo.min_learning_rate=2e-4 task.rewards.track_lin_vel_xy.params.sigma=0.25
@@ -34,6 +35,6 @@ start_run() {
   .venv/bin/m2oe train --policy "$policy" --morphs "random:$morphs" --envs $((robots / morphs)) --seed 0 \
     --iterations "$iterations" --threads 1 --max-minutes "$3" --out "$2" \
     --set 'morphs.module_types=[arm,wheel,limb]' runner.keep_checkpoints=1 runner.save_interval=25 \
-    "task.rewards.wheel_rolling.params.mode=$rolling"
+    "${variant[@]}"
 }
 source scripts/lane.sh "$@"

@@ -50,6 +50,17 @@ def test_layout_version_two_records_the_module_types_and_checks_the_width() -> N
     assert layout_from_dims({"module_obs_dim": 33, "action_dim": 9}) == TokenLayout(("arm",), 9)
 
 
+def test_the_layout_records_whether_tokens_hold_the_rolling_direction() -> None:
+    layout = TokenLayout(("arm", "wheel"), 9, rolling_direction=True)
+    dims = {"module_obs_dim": 37, "action_dim": 9, **layout.dims()}
+    assert layout.module_obs_dim == 37 and layout_from_dims(dims) == layout
+    assert not layout_from_dims({**dims, "module_obs_dim": 35, "rolling_direction": False}).rolling_direction
+    with pytest.raises(ValueError, match="with the rolling direction make 37"):
+        layout_from_dims({**dims, "module_obs_dim": 35})
+    with pytest.raises(ValueError, match="rolling_direction = 'yes'; expected true or false"):
+        layout_from_dims({**dims, "rolling_direction": "yes"})
+
+
 @pytest.mark.slow
 @pytest.mark.sim
 def test_a_committed_run_resumes_under_the_new_layout(tmp_path: Path) -> None:

@@ -259,6 +259,23 @@ def test_observation_layout_is_table_i_and_padding_is_zero() -> None:
     torch.testing.assert_close(general[0, 9:], torch.tensor([0.0, 0.0, -1.0]))
 
 
+def test_the_rolling_direction_ends_each_token_when_the_layout_has_it() -> None:
+    """A turned module's wheels roll the robot the other way; a module without wheels and the
+    padding read zero."""
+    s = make_state(E=1, modules=(3,))
+    s.morph.wheel_direction[0, 1] *= -1.0  # turned by 180 degrees
+    s.morph.wheel_direction[0, 2, 7:] = torch.tensor([0.6, 0.8])  # both wheels: one unit direction
+    s.morph.wheel_direction[0, 2, 8] *= 3.0
+    layout = dataclasses.replace(ARM_LAYOUT, rolling_direction=True)
+    assert layout.module_obs_dim == 35 and obs.module_terms(layout)[-1].name == "rolling_direction"
+    tokens = obs.module_observation(s, layout)
+    torch.testing.assert_close(tokens[0, :, 33:], torch.tensor([[1.0, 0.0], [-1.0, 0.0], [0.6, 0.8]]))
+    torch.testing.assert_close(tokens[..., :33], obs.module_observation(s, ARM_LAYOUT))
+    s.morph.wheel_direction[0, 0] = 0.0  # no wheels
+    s.morph.mask[0, 2] = False
+    torch.testing.assert_close(obs.module_observation(s, layout)[0, [0, 2], 33:], torch.zeros(2, 2))
+
+
 def test_wheel_angles_are_wrapped_in_the_joint_position_observation() -> None:
     s = make_state(E=1, modules=(1,))
     s.robot.joint_pos[0, 0, 7] = s.morph.default_joint_pos[0, 0, 7] + 4 * math.pi + 0.3

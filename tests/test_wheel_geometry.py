@@ -77,3 +77,38 @@ def test_the_turned_single_module_tips_over_when_its_wheels_drive_it_in_its_stan
     limb to drive it (docs/results.md)."""
     ((_, tilt),) = hand_drive([compose_tree("arm@90")], COMMANDS[:1] / 2).values()
     assert tilt.item() > 1.0
+
+
+@pytest.mark.sim
+def test_a_policy_trained_with_the_rolling_direction_reads_it_back_in_evaluation(tmp_path) -> None:
+    """A module turned by 180 degrees at a hub port sits where the unturned one does, its limb end
+    too, and rolls the robot the other way: the rolling direction in its token tells them apart.
+    The checkpoint records it, evaluation rebuilds those tokens, and an env given that layout
+    under a task without it is refused."""
+    from m2oe.cli import main
+    from m2oe.core.eval.inference import load_trained_policy
+    from m2oe.core.task.config import TaskConfig
+    from m2oe.core.task.env import MultiMorphEnv
+
+    morphs = ["hub(arm,arm,arm)", "hub(arm@180,arm,arm)", "wheel[limb]>wheel"]
+    run = tmp_path / "run"
+    train = ["train", "--morphs", *morphs, "--envs", "2", "--iterations", "1", "--backend", "mujoco"]
+    options = ["--device", "cpu", "--threads", "1", "--out", str(run)]
+    settings = ["--set", "task.observations.rolling_direction=true", "runner.num_steps_per_env=4"]
+    assert main(train + options + settings) == 0
+    trained = load_trained_policy(run / "model_000001.pt")
+    assert trained.layout.rolling_direction and trained.dims["module_obs_dim"] == 3 * 9 + 6 + 3 + 2
+    assert main(["eval", str(run), "--backend", "mujoco", "--envs", "1", "--steps", "5", "--out", str(tmp_path)]) == 0
+
+    scene = load("mujoco").build(SceneSpec([compose_tree(m) for m in morphs], num_worlds=1))
+    scene.step()
+    unturned, turned, _ = scene.groups
+    torch.testing.assert_close(turned.module_base_pos_b[0, 0], unturned.module_base_pos_b[0, 0], atol=1e-3, rtol=0)
+    torch.testing.assert_close(turned.ee_pos_b[0, 0], unturned.ee_pos_b[0, 0], atol=1e-3, rtol=0)
+    with pytest.raises(ValueError, match="rolling_direction is False, but the token layout given has"):
+        MultiMorphEnv(scene, TaskConfig(), trained.layout)
+    env = MultiMorphEnv(scene, trained.task, trained.layout)
+    tokens = env.reset().tokens[..., -2:]
+    expected = [[[-1, 0], [1, 0], [1, 0]], [[1, 0], [1, 0], [1, 0]], [[1, 0], [0, 0], [1, 0]]]  # the cart's limb: none
+    torch.testing.assert_close(tokens, torch.tensor(expected, dtype=torch.float32), atol=1e-6, rtol=0)
+    env.close()

@@ -91,7 +91,7 @@ def check_recording_memory(option: str, steps: int, morphologies: Sequence[Any],
     check_bytes(option, steps, need, "cpu", what, "; record fewer steps")
 
 
-def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic: bool) -> int:
+def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], observations: Any) -> int:
     """What the policy of ``policy_cfg`` takes in training (weights, gradients and Adam's two
     moments, float32), counted on torch's meta device: nothing is allocated, so a
     ``gate_ff_dim`` of 10^11 is measured, not tried."""
@@ -101,13 +101,13 @@ def policy_bytes(policy_cfg: Any, morphologies: Sequence[Any], privileged_critic
     from m2oe.core.task.layout import token_layout
     from m2oe.core.task.observations import CRITIC_OBS_DIM, GENERAL_OBS_DIM
 
-    layout = token_layout(morphologies)
+    layout = token_layout(morphologies, observations.rolling_direction)
     dims = {
         "max_modules": max(m.num_modules for m in morphologies),
         "module_obs_dim": layout.module_obs_dim,
         "general_obs_dim": GENERAL_OBS_DIM,
         "action_dim": layout.joints,
-        "critic_obs_dim": CRITIC_OBS_DIM if privileged_critic else 0,
+        "critic_obs_dim": CRITIC_OBS_DIM if observations.privileged_critic else 0,
     }
     with torch.device("meta"), torch.random.fork_rng(devices=[]):
         model = build_actor_critic(policy_cfg, **dims)

@@ -371,7 +371,7 @@ def _train(args: argparse.Namespace, launch_args: argparse.Namespace, claims: Ex
     worlds = opts["envs"] // processes if split or not dist.enabled else opts["envs"]  # this process's
     threads = max(1, runner_cfg.threads // processes)  # this process's
     check_morphologies(morphologies, device=device, gravity=opts["gravity"], known_good=known_good_names())
-    policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations.privileged_critic)
+    policy_memory = policy_bytes(policy_cfg, morphologies, task_cfg.observations)
     check_training_memory(opts["envs"], morphologies, device, runner_cfg.num_steps_per_env, policy_memory)
     if runner_cfg.video_interval > 0:  # a clip keeps its frames until written
         from m2oe.viz.video import STRIDE

@@ -167,16 +167,20 @@ class ObservationsConfig:
 
     ``privileged_critic`` gives the critic the noise-free general observation and the root height
     relative to the morphology's standing height (13 values, :func:`m2oe.core.task.observations.critic_observation`).
+    ``rolling_direction`` adds to each module token the direction its wheels roll the robot
+    (:func:`m2oe.core.task.observations.rolling_direction`, 2 values), which Table I's tokens lack.
     """
 
     add_noise: bool = False
     noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
     privileged_critic: bool = False
+    rolling_direction: bool = False
 
     def __post_init__(self) -> None:
         o = "ObservationsConfig"
         _bool(o, "add_noise", self.add_noise)
         _bool(o, "privileged_critic", self.privileged_critic)
+        _bool(o, "rolling_direction", self.rolling_direction)
         self.noise = _sub(ObservationNoiseConfig, self.noise)
 
 

@@ -70,7 +70,13 @@ class MultiMorphEnv:
         self.cfg = TaskConfig() if cfg is None else cfg
         self.groups = list(scene.groups)
         morphologies = [g.morphology for g in self.groups]
-        self.layout = token_layout(morphologies) if layout is None else layout
+        rolling = self.cfg.observations.rolling_direction
+        self.layout = token_layout(morphologies, rolling) if layout is None else layout
+        if self.layout.rolling_direction != rolling:
+            raise ValueError(
+                f"task.observations.rolling_direction is {rolling}, but the token layout given "
+                f"{'has' if self.layout.rolling_direction else 'lacks'} the rolling direction"
+            )
         self.layout.check_drives(morphologies)
         self.module_obs_dim = self.layout.module_obs_dim
         self.module_action_dim = self.num_joints = self.layout.joints

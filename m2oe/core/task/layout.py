@@ -5,8 +5,9 @@ Every module of a run is padded to the widest module type among its morphologies
 a module lacking a slot has it masked out of observations, actions and rewards.  The type feature
 is a one-hot over the run's module types in order of first appearance; a run of one module type
 has none (a one-hot over one type is a constant), so runs of ``arm`` modules keep Table I's
-33-value tokens.  The layout is recorded in checkpoints (``dims``), so a trained policy's inputs
-never depend on which module types are installed where it is loaded.
+33-value tokens.  With ``rolling_direction`` each token also holds the direction its module's
+wheels roll the robot (2 values).  The layout is recorded in checkpoints (``dims``), so a trained
+policy's inputs never depend on which module types are installed where it is loaded.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ LEGACY_MODULE_TYPES = ("arm",)
 class TokenLayout:
     module_types: tuple[str, ...]
     joints: int  # joint slots per module (the widest module type)
+    rolling_direction: bool = False  # the token holds the module's rolling direction
 
     @property
     def type_dim(self) -> int:
@@ -34,12 +36,16 @@ class TokenLayout:
     @property
     def module_obs_dim(self) -> int:
         """Joint positions, velocities and last actions per slot, base and end-effector positions,
-        and the type feature."""
-        return 3 * self.joints + 6 + self.type_dim
+        the type feature and, if on, the rolling direction."""
+        return 3 * self.joints + 6 + self.type_dim + (2 if self.rolling_direction else 0)
 
     def dims(self) -> dict[str, Any]:
         """What a checkpoint records of the layout, beside its other ``dims``."""
-        return {"layout_version": LAYOUT_VERSION, "module_types": list(self.module_types)}
+        return {
+            "layout_version": LAYOUT_VERSION,
+            "module_types": list(self.module_types),
+            "rolling_direction": self.rolling_direction,
+        }
 
     def check_drives(self, morphologies: Sequence[Morphology]) -> None:
         """Refuse morphologies of module types outside the layout, or of wider modules."""
@@ -55,10 +61,10 @@ class TokenLayout:
                 )
 
 
-def token_layout(morphologies: Sequence[Morphology]) -> TokenLayout:
+def token_layout(morphologies: Sequence[Morphology], rolling_direction: bool = False) -> TokenLayout:
     """The layout of a run of ``morphologies``."""
     types = tuple(dict.fromkeys(t for m in morphologies for t in m.module_types))
-    return TokenLayout(types, max(m.joints_per_module for m in morphologies))
+    return TokenLayout(types, max(m.joints_per_module for m in morphologies), rolling_direction)
 
 
 def layout_from_dims(dims: dict[str, Any]) -> TokenLayout:
@@ -71,12 +77,16 @@ def layout_from_dims(dims: dict[str, Any]) -> TokenLayout:
         types = dims.get("module_types")
         if not (isinstance(types, list) and types and all(isinstance(t, str) for t in types)):
             raise ValueError(f"checkpoint dims name module types {types!r}; expected a non-empty list of names")
-        layout = TokenLayout(tuple(types), int(dims["action_dim"]))
+        rolling = dims.get("rolling_direction", False)
+        if not isinstance(rolling, bool):
+            raise ValueError(f"checkpoint dims give rolling_direction = {rolling!r}; expected true or false")
+        layout = TokenLayout(tuple(types), int(dims["action_dim"]), rolling)
     else:
         raise ValueError(f"checkpoint layout version {version!r} is newer than this m2oe's ({LAYOUT_VERSION})")
     if layout.module_obs_dim != int(dims["module_obs_dim"]):
         raise ValueError(
             f"checkpoint dims give tokens of {dims['module_obs_dim']} values, but module types "
-            f"{list(layout.module_types)} of {layout.joints} joints make {layout.module_obs_dim}"
+            f"{list(layout.module_types)} of {layout.joints} joints"
+            f"{' with the rolling direction' if layout.rolling_direction else ''} make {layout.module_obs_dim}"
         )
     return layout

@@ -10,7 +10,8 @@ lists :func:`module_terms` and :data:`GENERAL_TERMS` fix their order.  Frames:
 * base velocities and projected gravity are in the root body's frame;
 * the command is ``(v_x, v_y)`` in the root frame and ``ω_z`` about z;
 * the last action is the raw policy output the module received at the previous step;
-* the module type is a one-hot over the run's module types (no values in a run of one type).
+* the module type is a one-hot over the run's module types (no values in a run of one type);
+* the rolling direction, if the layout has it, is in the root frame at the standing pose.
 
 Optional uniform noise (:class:`~m2oe.core.task.config.ObservationNoiseConfig`) is applied to the
 actor's observation only; the privileged critic observation is exact.
@@ -65,6 +66,15 @@ def last_action(s: TaskState) -> torch.Tensor:
     return s.action
 
 
+def rolling_direction(s: TaskState) -> torch.Tensor:
+    """``[E, M, 2]`` the unit direction, in the root frame at the standing pose, in which a
+    positive spin of the module's wheels rolls the robot; zero for a module without wheels.  The
+    positions do not show it: a module turned by 180° at a hub port has the same base and limb-end
+    positions as one that is not, and its wheels roll the other way."""
+    direction = s.morph.wheel_direction.sum(dim=2)
+    return direction / direction.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+
+
 def module_type(s: TaskState) -> torch.Tensor:
     """``[E, M, T]`` one-hot of each module's type among the run's."""
     return s.morph.module_type
@@ -99,7 +109,7 @@ def module_terms(layout: TokenLayout) -> tuple[ObservationTerm, ...]:
         ObservationTerm("ee_pos", ee_pos, 3),
         ObservationTerm("last_action", last_action, layout.joints, per_joint=True),
         ObservationTerm("module_type", module_type, layout.type_dim),
-    )
+    ) + ((ObservationTerm("rolling_direction", rolling_direction, 2),) if layout.rolling_direction else ())
 
 
 GENERAL_TERMS: tuple[ObservationTerm, ...] = (

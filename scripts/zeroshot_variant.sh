@@ -1,0 +1,14 @@
+# Sourced by zeroshot_runs.sh and zeroshot_eval.sh: which variant of the procedural runs the
+# environment names, as `runs_dir` and the `--set` values (`variant`) a new run starts with.
+#
+#   ROLLING=speed (Table III's wheel term, the default) or velocity (signed by where each wheel
+#   rolls the robot, docs/fidelity.md)
+#   ROLLING_DIRECTION=0 (Table I's tokens, the default) or 1 (each token also holds the direction
+#   its module's wheels roll the robot, task.observations.rolling_direction)
+rolling=${ROLLING:-speed}
+direction=${ROLLING_DIRECTION:-0}
+[[ $rolling == speed || $rolling == velocity ]] || { echo "ROLLING=$rolling: expected speed or velocity" >&2; exit 2; }
+[[ $direction == 0 || $direction == 1 ]] || { echo "ROLLING_DIRECTION=$direction: expected 0 or 1" >&2; exit 2; }
+runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")$([ "$direction" = 0 ] || echo "-direction")
+variant=("task.rewards.wheel_rolling.params.mode=$rolling")
+[ "$direction" = 0 ] || variant+=("task.observations.rolling_direction=true")
