@@ -11,6 +11,8 @@ import torch
 
 from m2oe.core.eval.evaluation import EvalProtocol, build_evaluation_env, evaluate
 from m2oe.core.eval.inference import load_trained_policy
+from m2oe.morph.distribution import HELD_OUT
+from m2oe.morph.tree import canonical, parse
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
@@ -23,7 +25,7 @@ MARGIN = 0.05  # the target band of the speed-tracking goal
 
 
 @pytest.mark.parametrize("kind", ["m2oe", "transformer", "jointmlp"])
-def test_a_shipped_policy_loads_as_its_kind_with_its_task(kind: str) -> None:
+def test_a_preset_trained_policy_loads_as_its_kind_with_its_task(kind: str) -> None:
     trained = load_trained_policy(POLICIES / f"{kind}.pt")
     assert trained.kind == kind and trained.morph_names == PRESETS and trained.iteration == 1900
     assert trained.task is not None and trained.task.randomization is not None  # trained with it on
@@ -42,3 +44,30 @@ def test_the_shipped_m2oe_policy_drives_every_preset_forward_near_the_command() 
     for morph in result.morphologies:
         assert morph.falls == 0, morph
         assert morph.lin_vel_mae < MEASURED_LIN[morph.name] + MARGIN, morph
+
+
+# Held-out trees of the zero-shot suite, mean |v_x − 0.8| over 2 worlds × 300 steps measured for
+# the shipped procedural M2oE on the MuJoCo plugin (Newton: 0.179 and 0.104).
+HELD_OUT_LIN = {"hub(arm,arm,arm>wheel[limb@180])": 0.174, "hub(arm,arm,arm,arm)": 0.104}
+
+
+def test_the_procedural_m2oe_policy_records_its_distribution_and_never_trained_on_the_suite() -> None:
+    trained = load_trained_policy(POLICIES / "m2oe-any.pt")
+    assert trained.kind == "m2oe" and trained.iteration == 1900 and len(trained.train_morphs) == 12
+    assert trained.layout.module_types == ("arm", "wheel", "limb")
+    assert trained.task.rewards["wheel_rolling"].params["mode"] == "velocity"
+    assert not {canonical(parse(t)) for t in trained.train_morphs} & HELD_OUT
+
+
+def test_the_procedural_m2oe_policy_drives_held_out_trees_forward_near_the_command() -> None:
+    torch.set_num_threads(1)
+    trained = load_trained_policy(POLICIES / "m2oe-any.pt")
+    protocol = EvalProtocol(num_worlds=2, num_steps=300)
+    env = build_evaluation_env(trained, protocol, list(HELD_OUT_LIN), "mujoco", "cpu")
+    try:
+        result = evaluate(env, trained, protocol)
+    finally:
+        env.close()
+    for morph, measured in zip(result.morphologies, HELD_OUT_LIN.values()):
+        assert morph.falls == 0, morph
+        assert morph.lin_vel_mae < measured + MARGIN, morph
