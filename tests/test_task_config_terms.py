@@ -97,6 +97,7 @@ def test_termination_terms_give_the_recorded_terminations(name: str) -> None:
 OLD_LAYOUT_RUNS = ("table3-cpu", "table3-seeds")
 COMMITTED = sorted(p for runs in OLD_LAYOUT_RUNS for p in (ROOT / "results" / runs).rglob("config.json"))
 SHIPPED = sorted((ROOT / "assets" / "policies").glob("*.pt"))
+SIGNED_WHEEL_TERM = ("m2oe-any.pt",)  # the procedural policy, trained with wheel_rolling mode "velocity"
 
 
 @pytest.mark.parametrize("path", COMMITTED + SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
@@ -111,7 +112,10 @@ def test_committed_runs_and_shipped_policies_load_to_the_same_task(path: Path) -
         task, polish = trained.task, trained.iteration == 1900
     assert task is not None and task.terminations == TaskConfig().terminations
     if polish:  # resumed after iteration 1500 with the polish's σ
-        assert task.rewards == polished(TaskConfig().rewards)
+        expected = polished(TaskConfig().rewards)
+        if path.name in SIGNED_WHEEL_TERM:
+            expected["wheel_rolling"] = dataclasses.replace(expected["wheel_rolling"], params={"mode": "velocity"})
+        assert task.rewards == expected
         return
     assert task.rewards == TaskConfig().rewards
     assert_rewards(task, FIXTURE["rewards"]["default"]["terms"])
