@@ -139,6 +139,10 @@ CASES = {
         ["train", "--resume", "{run}", "--set", "task.observations.privileged_critic=true"],
         "task.observations.privileged_critic True: this run's critic would take 13 privileged inputs, but checkpoint",
     ),
+    "resume with the rolling direction": (
+        ["train", "--resume", "{run}", "--set", "task.observations.rolling_direction=true"],
+        "task.observations.rolling_direction True: checkpoint {run}/model_000002.pt's tokens lack the rolling",
+    ),
     "resume without the normalizer": (
         ["train", "--resume", "{run}", "--set", "runner.empirical_normalization=false"],
         "runner.empirical_normalization False: checkpoint {run}/model_000002.pt was trained with an observation",

@@ -161,6 +161,13 @@ def check_resumable(
             f"privileged inputs, but checkpoint {checkpoint}'s takes {trained.dims['critic_obs_dim']}; a resumed "
             "run keeps its networks' shapes: drop the override"
         )
+    rolling = configs["task"].observations.rolling_direction
+    if trained.layout.rolling_direction != rolling:
+        raise ValueError(
+            f"task.observations.rolling_direction {rolling}: checkpoint {checkpoint}'s tokens "
+            f"{'hold' if trained.layout.rolling_direction else 'lack'} the rolling direction, and a resumed run "
+            "keeps its networks' shapes: drop the override"
+        )
     normalized = configs["runner"].empirical_normalization
     if (ckpt["normalizer"] is not None) != normalized:
         raise ValueError(
