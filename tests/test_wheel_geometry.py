@@ -9,6 +9,10 @@ import pytest
 import torch
 
 from m2oe.backends import LUNAR_GRAVITY, SceneSpec, load
+from m2oe.cli import main
+from m2oe.core.eval.inference import load_trained_policy
+from m2oe.core.task.config import TaskConfig
+from m2oe.core.task.env import MultiMorphEnv
 from m2oe.morph import TRICYCLE
 from m2oe.morph.rolling import wheel_directions
 from m2oe.morph.tree import compose_tree
@@ -85,11 +89,6 @@ def test_a_policy_trained_with_the_rolling_direction_reads_it_back_in_evaluation
     too, and rolls the robot the other way: the rolling direction in its token tells them apart.
     The checkpoint records it, evaluation rebuilds those tokens, and an env given that layout
     under a task without it is refused."""
-    from m2oe.cli import main
-    from m2oe.core.eval.inference import load_trained_policy
-    from m2oe.core.task.config import TaskConfig
-    from m2oe.core.task.env import MultiMorphEnv
-
     morphs = ["hub(arm,arm,arm)", "hub(arm@180,arm,arm)", "wheel[limb]>wheel"]
     run = tmp_path / "run"
     train = ["train", "--morphs", *morphs, "--envs", "2", "--iterations", "1", "--backend", "mujoco"]
