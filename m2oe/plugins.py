@@ -1,11 +1,13 @@
-"""Loading what other packages register through entry points (backends, terrains, policy kinds,
-module types): one import guard and one check of what was loaded, for every registry.
+"""Loading what other packages register through entry points (backends, terrains, rewards, policy
+kinds, module types): one import guard and one check of what was loaded, for every registry, and
+one rule for a name registered twice (:func:`registrations`).
 
 It imports nothing of m2oe, so every room may use it (``morph`` too, the lowest).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
@@ -14,6 +16,42 @@ def is_builtin(ep: metadata.EntryPoint) -> bool:
     """Whether ``ep`` is m2oe's own registration (its module lives in the ``m2oe`` package)."""
     module = ep.value.partition(":")[0].strip()
     return module == "m2oe" or module.startswith("m2oe.")
+
+
+@dataclass(frozen=True)
+class Registrations:
+    """The usable entry point of each name, the names refused as ambiguous (with why), and
+    warnings about duplicates that were resolved in favour of the built-in backend."""
+
+    entry_points: dict[str, metadata.EntryPoint]
+    refused: dict[str, str]
+    warnings: list[str]
+
+
+def registrations(group: str, what: str) -> Registrations:
+    """Every name registered in the entry-point ``group`` (of ``what``: "backend", "terrain",
+    "reward"), with duplicates resolved (built-in wins) or refused."""
+    by_name: dict[str, dict[str, metadata.EntryPoint]] = {}
+    for ep in metadata.entry_points(group=group):
+        by_name.setdefault(ep.name, {}).setdefault(ep.value, ep)  # one package seen twice is not a clash
+    found: dict[str, metadata.EntryPoint] = {}
+    refused: dict[str, str] = {}
+    warnings: list[str] = []
+    for name, eps in by_name.items():
+        if len(eps) == 1:
+            found[name] = next(iter(eps.values()))
+            continue
+        builtin = [ep for ep in eps.values() if is_builtin(ep)]
+        if builtin:
+            found[name] = builtin[0]
+            others = sorted(v for v in eps if v != builtin[0].value)
+            warnings.append(
+                f"{what} name {name!r} is also registered by {others}; "
+                f"the built-in {builtin[0].value!r} is used (uninstall or rename the other)"
+            )
+        else:
+            refused[name] = f"{what} name {name!r} is registered twice, by {sorted(eps)}; uninstall one of them"
+    return Registrations(found, refused, warnings)
 
 
 def _shown(value: Any) -> str:

@@ -42,7 +42,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from m2oe.plugins import is_builtin, load_plugin
+from m2oe.plugins import Registrations, load_plugin
+from m2oe.plugins import registrations as group_registrations
 
 if TYPE_CHECKING:  # imported where a backend is loaded: it imports torch, which listing does not need
     from m2oe.backends.base import Backend
@@ -60,40 +61,9 @@ class BackendLoadError(ImportError):
     """A registered backend could not be imported or instantiated."""
 
 
-@dataclass(frozen=True)
-class Registrations:
-    """The usable entry point of each name, the names refused as ambiguous (with why), and
-    warnings about duplicates that were resolved in favour of the built-in backend."""
-
-    entry_points: dict[str, metadata.EntryPoint]
-    refused: dict[str, str]
-    warnings: list[str]
-
-
-def registrations(group: str = ENTRY_POINT_GROUP, what: str = "backend") -> Registrations:
-    """Every name registered in the entry-point ``group`` (of ``what``: backends, or terrains for
-    :mod:`m2oe.terrains.registry`), with duplicates resolved (built-in wins) or refused."""
-    by_name: dict[str, dict[str, metadata.EntryPoint]] = {}
-    for ep in metadata.entry_points(group=group):
-        by_name.setdefault(ep.name, {}).setdefault(ep.value, ep)  # one package seen twice is not a clash
-    found: dict[str, metadata.EntryPoint] = {}
-    refused: dict[str, str] = {}
-    warnings: list[str] = []
-    for name, eps in by_name.items():
-        if len(eps) == 1:
-            found[name] = next(iter(eps.values()))
-            continue
-        builtin = [ep for ep in eps.values() if is_builtin(ep)]
-        if builtin:
-            found[name] = builtin[0]
-            others = sorted(v for v in eps if v != builtin[0].value)
-            warnings.append(
-                f"{what} name {name!r} is also registered by {others}; "
-                f"the built-in {builtin[0].value!r} is used (uninstall or rename the other)"
-            )
-        else:
-            refused[name] = f"{what} name {name!r} is registered twice, by {sorted(eps)}; uninstall one of them"
-    return Registrations(found, refused, warnings)
+def registrations() -> Registrations:
+    """Every backend name registered in ``m2oe.backends``, duplicates resolved (built-in wins) or refused."""
+    return group_registrations(ENTRY_POINT_GROUP, "backend")
 
 
 def available() -> list[str]:

@@ -6,8 +6,8 @@ A terrain kind is any installed distribution that declares, in its ``pyproject.t
     ridges = "my_package:Ridges"
 
 where ``Ridges`` subclasses :class:`m2oe.terrains.Terrain`; m2oe's own kinds register the same
-way.  As for backends (:mod:`m2oe.backends.registry`, whose duplicate rules apply here too: a
-built-in wins a clash, two plugins of one name are both refused), a broken plugin cannot take the
+way.  Duplicate names follow :func:`m2oe.plugins.registrations`, as for backends (a built-in
+wins a clash, two plugins of one name are both refused), and a broken plugin cannot take the
 others down: naming a kind imports that kind alone, and :func:`kinds` (the listing) leaves out a
 plugin that fails to import and names it in one line.
 """
@@ -16,10 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any
 
-from m2oe.backends.registry import registrations
-from m2oe.plugins import load_plugin
+from m2oe.plugins import Registrations, load_plugin, registrations
 from m2oe.terrains.kinds import Terrain
 
 ENTRY_POINT_GROUP = "m2oe.terrains"
@@ -33,7 +31,7 @@ class TerrainLoadError(ImportError):
     """A registered terrain kind could not be imported, or is no Terrain subclass."""
 
 
-def _registrations() -> Any:
+def _registrations() -> Registrations:
     return registrations(ENTRY_POINT_GROUP, "terrain")
 
 

@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable
 
-from m2oe.backends.registry import registrations
 from m2oe.core.validation import check, finite, from_fields
+from m2oe.plugins import registrations
 
 REWARDS_GROUP = "m2oe.rewards"
 
