@@ -21,7 +21,7 @@ def is_builtin(ep: metadata.EntryPoint) -> bool:
 @dataclass(frozen=True)
 class Registrations:
     """The usable entry point of each name, the names refused as ambiguous (with why), and
-    warnings about duplicates that were resolved in favour of the built-in backend."""
+    warnings about duplicates that were resolved in favour of the built-in registration."""
 
     entry_points: dict[str, metadata.EntryPoint]
     refused: dict[str, str]
