@@ -55,11 +55,11 @@ BROKEN = {
 
 def test_every_broken_plugin_is_left_out_with_one_named_line(tmp_path, monkeypatch):
     register_plugins(tmp_path, monkeypatch, {**BROKEN, "good": ('{"cpu": 10.0}', "")})
-    name, rates, notes = registry.fastest("cpu", timeout=20)
+    name, rates, notes = registry.fastest("cpu", timeout=10)
     assert (name, rates) == ("good", {"good": 10.0})
     said = {note.split("'")[1]: note for note in notes}
     assert sorted(said) == sorted(BROKEN) and all(len(n) < 500 and "\n" not in n for n in notes), notes
-    assert "did not finish loading within 20 s" in said["hangs"]
+    assert "did not finish loading within 10 s" in said["hangs"]
     assert "status 7" in said["exits"] and "SIGSEGV" in said["crashes"] and "flooded" in said["floods"]
     assert "its throughput is None" in said["none"] and "declares 'fast' worlds/s" in said["word"]
     assert "declares inf worlds/s" in said["inf"] and "declares -5.0 worlds/s" in said["negative"]

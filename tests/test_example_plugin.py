@@ -184,6 +184,7 @@ def test_the_installed_example_trains_two_iterations_with_all_four(installed, ba
     m2oe(
         installed,
         *("train", "--backend", backend, "--device", "cpu", "--envs", "2", "--iterations", "2", "--out", str(run)),
+        *("--threads", "1"),  # one process: the ranks' own start is tested elsewhere
         *("--policy", "permodule", "--terrain", "steps:step_height=0.03", "--morphs", "minimal", "steer,limb:cart"),
         *("--set", "task.rewards.upright.func=upright", "task.rewards.upright.weight=0.5"),
     )
