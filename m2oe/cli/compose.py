@@ -9,8 +9,9 @@ from pathlib import Path
 
 from m2oe.cli.checks import check_new_file
 from m2oe.core.task.observations import obs_dim
-from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, Morphology, compose, preset
+from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, preset
 from m2oe.morph.modules import discover, module_types, origin
+from m2oe.morph.morphology import Morphology
 from m2oe.morph.overlap import check_spawn
 from m2oe.morph.tree import compose_tree
 from m2oe.morph.usd_file import assets_folder, check_usd_output

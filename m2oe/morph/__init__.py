@@ -7,17 +7,10 @@ package builds no USD stage.
 
 from m2oe.morph import compose as _compose  # the module; the name `compose` below is its function
 from m2oe.morph.arm import ARM, JOINT_NAMES, ArmSpec, LimbSpec, WheelSpec
-from m2oe.morph.compose import (
-    MAX_MODULES,
-    PRESET_MODULES,
-    TOPOLOGIES,
-    ModuleLayout,
-    Morphology,
-    compose,
-    preset,
-)
+from m2oe.morph.compose import PRESET_MODULES, TOPOLOGIES, compose, morphology_from_string, preset
 from m2oe.morph.modules import JointSpec, ModuleType, module_type, module_types, register_module_type
-from m2oe.morph.tree import Node, Tree, compose_tree, morphology_from_string
+from m2oe.morph.morphology import MAX_MODULES, ModuleLayout, Morphology
+from m2oe.morph.tree import Node, Tree, compose_tree
 
 __all__ = [
     "ARM",

@@ -13,8 +13,8 @@ import random
 from dataclasses import dataclass
 
 from m2oe.morph.arm import PORT_OUT, PORT_TOP
-from m2oe.morph.compose import MAX_MODULES
 from m2oe.morph.modules import module_type
+from m2oe.morph.morphology import MAX_MODULES
 from m2oe.morph.overlap import spawn_overlaps
 from m2oe.morph.tree import Node, Tree, canonical, compose_tree, docking, parse
 from m2oe.morph.zeroshot import ZEROSHOT

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 from pxr import UsdPhysics
 
-from m2oe.morph.compose import Morphology
+from m2oe.morph.morphology import Morphology
 from m2oe.morph.shapes import collision_shapes, world_matrix
 
 OVERLAP_TOLERANCE = 0.005

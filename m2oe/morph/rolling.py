@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 from pxr import Usd, UsdPhysics
 
-from m2oe.morph.compose import Morphology
 from m2oe.morph.kinematics import quat_to_matrix
+from m2oe.morph.morphology import Morphology
 from m2oe.morph.shapes import world_matrix
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}

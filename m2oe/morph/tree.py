@@ -35,16 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from m2oe.morph.arm import PORT_LIMB_END, PORT_OUT, PORT_TOP
-from m2oe.morph.compose import (
-    MAX_MODULES,
-    PRESET_MODULES,
-    Morphology,
-    build_morphology,
-    default_name,
-    is_carrier,
-    preset,
-)
 from m2oe.morph.modules import ModuleType, module_type
+from m2oe.morph.morphology import MAX_MODULES, Morphology, build_morphology, default_name, is_carrier
 from m2oe.morph.stance import (
     HEAD_PITCH,
     STAR_PORT_HEIGHT,
@@ -311,22 +303,3 @@ def compose_tree(tree: Tree | str, name: str | None = None) -> Morphology:
 
 def is_tree_text(text: str) -> bool:
     return any(mark in text for mark in ">(@[")
-
-
-def morphology_from_string(text: str) -> Morphology:
-    """A preset name (``tricycle``), a tree's text (``hub(arm>arm,arm,arm)``) or a comma-separated
-    module list, optionally with a topology after a colon (``arm,arm,arm,arm:chain``) — the forms
-    the command line takes."""
-    from m2oe.morph.compose import compose
-
-    if text in PRESET_MODULES:
-        return preset(text)
-    if is_tree_text(text):
-        return compose_tree(text)
-    modules, _, topology = text.partition(":")
-    if not modules or any(not m for m in modules.split(",")):
-        raise ValueError(
-            f"morphology {text!r} is neither a preset {sorted(PRESET_MODULES)}, a tree like 'hub(arm>arm,arm,arm)' "
-            "nor a module list like 'arm,arm'"
-        )
-    return compose(modules.split(","), topology or None)
