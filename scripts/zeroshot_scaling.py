@@ -7,7 +7,9 @@ policies each, all under one protocol).  Prints the table and draws the figure:
         --figure docs/figures/zeroshot_scaling.png
 
 A policy's training morphologies are its "seen" rows, so K is their count; unseen Lin. and the
-fall shares are means over the suite's morphologies the policy could drive.
+fall shares are means over the suite's morphologies the policy could drive.  The figure draws a
+line per policy kind and checkpoint file name (``model_001900``), so the runs' two stages can be
+drawn side by side.
 """
 
 from __future__ import annotations
@@ -70,12 +72,15 @@ def figure(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def series(row: dict) -> str:  # one line: a policy kind at one checkpoint (its file's name)
+        return f"{row['model']} {Path(row['checkpoint']).stem}"
+
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for model in dict.fromkeys(r["model"] for r in rows):
-        mine = [r for r in rows if r["model"] == model]
+    for name in dict.fromkeys(series(r) for r in rows):
+        mine = [r for r in rows if series(r) == name]
         ks = [r["trained_on"] for r in mine]
-        (line,) = ax.plot(ks, [r["unseen_lin"] for r in mine], "o-", label=f"{model}: unseen")
-        ax.plot(ks, [r["seen_lin"] for r in mine], "s--", color=line.get_color(), alpha=0.6, label=f"{model}: seen")
+        (line,) = ax.plot(ks, [r["unseen_lin"] for r in mine], "o-", label=f"{name}: unseen")
+        ax.plot(ks, [r["seen_lin"] for r in mine], "s--", color=line.get_color(), alpha=0.6, label=f"{name}: seen")
     ax.set_xscale("log", base=2)
     ax.set_xticks(sorted({r["trained_on"] for r in rows}), [str(k) for k in sorted({r["trained_on"] for r in rows})])
     ax.set_xlabel("training morphologies (same robot budget)")
