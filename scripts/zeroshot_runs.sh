@@ -18,9 +18,10 @@
 # and direction included, to the command (docs/fidelity.md) instead of their speed alone, and they
 # go in results/zeroshot-velocity/P-kK; with ROLLING_DIRECTION=1 as well, their tokens hold where
 # each module's wheels roll the robot, in results/zeroshot-velocity-direction/P-kK
-# (scripts/zeroshot_variant.sh).
+# (scripts/zeroshot_variant.sh).  With YAWS=0,90,180,270 the draws may also turn a module across the
+# heading, in results/zeroshot-...-yaws0-90-180-270/P-kK.
 #
-# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] scripts/zeroshot_runs.sh 0|1 MINUTES
+# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,180|...] scripts/zeroshot_runs.sh 0|1 MINUTES
 #        (pin a lane to a core: taskset -c 0 ...)
 cd "$(dirname "$0")/.."
 source scripts/zeroshot_variant.sh
