@@ -13,11 +13,11 @@
 # With ROLLING and ROLLING_DIRECTION, the runs of that variant of scripts/zeroshot_runs.sh: e.g.
 # ROLLING=velocity from results/zeroshot-velocity/ into results/zeroshot-velocity-suite/.
 #
-# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,180|...] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]
+# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,90,180,270] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]
 #        (default: every run started)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,180|...] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
+usage="usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,90,180,270] scripts/zeroshot_eval.sh ITERATION mujoco|newton [RUN ...]"
 source scripts/zeroshot_variant.sh
 iteration=${1:?$usage}
 backend=${2:?$usage}

@@ -21,7 +21,7 @@
 # (scripts/zeroshot_variant.sh).  With YAWS=0,90,180,270 the draws may also turn a module across the
 # heading, in results/zeroshot-...-yaws0-90-180-270/P-kK.
 #
-# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,180|...] scripts/zeroshot_runs.sh 0|1 MINUTES
+# usage: [ROLLING=speed|velocity] [ROLLING_DIRECTION=0|1] [YAWS=0,90,180,270] scripts/zeroshot_runs.sh 0|1 MINUTES
 #        (pin a lane to a core: taskset -c 0 ...)
 cd "$(dirname "$0")/.."
 source scripts/zeroshot_variant.sh

@@ -5,16 +5,16 @@
 #   rolls the robot, docs/fidelity.md)
 #   ROLLING_DIRECTION=0 (Table I's tokens, the default) or 1 (each token also holds the direction
 #   its module's wheels roll the robot, task.observations.rolling_direction)
-#   YAWS=0,180 (the training distribution's yaws, the default) or another list of degrees, e.g.
-#   0,90,180,270 (morphs.yaws; the held-out suite stays excluded by structure)
+#   YAWS unset (the training distribution's own yaws, morphs.yaws) or a list of degrees in its
+#   place, e.g. 0,90,180,270 (the held-out suite stays excluded by structure)
 rolling=${ROLLING:-speed}
 direction=${ROLLING_DIRECTION:-0}
-yaws=${YAWS:-0,180}
+yaws=${YAWS:-}
 [[ $rolling == speed || $rolling == velocity ]] || { echo "ROLLING=$rolling: expected speed or velocity" >&2; exit 2; }
 [[ $direction == 0 || $direction == 1 ]] || { echo "ROLLING_DIRECTION=$direction: expected 0 or 1" >&2; exit 2; }
-[[ $yaws =~ ^[0-9]+(,[0-9]+)*$ ]] || { echo "YAWS=$yaws: expected degrees separated by commas, e.g. 0,90,180,270" >&2; exit 2; }
+[[ -z $yaws || $yaws =~ ^[0-9]+(,[0-9]+)*$ ]] || { echo "YAWS=$yaws: expected degrees separated by commas, e.g. 0,90,180,270" >&2; exit 2; }
 runs_dir=results/zeroshot$([ "$rolling" = speed ] || echo "-$rolling")$([ "$direction" = 0 ] || echo "-direction")
-[ "$yaws" = 0,180 ] || runs_dir+="-yaws${yaws//,/-}"
+[ -z "$yaws" ] || runs_dir+="-yaws${yaws//,/-}"
 variant=("task.rewards.wheel_rolling.params.mode=$rolling")
 [ "$direction" = 0 ] || variant+=("task.observations.rolling_direction=true")
-[ "$yaws" = 0,180 ] || variant+=("morphs.yaws=[$yaws]")
+[ -z "$yaws" ] || variant+=("morphs.yaws=[$yaws]")
