@@ -25,7 +25,7 @@ shift 2
 [[ $backend == newton || $backend == mujoco ]] || { echo "$usage" >&2; exit 2; }
 out=$runs_dir-suite
 runs=("$@")
-[ ${#runs[@]} -gt 0 ] || runs=(m2oe-k3 m2oe-k6 m2oe-k12 m2oe-k24 transformer-k12)
+[ ${#runs[@]} -gt 0 ] || runs=(m2oe-k3 m2oe-k6 m2oe-k12 m2oe-k24 transformer-k12 transformer-k24)
 model=$(printf 'model_%06d' "$iteration")
 for run in "${runs[@]}"; do
   checkpoint=$runs_dir/$run/$model.pt

@@ -9,6 +9,7 @@
 #
 #   transformer-k12 and m2oe-k12   the comparison (16 worlds x 12 morphologies)
 #   m2oe-k3, -k6, -k24             with m2oe-k12, the scaling curve (64, 32 and 8 worlds)
+#   transformer-k24                the comparison at K = 24 (8 worlds x 24 morphologies)
 #
 # The runs are split into two lanes of about equal CPU time, one a core (scripts/lane.sh).  Every
 # run keeps one checkpoint (its latest), config.json (the drawn morphologies with it), progress.csv
@@ -30,7 +31,7 @@ polish_iterations=400
 polish=(ppo.noise_anneal_start=0.0 ppo.min_learning_rate=2e-4 task.rewards.track_lin_vel_xy.params.sigma=0.25
   task.rewards.track_ang_vel_z.params.sigma=0.25)
 robots=192
-lanes=("m2oe-k12 m2oe-k3 m2oe-k24" "transformer-k12 m2oe-k6")
+lanes=("m2oe-k12 m2oe-k3 m2oe-k24" "transformer-k12 m2oe-k6 transformer-k24")
 start_run() {
   local policy=${1%-k*} morphs=${1##*-k}
   .venv/bin/m2oe train --policy "$policy" --morphs "random:$morphs" --envs $((robots / morphs)) --seed 0 \

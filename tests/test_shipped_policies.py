@@ -47,13 +47,13 @@ def test_the_shipped_m2oe_policy_drives_every_preset_forward_near_the_command() 
 
 
 # Held-out trees of the zero-shot suite, mean |v_x − 0.8| over 2 worlds × 300 steps measured for
-# the shipped procedural M2oE on the MuJoCo plugin (Newton: 0.116 and 0.130).
-HELD_OUT_LIN = {"hub(arm,arm,arm>wheel[limb@180])": 0.124, "hub(arm,arm,arm,arm)": 0.125}
+# the shipped procedural M2oE on the MuJoCo plugin (Newton: 0.096 and 0.093).
+HELD_OUT_LIN = {"hub(arm,arm,arm>wheel[limb@180])": 0.113, "hub(arm,arm,arm,arm)": 0.095}
 
 
 def test_the_procedural_m2oe_policy_records_its_distribution_and_never_trained_on_the_suite() -> None:
     trained = load_trained_policy(POLICIES / "m2oe-any.pt")
-    assert trained.kind == "m2oe" and trained.iteration == 1900 and len(trained.train_morphs) == 12
+    assert trained.kind == "m2oe" and trained.iteration == 1900 and len(trained.train_morphs) == 24
     assert trained.layout.module_types == ("arm", "wheel", "limb") and trained.layout.rolling_direction
     assert trained.task.rewards["wheel_rolling"].params["mode"] == "velocity"
     assert trained.task.observations.rolling_direction
