@@ -13,6 +13,8 @@ import pytest
 from m2oe.cli import main
 from m2oe.core.eval.evaluation import GateRecord
 from m2oe.core.eval.plots import (
+    curves_markdown,
+    ema,
     expert_heatmap_figure,
     learning_curves_figure,
     load_run,
@@ -162,3 +164,27 @@ def test_the_video_skeleton_joins_every_body_of_every_preset_into_one_figure() -
         assert len(pairs) == len(morphology.body_paths) - 1  # a tree: one segment per joint
     with pytest.raises(ValueError, match=r"must end in .mp4 or .gif"):
         check_video_path("rollout.avi")
+
+
+def test_the_curves_table_reads_the_smoothed_curves_at_the_iterations_asked(tmp_path, capsys):
+    """`m2oe report --at`: each cell is Fig. 5's smoothed curve at that iteration, the mean row
+    averages the morphologies, and an iteration past the run's end is a dash."""
+    run_dir = write_run(tmp_path / "m2oe-0", "m2oe", 0, iterations=60)
+    run = load_run(run_dir)
+    table = curves_markdown([run], [30, 90])
+    rows = {line.split(" | ")[1]: line.strip("| \n").split(" | ")[2:] for line in table.splitlines()[2:]}
+    assert list(rows) == [*MORPHS, "**mean**"]
+    for name in MORPHS:
+        smoothed = ema(run.metrics["return"][name])[list(run.iterations).index(30)]
+        assert rows[name][0] == f"{smoothed:.3f}" and rows[name][1] == "–"
+    # the returns grow with the morphology's index (write_run), so the mean lies between them
+    returns = [float(rows[m][0]) for m in MORPHS]
+    assert returns[0] < float(rows["**mean**"][0]) < returns[2]
+    assert math.isclose(float(rows["**mean**"][0]), sum(returns) / 3, abs_tol=2e-3)
+    with pytest.raises(ValueError, match="at least one run directory and one iteration"):
+        curves_markdown([run], [])
+    with pytest.raises(ValueError, match=r"count from 1; got \[0\]"):
+        curves_markdown([run], [30, 0])
+    assert main(["report", str(run_dir), "--no-gates", "--at", "30", "--out", str(tmp_path / "figs")]) == 0
+    printed = capsys.readouterr().out
+    assert "| m2oe-0 | minimal | " + rows["minimal"][0] in printed

@@ -2,6 +2,7 @@
 
 * ``learning_curves.png`` (Fig. 5) from every run's ``progress.csv``; runs of one policy kind
   (seeds) are drawn as mean ± 1 std in one colour, or with ``--each-run`` one line per run.
+* with ``--at ITER …``, the same smoothed curves read off at those iterations, printed as a table.
 * ``expert_utilization.png`` (Fig. 6) and ``gate_queries_tsne.png`` (Fig. 7) from an M2oE
   checkpoint (``--checkpoint``, else the latest checkpoint of the first M2oE run given), measured
   over test episodes of the evaluation protocol (on a CPU 16 envs × 1000 steps unless
@@ -32,6 +33,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--each-run", action="store_true", help="one line per run (each seed's curve) instead of mean ± std per policy"
     )
     p.add_argument("--no-gates", action="store_true", help="only the learning curves (no test episodes)")
+    p.add_argument(
+        "--at",
+        type=int,
+        nargs="+",
+        metavar="ITER",
+        help="also print the smoothed curves at these iterations, per run and morphology, as a markdown table",
+    )
     add_protocol_arguments(p)
     add_size_arguments(p, "the test episodes")
     p.set_defaults(func=run)
@@ -41,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from m2oe.core.eval.evaluation import build_evaluation_env, evaluate, evaluation_gravity
     from m2oe.core.eval.inference import load_trained_policy
     from m2oe.core.eval.plots import (
+        curves_markdown,
         expert_heatmap_figure,
         learning_curves_figure,
         load_run,
@@ -59,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     curves = "learning_curves" if own else f"learning_curves_{name_part(names, 'runs')}"
     curves += "_each_run" if args.each_run else ""
     written = [save_figure(learning_curves_figure(runs, args.span, args.each_run), out / f"{curves}.png")]
+    if args.at:
+        print(curves_markdown(runs, args.at, args.span), end="")
     checkpoint = args.checkpoint
     if checkpoint is None:
         checkpoint = next((r.run_dir for r in runs if policy_spec(r.policy_kind).has_gates), None)

@@ -154,6 +154,45 @@ def learning_curves_figure(runs: list[RunCurves], span: int = EMA_SPAN, each_run
     return fig
 
 
+def curve_at(run: RunCurves, metric: str, morph: str, iteration: int, span: int = EMA_SPAN) -> float:
+    """The smoothed curve of one morphology at ``iteration``, as Fig. 5 draws it there: its value at
+    the last logged iteration not after it; NaN where the run had not reached it or no episode of
+    that morphology had ended."""
+    reached = np.flatnonzero(run.iterations <= iteration)
+    if not len(reached) or run.iterations.max() < iteration:
+        return math.nan
+    return float(ema(run.metrics[metric][morph], span)[reached[-1]])
+
+
+def curves_markdown(runs: list[RunCurves], iterations: list[int], span: int = EMA_SPAN) -> str:
+    """Fig. 5's curves read off as a table: for each run and morphology the smoothed return and
+    tracking errors at each of ``iterations``, and their mean over the run's morphologies; a dash
+    where the run had not reached the iteration."""
+    if not runs or not iterations:
+        raise ValueError("a table of the curves needs at least one run directory and one iteration")
+    if bad := [it for it in iterations if it < 1]:
+        raise ValueError(f"iterations of a run count from 1; got {bad}")
+    header = ["run", "morphology"] + [f"{metric} @ {it}" for metric in CURVE_METRICS for it in iterations]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+
+    def cells(values: list[list[float]]) -> list[str]:
+        return [f"{v:.3f}" if math.isfinite(v) else "–" for row in values for v in row]
+
+    for run in runs:
+        per_morph = {
+            m: [[curve_at(run, metric, m, it, span) for it in iterations] for metric in CURVE_METRICS]
+            for m in run.morph_names
+        }
+        for morph, values in per_morph.items():
+            lines.append("| " + " | ".join([run.run_dir.name, morph, *cells(values)]) + " |")
+        mean = [
+            [float(np.nanmean(column)) if np.isfinite(column).any() else math.nan for column in zip(*rows)]
+            for rows in zip(*per_morph.values())
+        ]
+        lines.append("| " + " | ".join([run.run_dir.name, "**mean**", *cells(mean)]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def expert_heatmap_figure(record: GateRecord) -> Figure:
     """Fig. 6: mean gate value per expert (rows) and module (columns), one panel per morphology,
     on one colour scale."""
