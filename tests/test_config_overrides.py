@@ -45,6 +45,7 @@ def test_dotted_overrides_reach_every_section():
         "task.randomization=null",
         "task.commands.fixed_command=[0.8,0,0]",
         "policy.expert_hidden=[32,32,32]",
+        "task.commands.morph_ranges.tricycle.ang_vel_z=[0,0]",
     )
     assert c["task"].actions.arm_scale == 0.2
     assert c["ppo"].entropy_coef == 0.002
@@ -53,6 +54,7 @@ def test_dotted_overrides_reach_every_section():
     assert c["task"].randomization is None
     assert c["task"].commands.fixed_command == FixedCommand(0.8, 0.0, 0.0)
     assert c["policy"].expert_hidden == (32, 32, 32)  # the dataclass's own types, not OmegaConf's lists
+    assert c["task"].commands.morph_ranges == {"tricycle": {"ang_vel_z": (0.0, 0.0)}}  # a mapping takes new keys
     untouched = configs_of()
     assert c["ppo"].gamma == untouched["ppo"].gamma and c["task"].rewards == untouched["task"].rewards
 
@@ -137,6 +139,10 @@ BAD = {
         "unknown key 'policy.transformer_dim'; policy has the keys ['kind', 'init_noise_std', 'critic_hidden',",
     ),
     "section as value": (["--set", "task.actions=3"], "task.actions is a section with the keys ['arm_scale'"),
+    "bad morphology range": (
+        ["--set", "task.commands.morph_ranges.tricycle.heading=[0,0]"],
+        "task: CommandsConfig.morph_ranges['tricycle'] key = 'heading' is invalid; expected one of",
+    ),
     "no equals sign": (["--set", "ppo.gamma"], "--set 'ppo.gamma': expected KEY=VALUE"),
     "unparsable value": (["--set", "ppo.gamma=[1,"], "--set 'ppo.gamma=[1,': the value cannot be parsed"),
     "dangling interpolation": (["--set", "ppo.lam=${ppo.nope}"], "ppo.lam: Interpolation key 'ppo.nope' not found"),

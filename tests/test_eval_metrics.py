@@ -207,8 +207,10 @@ def test_inference_actor_normalizes_and_pads_the_joint_mlp():
 def test_evaluation_task_fixes_the_command_and_removes_noise():
     trained = TaskConfig()
     trained.observations.add_noise = True
+    trained.commands.morph_ranges = {"tricycle": {"ang_vel_z": (0.0, 0.0)}}
     task = evaluation_task(trained, EvalProtocol(seed=7))
     assert task.commands.fixed_command == (0.8, 0.0, 0.0, "heading") and not task.pushes.enabled
+    assert task.commands.morph_ranges == {}  # every morphology is commanded alike
     assert not task.observations.add_noise and not task.resets.random_initial_episode_length
     assert task.seed == 7 and trained.observations.add_noise  # the training config is not changed
     trained.pushes.velocity = 2.0

@@ -372,6 +372,38 @@ def test_heading_mode_turns_towards_the_heading_within_the_yaw_range() -> None:
     torch.testing.assert_close(c.command[:, 2], torch.tensor([0.0, -0.2, 0.5, -1.0]))
 
 
+def test_a_morphology_with_its_own_ranges_draws_from_them_in_both_command_modes() -> None:
+    """``morph_ranges``: Tricycle, asked never to turn, gets ω_z* = 0 in yaw-rate and heading envs
+    alike (the heading's turn is clipped to its range) and its own v_x; Minimal keeps the config's."""
+    cfg = CommandsConfig(
+        rel_heading_envs=0.5,
+        rel_standing_envs=0.0,
+        morph_ranges={"tricycle": {"ang_vel_z": [0, 0], "lin_vel_x": (0.5, 0.6)}},
+    )
+    robots = ["minimal"] * 2000 + ["tricycle"] * 2000
+    c = VelocityCommand(4000, cfg, torch.device("cpu"), torch.Generator().manual_seed(0), robots)
+    c.resample(torch.ones(4000, dtype=torch.bool))
+    c.update(0.02, torch.full((4000,), 2.0))  # heading envs face away from most targets
+    minimal, tricycle = c.command[:2000], c.command[2000:]
+    assert c.is_heading[2000:].any() and torch.equal(tricycle[:, 2], torch.zeros(2000))
+    assert tricycle[:, 0].min() >= 0.5 and tricycle[:, 0].max() <= 0.6
+    assert minimal[:, 2].abs().max() <= math.pi / 3 and minimal[:, 2].std() > 0.3
+    assert minimal[:, 0].min() < -1.0 and minimal[:, 0].max() > 1.0
+
+
+def test_morph_ranges_are_checked_by_field_and_by_morphology() -> None:
+    with pytest.raises(ValueError, match=r"morph_ranges\['tricycle'\] key = 'heading' is invalid; expected one of"):
+        CommandsConfig(morph_ranges={"tricycle": {"heading": (0, 0)}})
+    with pytest.raises(ValueError, match=r"morph_ranges\['tricycle'\]\['ang_vel_z'\] = \(1, 0\) is invalid"):
+        CommandsConfig(morph_ranges={"tricycle": {"ang_vel_z": (1, 0)}})
+    cfg = CommandsConfig(morph_ranges={"tricycel": {"ang_vel_z": (0, 0)}})
+    with pytest.raises(
+        ValueError,
+        match=r"names \['tricycel'\], which are not morphologies of this scene; expected some of \['minimal', 'tricycle'\]",
+    ):
+        VelocityCommand(2, cfg, torch.device("cpu"), torch.Generator(), ["minimal", "tricycle"])
+
+
 def test_commands_are_resampled_when_their_timer_runs_out() -> None:
     cfg = CommandsConfig(resampling_time_s=(1.0, 1.0), rel_heading_envs=0.0, rel_standing_envs=0.0)
     c = VelocityCommand(3, cfg, torch.device("cpu"), torch.Generator().manual_seed(0))

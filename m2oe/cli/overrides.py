@@ -132,10 +132,14 @@ def _check_sections(cls: type, data: Any, path: str) -> None:
 
 def _open_mappings(cfg: Any, node: DictConfig) -> None:
     """Let the mappings of named terms (``task.rewards``) take new names, while each term keeps
-    its own keys: ``task.rewards.mine.func=…`` adds a term, ``task.rewards.lin_vel_z.wieght`` is refused."""
+    its own keys: ``task.rewards.mine.func=…`` adds a term, ``task.rewards.lin_vel_z.wieght`` is refused.
+    A mapping of plain values (``task.commands.morph_ranges``) takes any keys; its owner checks them."""
+    hints = typing.get_type_hints(type(cfg))
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
-        if isinstance(value, dict) and value and all(dataclasses.is_dataclass(v) for v in value.values()):
+        if typing.get_origin(hints[f.name]) is dict and not dataclasses.is_dataclass(typing.get_args(hints[f.name])[1]):
+            OmegaConf.set_struct(node[f.name], False)
+        elif isinstance(value, dict) and value and all(dataclasses.is_dataclass(v) for v in value.values()):
             OmegaConf.set_struct(node[f.name], False)
             for key in value:
                 OmegaConf.set_struct(node[f.name][key], True)

@@ -88,9 +88,10 @@ class EvalProtocol:
 
 
 def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskConfig:
-    """The training task with the protocol's changes: a fixed command, no observation noise, no
-    randomization (standing pose facing world X; no pushes, or the default pushes if the protocol
-    asks for them), episodes starting at step 0, the protocol's terrain and seed."""
+    """The training task with the protocol's changes: a fixed command, alike for every morphology
+    (no ``morph_ranges``), no observation noise, no randomization (standing pose facing world X;
+    no pushes, or the default pushes if the protocol asks for them), episodes starting at step 0,
+    the protocol's terrain and seed."""
     base = TaskConfig() if trained is None else trained
     resets = dataclasses.replace(
         base.resets,
@@ -102,7 +103,7 @@ def evaluation_task(trained: TaskConfig | None, protocol: EvalProtocol) -> TaskC
     )
     return dataclasses.replace(
         base,
-        commands=dataclasses.replace(base.commands, fixed_command=protocol.command),
+        commands=dataclasses.replace(base.commands, fixed_command=protocol.command, morph_ranges={}),
         observations=dataclasses.replace(base.observations, add_noise=False),
         resets=resets,
         pushes=PushConfig() if protocol.pushes else dataclasses.replace(base.pushes, enabled=False),

@@ -100,6 +100,9 @@ def _sub(cls: type, value: Any) -> Any:
     return value
 
 
+MORPH_RANGE_FIELDS = ("lin_vel_x", "lin_vel_y", "ang_vel_z")  # the ranges a morphology may have of its own
+
+
 @dataclass
 class CommandsConfig:
     """Velocity commands ``(v_x, v_y, ω_z)``: v in the root frame (m/s), ω about z (rad/s).
@@ -114,6 +117,10 @@ class CommandsConfig:
     ``lin_vel_y`` defaults to zero: every module's wheels roll along the root's x axis, so a
     wheeled Moonbot can only move sideways by first turning; widen it to train lateral commands.
 
+    ``morph_ranges`` gives named morphologies their own ranges, e.g. ``{"tricycle": {"ang_vel_z":
+    (0, 0)}}`` asks Tricycle never to turn (its heading envs' ``ω_z`` is clipped to the range too);
+    the others keep the ranges above.  Evaluation commands every morphology alike and ignores it.
+
     ``fixed_command`` (a :class:`FixedCommand`, heading or yaw-rate mode; a ``(v_x, v_y, heading)``
     triple is heading mode) replaces sampling for evaluation.
     """
@@ -126,12 +133,24 @@ class CommandsConfig:
     heading_stiffness: float = 0.5
     rel_standing_envs: float = 0.1
     resampling_time_s: tuple[float, float] = (10.0, 10.0)
+    morph_ranges: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
     fixed_command: FixedCommand | None = None
 
     def __post_init__(self) -> None:
         o = "CommandsConfig"
         for name in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "heading"):
             setattr(self, name, _range(o, name, getattr(self, name)))
+        check(o, "morph_ranges", self.morph_ranges, isinstance(self.morph_ranges, dict), "a dict of morphology names")
+        ranges = {}
+        for morph, fields in self.morph_ranges.items():
+            where = f"morph_ranges[{morph!r}]"
+            check(
+                o, where, fields, isinstance(fields, dict) and bool(fields), f"a dict of some of {MORPH_RANGE_FIELDS}"
+            )
+            for name in fields:
+                check(o, f"{where} key", name, name in MORPH_RANGE_FIELDS, f"one of {MORPH_RANGE_FIELDS}")
+            ranges[str(morph)] = {name: _range(o, f"{where}[{name!r}]", v) for name, v in fields.items()}
+        self.morph_ranges = ranges
         self.resampling_time_s = _range(o, "resampling_time_s", self.resampling_time_s, positive=True)
         unit_interval(o, "rel_heading_envs", self.rel_heading_envs)
         unit_interval(o, "rel_standing_envs", self.rel_standing_envs)

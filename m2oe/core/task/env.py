@@ -100,7 +100,10 @@ class MultiMorphEnv:
         for k, stream in enumerate(_RANDOM_STREAMS):
             self._generators[stream] = torch.Generator(device=self.device)
             self._generators[stream].manual_seed(self.cfg.seed * len(_RANDOM_STREAMS) + k)
-        self.commands = VelocityCommand(self.num_robots, self.cfg.commands, self.device, self._generators["commands"])
+        robot_morphs = [name for name in self.morph_names for _ in range(per_group)]
+        self.commands = VelocityCommand(
+            self.num_robots, self.cfg.commands, self.device, self._generators["commands"], robot_morphs
+        )
 
         E, M, J = self.num_robots, self.max_modules, self.num_joints
         self.action = torch.zeros(E, M, J, device=self.device)  # last applied, module order
